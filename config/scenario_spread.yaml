@@ -1,0 +1,15 @@
+# Users uniform over the whole 100 m x 100 m area.
+name: spread
+area: [[0, 100], [0, 100]]
+start: [10, 10]
+horizon: 75
+window: 3
+altitude: 30
+max_step: 2
+path_loss_exponent: 2
+ref_gain_db: 0
+noise_power_db: 0
+bounds: true
+users: {count: 15, uniform: true, powers: 1.0}
+mobility: {model: static}
+channel: {shadowing_std_db: 0, fading: none, rss_noise_std_db: 0}

@@ -1,0 +1,54 @@
+"""ament_python package setup; also a plain pip package on machines without ROS."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'uav_rl_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*', 'bench']),
+    package_data={package_name: ['policies/*.safetensors', 'policies/*.json']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/msg_docs', glob('msg_docs/*.md')),
+    ],
+    python_requires='>=3.10',
+    install_requires=[
+        'numpy>=1.26',
+        'pyyaml>=6',
+        'cvxpy>=1.5',
+        'gymnasium>=1.0',
+        'torch>=2.2',
+        'safetensors>=0.4',
+        'mcap>=1.2',
+        'mcap-ros2-support>=0.5',
+        'cyclonedds>=0.10',
+        'matplotlib>=3.7',
+        'tqdm>=4.60',
+    ],
+    extras_require={
+        'test': ['pytest>=7', 'hypothesis>=6', 'rosbags>=0.10', 'pytest-timeout>=2'],
+        'bench': ['stable-baselines3>=2.3'],
+    },
+    zip_safe=True,
+    maintainer='uav_rl_ros maintainers',
+    maintainer_email='maintainers@uav-rl-ros.invalid',
+    description='UAV trajectory design with deterministic policy gradient, as a ROS 2 node suite.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'uav-rl = uav_rl_ros.cli:main',
+            'sim_node = uav_rl_ros.nodes.sim_node:main',
+            'policy_node = uav_rl_ros.nodes.policy_node:main',
+            'trainer_node = uav_rl_ros.nodes.trainer_node:main',
+            'replay_node = uav_rl_ros.nodes.replay_node:main',
+            'recorder_node = uav_rl_ros.nodes.recorder_node:main',
+        ],
+    },
+)

@@ -1,0 +1,369 @@
+"""Scenarios: where the users are, how they move, and the system parameters.
+
+A scenario is a YAML or JSON file (built-ins live in the package's `config/`
+directory as `scenario_<name>.yaml`). Loading validates every field and raises
+`ScenarioError` with one line naming the field and the bad value.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .channel import ChannelParams
+
+BUILTIN = ("homogeneous", "heterogeneous", "two-stage", "anywhere", "spread")
+MOBILITY_MODELS = ("static", "two_stage", "random_waypoint", "gauss_markov")
+FADING = ("none", "rayleigh", "rician")
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; the message is one line naming the field."""
+
+
+@dataclass(frozen=True)
+class Mobility:
+    """How users move during an episode (positions are pre-rolled at reset)."""
+
+    model: str = "static"
+    """'static', 'two_stage' (relocate once), 'random_waypoint' or 'gauss_markov'."""
+    switch_slot: int = 40
+    """two_stage: first slot at which users are in the second region."""
+    region: tuple = ((80.0, 100.0), (80.0, 100.0))
+    """two_stage: the second region [[xmin, xmax], [ymin, ymax]], metres."""
+    speed: float = 0.5
+    """random_waypoint / gauss_markov: mean user speed, metres per slot."""
+    pause: int = 5
+    """random_waypoint: slots a user rests at each waypoint."""
+    alpha: float = 0.9
+    """gauss_markov: memory of the velocity process in [0, 1)."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything the simulator needs; the agent sees none of it except start and V."""
+
+    name: str = "custom"
+    area: tuple = ((0.0, 100.0), (0.0, 100.0))
+    """The flight and user area [[xmin, xmax], [ymin, ymax]], metres."""
+    num_users: int = 15
+    """K, the number of ground users."""
+    placement: str = "region"
+    """'region' (uniform in `region`), 'cluster' (a cluster_size square placed uniformly in
+    the area), 'uniform' (whole area) or 'explicit' (`positions`)."""
+    region: tuple = ((80.0, 100.0), (80.0, 100.0))
+    cluster_size: float = 20.0
+    positions: tuple | None = None
+    """Explicit user positions, K x 2, metres (placement 'explicit')."""
+    powers: tuple | float = 1.0
+    """p_k in W: one number for all, a list of K, or ('db_range', low_db, high_db) drawn per episode."""
+    start: tuple = (10.0, 10.0)
+    """q_0, metres."""
+    horizon: int = 75
+    """T, moves per episode."""
+    window: int = 3
+    """L, slots of RSS differences in the paper's state."""
+    max_step: float = 2.0
+    """V, the longest move in one slot, metres."""
+    bounds: bool = True
+    """Keep the UAV inside `area` (a move that would leave it is clipped)."""
+    channel: ChannelParams = field(default_factory=ChannelParams)
+    mobility: Mobility = field(default_factory=Mobility)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["channel"] = asdict(self.channel)
+        d["mobility"] = asdict(self.mobility)
+        return json.loads(json.dumps(d))
+
+
+def config_dir() -> Path:
+    """The package's config/ directory, from a source tree, a pip install or a colcon install."""
+    here = Path(__file__).resolve().parent
+    candidates = [here.parent / "config",
+                  Path(sys.prefix) / "share" / "uav_rl_ros" / "config"]
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            candidates.append(Path(prefix) / "share" / "uav_rl_ros" / "config")
+    for c in candidates:
+        if (c / "scenario_heterogeneous.yaml").is_file():
+            return c
+    return candidates[0]
+
+
+def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
+    """A built-in name, a path to a YAML/JSON file, or an already-parsed dict."""
+    if isinstance(name_or_path, dict):
+        return scenario_from_dict(name_or_path)
+    s = str(name_or_path)
+    if s in BUILTIN:
+        path = config_dir() / f"scenario_{s}.yaml"
+    else:
+        path = Path(s)
+        if not path.is_file():
+            raise ScenarioError(f"scenario {s!r}: no such built-in ({', '.join(BUILTIN)}) or file")
+    try:
+        text = path.read_text()
+        data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ScenarioError(f"scenario file {str(path)!r}: cannot be parsed: {first}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError(f"scenario file {str(path)!r}: top level must be a mapping")
+    data.setdefault("name", path.stem.replace("scenario_", ""))
+    return scenario_from_dict(data)
+
+
+# ---------------------------------------------------------------------------- validation
+
+_TOP_KEYS = {"name", "description", "area", "users", "start", "horizon", "window", "max_step",
+             "altitude", "path_loss_exponent", "ref_gain_db", "noise_power_db", "bounds",
+             "channel", "mobility"}
+_USER_KEYS = {"count", "region", "cluster", "uniform", "positions", "powers"}
+_CHANNEL_KEYS = {"shadowing_std_db", "fading", "rician_k_db", "rss_noise_std_db"}
+_MOBILITY_KEYS = {"model", "switch_slot", "region", "speed", "pause", "alpha"}
+
+
+def _num(v, name, lo=None, hi=None, lo_open=False, integer=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ScenarioError(f"scenario field {name!r}: expected a number, got {v!r}")
+    if integer and int(v) != v:
+        raise ScenarioError(f"scenario field {name!r}: expected an integer, got {v!r}")
+    if not math.isfinite(v):
+        raise ScenarioError(f"scenario field {name!r}: must be finite, got {v!r}")
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise ScenarioError(f"scenario field {name!r}: must be {'>' if lo_open else '>='} {lo}, got {v!r}")
+    if hi is not None and v > hi:
+        raise ScenarioError(f"scenario field {name!r}: must be <= {hi}, got {v!r}")
+    return int(v) if integer else float(v)
+
+
+def _point(v, name):
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        raise ScenarioError(f"scenario field {name!r}: expected [x, y], got {v!r}")
+    return (_num(v[0], f"{name}[0]"), _num(v[1], f"{name}[1]"))
+
+
+def _box(v, name):
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        raise ScenarioError(f"scenario field {name!r}: expected [[xmin, xmax], [ymin, ymax]], got {v!r}")
+    out = []
+    for i, axis in enumerate(v):
+        lo, hi = _point(axis, f"{name}[{i}]")
+        if hi < lo:
+            raise ScenarioError(f"scenario field {name!r}: min > max in {list(axis)!r}")
+        out.append((lo, hi))
+    return tuple(out)
+
+
+def _unknown(d, allowed, where):
+    for k in d:
+        if k not in allowed:
+            raise ScenarioError(f"scenario field {where}{k!r}: unknown key (allowed: {', '.join(sorted(allowed))})")
+
+
+def scenario_from_dict(data: dict) -> Scenario:
+    _unknown(data, _TOP_KEYS, "")
+    d = Scenario()
+    kw: dict = {"name": str(data.get("name", d.name))}
+    if "area" in data:
+        kw["area"] = _box(data["area"], "area")
+    area = kw.get("area", d.area)
+    if "start" in data:
+        kw["start"] = _point(data["start"], "start")
+    for key, lo, integer, lo_open in (("horizon", 1, True, False), ("window", 1, True, False),
+                                      ("max_step", 0, False, True)):
+        if key in data:
+            kw[key] = _num(data[key], key, lo=lo, integer=integer, lo_open=lo_open)
+    if "bounds" in data:
+        if not isinstance(data["bounds"], bool):
+            raise ScenarioError(f"scenario field 'bounds': expected true/false, got {data['bounds']!r}")
+        kw["bounds"] = data["bounds"]
+
+    ch = {}
+    for key, lo, lo_open in (("altitude", 0, True), ("path_loss_exponent", 0, True),
+                             ("ref_gain_db", None, False), ("noise_power_db", None, False)):
+        if key in data:
+            ch[key] = _num(data[key], key, lo=lo, lo_open=lo_open)
+    chan = data.get("channel") or {}
+    if not isinstance(chan, dict):
+        raise ScenarioError(f"scenario field 'channel': expected a mapping, got {chan!r}")
+    _unknown(chan, _CHANNEL_KEYS, "channel.")
+    for key in ("shadowing_std_db", "rss_noise_std_db"):
+        if key in chan:
+            ch[key] = _num(chan[key], f"channel.{key}", lo=0)
+    if "rician_k_db" in chan:
+        ch["rician_k_db"] = _num(chan["rician_k_db"], "channel.rician_k_db")
+    if "fading" in chan:
+        if chan["fading"] not in FADING:
+            raise ScenarioError(f"scenario field 'channel.fading': expected one of {FADING}, got {chan['fading']!r}")
+        ch["fading"] = chan["fading"]
+    kw["channel"] = ChannelParams(**ch)
+
+    users = data.get("users", {})
+    if not isinstance(users, dict):
+        raise ScenarioError(f"scenario field 'users': expected a mapping, got {users!r}")
+    _unknown(users, _USER_KEYS, "users.")
+    if "positions" in users:
+        pos = users["positions"]
+        if not isinstance(pos, (list, tuple)) or not pos:
+            raise ScenarioError(f"scenario field 'users.positions': expected a non-empty list of [x, y], got {pos!r}")
+        kw["positions"] = tuple(_point(p, f"users.positions[{i}]") for i, p in enumerate(pos))
+        kw["placement"] = "explicit"
+        kw["num_users"] = len(kw["positions"])
+        if "count" in users and users["count"] != len(pos):
+            raise ScenarioError(f"scenario field 'users.count': {users['count']!r} does not match "
+                                f"{len(pos)} positions")
+    else:
+        if "count" in users:
+            kw["num_users"] = _num(users["count"], "users.count", lo=1, integer=True)
+        if "cluster" in users:
+            kw["placement"] = "cluster"
+            kw["cluster_size"] = _num(users["cluster"], "users.cluster", lo=0)
+            if kw["cluster_size"] > min(a[1] - a[0] for a in area):
+                raise ScenarioError(f"scenario field 'users.cluster': {kw['cluster_size']} m does not fit the area")
+        elif users.get("uniform"):
+            kw["placement"] = "uniform"
+        elif "region" in users:
+            kw["region"] = _box(users["region"], "users.region")
+    k = kw.get("num_users", d.num_users)
+    if "powers" in users:
+        p = users["powers"]
+        if isinstance(p, dict):
+            _unknown(p, {"low_db", "high_db"}, "users.powers.")
+            lo = _num(p.get("low_db", 0.0), "users.powers.low_db")
+            hi = _num(p.get("high_db", 0.0), "users.powers.high_db")
+            if hi < lo:
+                raise ScenarioError(f"scenario field 'users.powers': low_db {lo} > high_db {hi}")
+            kw["powers"] = ("db_range", lo, hi)
+        elif isinstance(p, (list, tuple)):
+            if len(p) != k:
+                raise ScenarioError(f"scenario field 'users.powers': {len(p)} values for {k} users")
+            kw["powers"] = tuple(_num(x, f"users.powers[{i}]", lo=0, lo_open=True) for i, x in enumerate(p))
+        else:
+            kw["powers"] = _num(p, "users.powers", lo=0, lo_open=True)
+
+    mob = data.get("mobility") or {}
+    if isinstance(mob, str):
+        mob = {"model": mob}
+    if not isinstance(mob, dict):
+        raise ScenarioError(f"scenario field 'mobility': expected a mapping, got {mob!r}")
+    _unknown(mob, _MOBILITY_KEYS, "mobility.")
+    mkw = {}
+    if "model" in mob:
+        if mob["model"] not in MOBILITY_MODELS:
+            raise ScenarioError(f"scenario field 'mobility.model': expected one of {MOBILITY_MODELS}, got {mob['model']!r}")
+        mkw["model"] = mob["model"]
+    if "switch_slot" in mob:
+        mkw["switch_slot"] = _num(mob["switch_slot"], "mobility.switch_slot", lo=1, integer=True)
+    if "region" in mob:
+        mkw["region"] = _box(mob["region"], "mobility.region")
+    if "speed" in mob:
+        mkw["speed"] = _num(mob["speed"], "mobility.speed", lo=0)
+    if "pause" in mob:
+        mkw["pause"] = _num(mob["pause"], "mobility.pause", lo=0, integer=True)
+    if "alpha" in mob:
+        mkw["alpha"] = _num(mob["alpha"], "mobility.alpha", lo=0, hi=0.999)
+    kw["mobility"] = Mobility(**mkw)
+    return replace(d, **kw)
+
+
+# ---------------------------------------------------------------------------- user draws
+
+@dataclass
+class UserDraw:
+    """The hidden truth of N episodes: per-slot user positions and transmit powers."""
+
+    tracks: np.ndarray
+    """(N, T+1, K, 2) user positions; slot t (after t moves) uses tracks[:, t]."""
+    powers: np.ndarray
+    """(N, K) transmit powers p_k, W."""
+
+
+def _uniform_in(box, shape, rng):
+    lo = np.array([box[0][0], box[1][0]])
+    hi = np.array([box[0][1], box[1][1]])
+    return lo + (hi - lo) * rng.random(shape + (2,))
+
+
+def draw_users(scn: Scenario, n: int, rng: np.random.Generator) -> UserDraw:
+    """Draw N episodes' users (placement, powers and the whole mobility track) at once."""
+    k, t_len = scn.num_users, scn.horizon + 1
+    area = np.array(scn.area)
+    if scn.placement == "explicit":
+        w0 = np.broadcast_to(np.array(scn.positions, float), (n, k, 2)).copy()
+    elif scn.placement == "cluster":
+        c = scn.cluster_size
+        corner = _uniform_in(((area[0, 0], area[0, 1] - c), (area[1, 0], area[1, 1] - c)), (n, 1), rng)
+        w0 = corner + c * rng.random((n, k, 2))
+    elif scn.placement == "uniform":
+        w0 = _uniform_in(scn.area, (n, k), rng)
+    else:
+        w0 = _uniform_in(scn.region, (n, k), rng)
+
+    if isinstance(scn.powers, tuple) and scn.powers and scn.powers[0] == "db_range":
+        _, lo, hi = scn.powers
+        powers = 10.0 ** (rng.uniform(lo, hi, (n, k)) / 10.0)
+    else:
+        powers = np.broadcast_to(np.asarray(scn.powers, float), (n, k)).copy()
+
+    m = scn.mobility
+    tracks = np.repeat(w0[:, None], t_len, axis=1)
+    if m.model == "two_stage":
+        w1 = _uniform_in(m.region, (n, k), rng)
+        tracks[:, min(m.switch_slot, t_len):] = w1[:, None]
+    elif m.model == "random_waypoint":
+        tracks = _random_waypoint(w0, t_len, m, area, rng)
+    elif m.model == "gauss_markov":
+        tracks = _gauss_markov(w0, t_len, m, area, rng)
+    return UserDraw(tracks=tracks, powers=powers)
+
+
+def _random_waypoint(w0, t_len, m: Mobility, area, rng):
+    n, k, _ = w0.shape
+    pos = w0.copy()
+    goal = _uniform_in(tuple(map(tuple, area)), (n, k), rng)
+    rest = np.zeros((n, k), int)
+    out = np.empty((n, t_len, k, 2))
+    out[:, 0] = pos
+    for t in range(1, t_len):  # loop over time only; users and episodes are vectorised
+        delta = goal - pos
+        dist = np.linalg.norm(delta, axis=-1)
+        moving = rest == 0
+        step = np.minimum(dist, m.speed)
+        pos = pos + np.where(moving[..., None], delta / np.maximum(dist, 1e-9)[..., None] * step[..., None], 0.0)
+        arrived = moving & (dist <= m.speed)
+        rest = np.where(arrived, m.pause, np.maximum(rest - 1, 0))
+        # The next waypoint is chosen on arrival; the pause only delays leaving for it.
+        goal = np.where(arrived[..., None], _uniform_in(tuple(map(tuple, area)), (n, k), rng), goal)
+        out[:, t] = pos
+    return out
+
+
+def _gauss_markov(w0, t_len, m: Mobility, area, rng):
+    n, k, _ = w0.shape
+    pos = w0.copy()
+    heading = rng.uniform(0, 2 * np.pi, (n, k))
+    vel = m.speed * np.stack([np.cos(heading), np.sin(heading)], -1)
+    mean_vel = vel.copy()
+    out = np.empty((n, t_len, k, 2))
+    out[:, 0] = pos
+    a = m.alpha
+    lo, hi = area[:, 0], area[:, 1]
+    for t in range(1, t_len):
+        vel = a * vel + (1 - a) * mean_vel + np.sqrt(1 - a * a) * m.speed * rng.standard_normal((n, k, 2))
+        pos = pos + vel
+        # Reflect at the area's edges so users stay inside.
+        below, above = pos < lo, pos > hi
+        pos = np.where(below, 2 * lo - pos, np.where(above, 2 * hi - pos, pos))
+        flip = below | above
+        vel = np.where(flip, -vel, vel)
+        mean_vel = np.where(flip, -mean_vel, mean_vel)
+        out[:, t] = pos
+    return out

@@ -1,0 +1,103 @@
+"""The batched simulator: N episodes of one scenario stepped at once.
+
+Slot convention (used everywhere, incl. the optimiser and the topics): q_0 is the start,
+measured before any move (slot 0); move t takes q_{t-1} to q_t and the UAV then observes
+the RSS e_t and the sum rate R_t at q_t, t = 1..T. The return is J = sum_{t=1}^T R_t.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import channel
+from .scenarios import Scenario, UserDraw, draw_users
+
+
+@dataclass
+class Observation:
+    """What the UAV knows after slot t: only its own measurements and commands."""
+
+    slot: int
+    """t, moves made so far in this episode."""
+    rss_dbw: np.ndarray
+    """(N, K) received signal strength per user's channel, dBW."""
+    reward: np.ndarray
+    """(N,) observed sum rate R_t (0 at slot 0)."""
+    last_move: np.ndarray
+    """(N, 2) displacement actually flown in the last slot (dx, dy), metres."""
+    position: np.ndarray
+    """(N, 2) q_t relative to q_0: the UAV's own dead-reckoning, not the users'."""
+
+
+def polar_to_xy(step: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    return np.stack([step * np.cos(heading), step * np.sin(heading)], axis=-1)
+
+
+def sanitize_move(step: np.ndarray, heading: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Clip z to [0, V]; a non-finite z or theta becomes a hover, never a NaN position."""
+    step = np.asarray(step, float)
+    heading = np.asarray(heading, float)
+    bad = ~(np.isfinite(step) & np.isfinite(heading))
+    step = np.where(bad, 0.0, np.clip(step, 0.0, max_step))
+    heading = np.where(bad, 0.0, heading)
+    return step, heading
+
+
+class BatchedSim:
+    """N parallel episodes with their own `numpy.random.Generator`."""
+
+    def __init__(self, scenario: Scenario, num_envs: int = 1, seed: int | None = None,
+                 users: UserDraw | None = None):
+        self.scenario = scenario
+        self.num_envs = num_envs
+        self.rng = np.random.default_rng(seed)
+        self._given_users = users
+        self.users: UserDraw | None = None
+        self.q = np.zeros((num_envs, 2))
+        self.t = 0
+
+    @property
+    def horizon(self) -> int:
+        return self.scenario.horizon
+
+    def user_positions(self) -> np.ndarray:
+        """(N, K, 2) users at the current slot (the truth, for viewers and oracles)."""
+        return self.users.tracks[:, min(self.t, self.users.tracks.shape[1] - 1)]
+
+    def reset(self, users: UserDraw | None = None) -> Observation:
+        """Start N new episodes; users are drawn from this sim's generator unless given."""
+        if users is not None:
+            self.users = users
+        elif self._given_users is not None:
+            self.users, self._given_users = self._given_users, None
+        else:
+            self.users = draw_users(self.scenario, self.num_envs, self.rng)
+        self.num_envs = self.users.powers.shape[0]
+        self.q = np.broadcast_to(np.asarray(self.scenario.start, float), (self.num_envs, 2)).copy()
+        self.t = 0
+        rss, _ = channel.observe(self.q, self.user_positions(), self.users.powers, self.scenario.channel, self.rng)
+        return Observation(0, rss, np.zeros(self.num_envs), np.zeros((self.num_envs, 2)), np.zeros((self.num_envs, 2)))
+
+    def step(self, step: np.ndarray, heading: np.ndarray) -> Observation:
+        """Apply one polar move per episode (z metres, theta radians) and observe slot t+1."""
+        if self.t >= self.horizon:
+            raise RuntimeError("episode is over; call reset()")
+        scn = self.scenario
+        z, th = sanitize_move(np.broadcast_to(step, (self.num_envs,)), np.broadcast_to(heading, (self.num_envs,)),
+                              scn.max_step)
+        q_prev = self.q
+        q = q_prev + polar_to_xy(z, th)
+        if scn.bounds:
+            lo = np.array([scn.area[0][0], scn.area[1][0]])
+            hi = np.array([scn.area[0][1], scn.area[1][1]])
+            q = np.clip(q, lo, hi)
+        self.q = q
+        self.t += 1
+        rss, reward = channel.observe(q, self.user_positions(), self.users.powers, scn.channel, self.rng)
+        start = np.asarray(scn.start, float)
+        return Observation(self.t, rss, reward, q - q_prev, q - start)
+
+    @property
+    def done(self) -> bool:
+        return self.t >= self.horizon
