@@ -55,21 +55,46 @@ class ChannelParams:
         return self.shadowing_std_db == 0 and self.fading == "none" and self.rss_noise_std_db == 0
 
 
+def squared_distance(q: np.ndarray, users: np.ndarray, altitude: float) -> np.ndarray:
+    """d_k^2 = ||q - w_k||^2 + H^2, shape (..., K)."""
+    # Per-axis differences on (..., K) arrays: several times faster than broadcasting the
+    # (..., K, 2) difference and reducing the short last axis, and this is the sim's hot loop.
+    users = np.asarray(users)
+    q = np.asarray(q)
+    dx = np.subtract(users[..., 0], q[..., 0, None], dtype=float)
+    dy = np.subtract(users[..., 1], q[..., 1, None], dtype=float)
+    dx *= dx
+    dy *= dy
+    dx += dy
+    dx += altitude * altitude
+    return dx
+
+
 def distance(q: np.ndarray, users: np.ndarray, altitude: float) -> np.ndarray:
     """3-D UAV-to-user distance d_k, shape (..., K)."""
-    diff = users - q[..., None, :]
-    return np.sqrt(np.einsum("...kc,...kc->...k", diff, diff) + altitude * altitude)
+    return np.sqrt(squared_distance(q, users, altitude))
 
 
 def mean_gain(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelParams) -> np.ndarray:
     """Received power p_k * gamma0 / d_k^beta in W (no fading), shape (..., K)."""
-    d = distance(q, users, ch.altitude)
-    return powers * ch.gamma0 * d ** (-ch.path_loss_exponent)
+    d2 = squared_distance(q, users, ch.altitude)
+    if ch.path_loss_exponent == 2.0:
+        gain = np.reciprocal(d2, out=d2)             # the paper's beta = 2: no pow needed
+    else:
+        gain = np.power(d2, -0.5 * ch.path_loss_exponent, out=d2)
+    gain *= powers
+    if ch.ref_gain_db != 0.0:
+        gain *= ch.gamma0
+    return gain
 
 
 def rate_terms(received_w: np.ndarray, ch: ChannelParams) -> np.ndarray:
     """Per-user rate log2(1 + e_k / sigma), bit/s/Hz."""
-    return np.log2(1.0 + received_w / ch.sigma)
+    snr = received_w / ch.sigma if ch.noise_power_db != 0.0 else received_w
+    # log1p: SNRs far below 1 (users 30 m and more away) keep their precision.
+    out = np.log1p(snr)
+    out *= 1.0 / np.log(2.0)
+    return out
 
 
 def sum_rate(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelParams) -> np.ndarray:
@@ -79,7 +104,9 @@ def sum_rate(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelPa
 
 def to_dbw(received_w: np.ndarray) -> np.ndarray:
     """Power in W to dBW (dB relative to 1 W), the unit of /uav/rss."""
-    return 10.0 * np.log10(np.maximum(received_w, 1e-300))
+    out = np.log10(np.maximum(received_w, 1e-300))
+    out *= 10.0
+    return out
 
 
 def random_gain(shape: tuple, ch: ChannelParams, rng: np.random.Generator) -> np.ndarray:

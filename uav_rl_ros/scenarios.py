@@ -112,12 +112,23 @@ def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
         text = path.read_text()
         data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
     except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ScenarioError(f"scenario file {str(path)!r}: cannot be parsed: {first}") from None
+        raise ScenarioError(f"scenario file {str(path)!r}: cannot be parsed: {_parse_problem(e)}") from None
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario file {str(path)!r}: top level must be a mapping")
     data.setdefault("name", path.stem.replace("scenario_", ""))
-    return scenario_from_dict(data)
+    try:
+        return scenario_from_dict(data)
+    except ScenarioError as e:
+        raise ScenarioError(f"{path}: {e}") from None   # which file, when the user passed several
+
+
+def _parse_problem(e: Exception) -> str:
+    """One line saying what is wrong where; YAML's own message spans several lines."""
+    mark = getattr(e, "problem_mark", None)
+    if isinstance(e, yaml.MarkedYAMLError) and e.problem and mark is not None:
+        return f"{e.problem} at line {mark.line + 1}, column {mark.column + 1}"
+    text = " ".join(str(e).split())
+    return text or type(e).__name__
 
 
 # ---------------------------------------------------------------------------- validation
@@ -165,7 +176,8 @@ def _box(v, name):
 def _unknown(d, allowed, where):
     for k in d:
         if k not in allowed:
-            raise ScenarioError(f"scenario field {where}{k!r}: unknown key (allowed: {', '.join(sorted(allowed))})")
+            raise ScenarioError(f"scenario field {where + str(k)!r}: unknown key "
+                                f"(allowed: {', '.join(sorted(allowed))})")
 
 
 def scenario_from_dict(data: dict) -> Scenario:
@@ -271,6 +283,10 @@ def scenario_from_dict(data: dict) -> Scenario:
     if "alpha" in mob:
         mkw["alpha"] = _num(mob["alpha"], "mobility.alpha", lo=0, hi=0.999)
     kw["mobility"] = Mobility(**mkw)
+    start = kw.get("start", d.start)
+    if kw.get("bounds", d.bounds) and not all(lo <= c <= hi for c, (lo, hi) in zip(start, area)):
+        # The first move would clip the UAV into the area, so q_0 would not be where J starts.
+        raise ScenarioError(f"scenario field 'start': {list(start)!r} is outside the area {[list(a) for a in area]!r}")
     return replace(d, **kw)
 
 
@@ -346,24 +362,40 @@ def _random_waypoint(w0, t_len, m: Mobility, area, rng):
     return out
 
 
+GM_SPEED_STD = 0.2
+"""gauss_markov: std of the speed process, as a fraction of the mean speed."""
+GM_HEADING_STD = np.pi / 4
+"""gauss_markov: std of the heading process, radians."""
+
+
 def _gauss_markov(w0, t_len, m: Mobility, area, rng):
+    # Speed and heading are separate AR(1) processes around their means (Camp et al.'s
+    # Gauss-Markov model), so the mean speed is m.speed; an AR(1) on the velocity vector
+    # with that std per axis would move users about 1.5x faster than configured.
     n, k, _ = w0.shape
     pos = w0.copy()
-    heading = rng.uniform(0, 2 * np.pi, (n, k))
-    vel = m.speed * np.stack([np.cos(heading), np.sin(heading)], -1)
-    mean_vel = vel.copy()
+    mean_heading = rng.uniform(0, 2 * np.pi, (n, k))
+    heading = mean_heading.copy()
+    speed = np.full((n, k), float(m.speed))
     out = np.empty((n, t_len, k, 2))
     out[:, 0] = pos
     a = m.alpha
+    innov = np.sqrt(1 - a * a)
     lo, hi = area[:, 0], area[:, 1]
     for t in range(1, t_len):
-        vel = a * vel + (1 - a) * mean_vel + np.sqrt(1 - a * a) * m.speed * rng.standard_normal((n, k, 2))
-        pos = pos + vel
-        # Reflect at the area's edges so users stay inside.
+        speed = a * speed + (1 - a) * m.speed + innov * GM_SPEED_STD * m.speed * rng.standard_normal((n, k))
+        speed = np.maximum(speed, 0.0)
+        heading = a * heading + (1 - a) * mean_heading + innov * GM_HEADING_STD * rng.standard_normal((n, k))
+        pos = pos + speed[..., None] * np.stack([np.cos(heading), np.sin(heading)], -1)
+        # Reflect at the area's edges so users stay inside (the clip only bites on a step
+        # longer than the area is wide); mirror the heading and its mean with the position.
         below, above = pos < lo, pos > hi
-        pos = np.where(below, 2 * lo - pos, np.where(above, 2 * hi - pos, pos))
-        flip = below | above
-        vel = np.where(flip, -vel, vel)
-        mean_vel = np.where(flip, -mean_vel, mean_vel)
+        pos = np.clip(np.where(below, 2 * lo - pos, np.where(above, 2 * hi - pos, pos)), lo, hi)
+        fx = below[..., 0] | above[..., 0]
+        fy = below[..., 1] | above[..., 1]
+        heading = np.where(fx, np.pi - heading, heading)
+        mean_heading = np.where(fx, np.pi - mean_heading, mean_heading)
+        heading = np.where(fy, -heading, heading)
+        mean_heading = np.where(fy, -mean_heading, mean_heading)
         out[:, t] = pos
     return out

@@ -1,0 +1,107 @@
+"""Throughput of the batched simulator against a naive per-episode, per-user Python loop.
+
+Both fly the same pre-drawn random moves over the same users and compute the same
+channel (move clipped to V and to the area, RSS in dBW and log2 sum rate per user and
+slot); their returns are compared before any number is printed. Throughput is counted
+in user-slot updates per second (N episodes x K users x T slots per pass), median over
+repeats. Run:  .venv/bin/python bench/bench_sim.py [--episodes 1024 --users 15 --horizon 75]
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from uav_rl_ros.scenarios import draw_users, load_scenario
+from uav_rl_ros.sim import BatchedSim
+
+
+def batched_pass(scn, users, z, th) -> np.ndarray:
+    sim = BatchedSim(scn, users.powers.shape[0], seed=0, users=users)
+    sim.reset()
+    total = np.zeros(users.powers.shape[0])
+    for t in range(scn.horizon):
+        total += sim.step(z[t], th[t]).reward
+    return total
+
+
+def naive_pass(scn, tracks, powers, z, th, episodes) -> list[float]:
+    """The same simulation written the obvious way: one episode, one slot, one user at a time."""
+    ch = scn.channel
+    gamma0, sigma, beta, h2 = ch.gamma0, ch.sigma, ch.path_loss_exponent, ch.altitude ** 2
+    (x_lo, x_hi), (y_lo, y_hi) = scn.area
+    v = scn.max_step
+    totals = []
+    for n in range(episodes):
+        x, y = scn.start
+        total = 0.0
+        for t in range(scn.horizon):
+            step, heading = z[t][n], th[t][n]
+            if not (math.isfinite(step) and math.isfinite(heading)):
+                step, heading = 0.0, 0.0
+            step = min(max(step, 0.0), v)
+            x = min(max(x + step * math.cos(heading), x_lo), x_hi)
+            y = min(max(y + step * math.sin(heading), y_lo), y_hi)
+            users_t = tracks[n][t + 1]
+            for k, (wx, wy) in enumerate(users_t):
+                d2 = (x - wx) ** 2 + (y - wy) ** 2 + h2
+                received = powers[n][k] * gamma0 * d2 ** (-0.5 * beta)
+                rss_dbw = 10.0 * math.log10(max(received, 1e-300))   # measured, as the sim does
+                total += math.log2(1.0 + received / sigma)
+            del rss_dbw
+        totals.append(total)
+    return totals
+
+
+def timed(fn, repeats: int) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default="spread")
+    ap.add_argument("--episodes", type=int, default=1024, help="N for the batched simulator")
+    ap.add_argument("--naive-episodes", type=int, default=128,
+                    help="episodes for the naive loop (its rate does not depend on N; fewer keeps it short)")
+    ap.add_argument("--users", type=int, default=15)
+    ap.add_argument("--horizon", type=int, default=75)
+    ap.add_argument("--repeats", type=int, default=5)
+    a = ap.parse_args(argv)
+
+    base = load_scenario(a.scenario)
+    scn = replace(base, num_users=a.users, horizon=a.horizon)
+    rng = np.random.default_rng(0)
+    users = draw_users(scn, a.episodes, rng)
+    z = rng.uniform(0, scn.max_step, (scn.horizon, a.episodes))      # the random policy's moves
+    th = rng.uniform(0, 2 * np.pi, (scn.horizon, a.episodes))
+
+    nn = min(a.naive_episodes, a.episodes)
+    tracks_l, powers_l = users.tracks[:nn].tolist(), users.powers[:nn].tolist()
+    z_l, th_l = z.tolist(), th.tolist()
+
+    t_batch, j_batch = timed(lambda: batched_pass(scn, users, z, th), a.repeats)
+    t_naive, j_naive = timed(lambda: naive_pass(scn, tracks_l, powers_l, z_l, th_l, nn), max(1, a.repeats // 2))
+    err = np.max(np.abs(np.array(j_naive) - j_batch[:nn]) / np.abs(j_batch[:nn]))
+    if err > 1e-9:
+        raise SystemExit(f"batched and naive returns disagree (max relative error {err:.3g})")
+
+    rate_batch = a.episodes * a.users * scn.horizon / t_batch
+    rate_naive = nn * a.users * scn.horizon / t_naive
+    print(f"scenario {scn.name}: K = {a.users}, T = {scn.horizon}; returns agree to {err:.1e}")
+    print(f"batched  N = {a.episodes:5d}: {t_batch * 1e3:9.1f} ms per pass, {rate_batch:12.4g} user-slot updates/s")
+    print(f"naive    N = {nn:5d}: {t_naive * 1e3:9.1f} ms per pass, {rate_naive:12.4g} user-slot updates/s")
+    print(f"speed-up {rate_batch / rate_naive:.0f}x (target >= 100x)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

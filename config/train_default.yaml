@@ -1,0 +1,39 @@
+# Our default: the paper's DPG with the departures listed in the README, each measured.
+name: default
+train_scenarios: [anywhere]          # 20 m clusters anywhere in the area; never the evaluation regions' seeds
+num_users_range: [15, 15]
+relocate_prob: 0.25                  # a quarter of the batches see the users jump mid-episode
+val_scenario: heterogeneous
+val_episodes: 32
+val_every_s: 40
+state: pooled                        # K-invariant egocentric state of RSS differences (dB) + own moves
+window: 4
+action: disc                         # point in the unit disc, no 0/2pi seam
+random_warmup: false                 # zero-padded window instead of L random moves
+actor_init: forward                  # the initial policy climbs the fitted RSS gradient
+feature: none
+hidden: [128, 128]
+twin_critic: true                    # TD3: clipped double-Q, target smoothing, delayed actor
+target_noise: 0.2
+target_noise_clip: 0.5
+policy_delay: 2
+target_update: soft
+tau: 0.005
+critic_warmup: 10000
+gamma: 0.97
+actor_lr: 1.0e-4
+critic_lr: 1.0e-3
+batch_size: 256
+buffer_size: 1000000
+learning_starts: 5000
+updates_per_step: 4
+num_envs: 32
+exploration_noise: 0.2
+exploration_noise_final: 0.05
+noise_decay_episodes: 8000
+reward_scale: 30.0
+grad_clip: 10.0
+episodes: 30000
+time_budget_min: 0
+seed: 0
+torch_threads: 1

@@ -1,0 +1,219 @@
+"""The DPG learner: buffer, targets, action scaling, checkpoints, determinism, CLI smoke run."""
+import json
+import math
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from uav_rl_ros.features import DifferenceWindow, state_dim
+from uav_rl_ros.learner.buffer import ReplayBuffer
+from uav_rl_ros.learner.checkpoint import (CheckpointError, read_checkpoint, save_checkpoint)
+from uav_rl_ros.learner.config import ConfigError, TrainConfig
+from uav_rl_ros.learner.dpg import DPGAgent
+from uav_rl_ros.learner.agent import load_agent, load_dpg_policy
+from uav_rl_ros.learner.networks import to_move
+from uav_rl_ros.learner.train import Trainer
+from uav_rl_ros.scenarios import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = dict(episodes=64, num_envs=16, learning_starts=200, batch_size=32, hidden=[16, 16],
+            val_episodes=4, val_every_s=1e9, updates_per_step=1.0, buffer_size=5000)
+
+
+def test_buffer_ring_overwrites_oldest_and_samples_shapes():
+    buf = ReplayBuffer(5, 3, seed=0)
+    for i in range(3):
+        buf.add(np.full((2, 3), i), np.zeros((2, 2)), np.full(2, i), np.zeros((2, 3)), np.zeros(2))
+    assert len(buf) == 5 and buf.pos == 1
+    # Slot 0 was overwritten by the third add; the first add's second row survives at 1? no: 0,1 -> 2,0
+    assert sorted(buf.reward.tolist()) == [0.0, 1.0, 1.0, 2.0, 2.0]
+    b = buf.sample(7)
+    assert b.state.shape == (7, 3) and b.action.shape == (7, 2) and b.reward.shape == (7,)
+    assert b.state.dtype == torch.float32
+
+
+def test_hard_target_update_copies_and_soft_moves_by_tau():
+    cfg = TrainConfig(hidden=[8], target_update="hard")
+    a = DPGAgent(cfg, 10)
+    with torch.no_grad():
+        for p in a.actor.parameters():
+            p.add_(1.0)
+    a.soft_update(0.25)
+    p, pt = next(a.actor.parameters()), next(a.actor_targ.parameters())
+    assert not torch.allclose(p, pt)
+    a.hard_update()
+    for p, pt in zip(a.parameters(), a.actor_targ.parameters()):
+        pass
+    for net, targ in ((a.actor, a.actor_targ), (a.critics, a.critics_targ), (a.feature, a.feature_targ)):
+        for p, pt in zip(net.parameters(), targ.parameters()):
+            assert torch.equal(p, pt)
+
+
+def test_soft_update_is_polyak():
+    a = DPGAgent(TrainConfig(hidden=[8]), 10)
+    before = [p.clone() for p in a.actor_targ.parameters()]
+    with torch.no_grad():
+        for p in a.actor.parameters():
+            p.fill_(1.0)
+    a.soft_update(0.1)
+    for b, pt in zip(before, a.actor_targ.parameters()):
+        assert torch.allclose(pt, 0.9 * b + 0.1)
+
+
+def test_action_scaling_paper_and_disc():
+    u = np.array([[0.5, 0.25], [1.0, 1.0], [0.0, 0.0]])
+    z, th = to_move(u, "polar_sigmoid", 2.0)
+    assert np.allclose(z, [1.0, 2.0, 0.0]) and np.allclose(th, [math.pi / 2, 2 * math.pi, 0.0])
+    z, th = to_move(np.array([[1.0, 1.0], [0.0, -0.5], [0.3, 0.4]]), "disc", 2.0)
+    assert np.allclose(z, [2.0, 1.0, 1.0])            # |u| capped at 1 -> V
+    assert np.allclose(th, [math.pi / 4, -math.pi / 2, math.atan2(0.4, 0.3)])
+    zt, _ = to_move(torch.tensor([[3.0, 4.0]]), "disc", 2.0)
+    assert float(zt) == pytest.approx(2.0)
+
+
+def test_difference_window_zero_padded_and_ordered():
+    w = DifferenceWindow(3)
+    w.reset(np.array([[-60.0, -61.0]]))
+    assert np.all(w.paper_state("db") == 0)
+    w.push(np.array([[-59.0, -61.5]]), np.array([[2.0, 0.0]]))
+    w.push(np.array([[-58.5, -61.0]]), np.array([[0.0, 2.0]]))
+    s = w.paper_state("db").reshape(3, 2)
+    assert np.allclose(s, [[0.5, 0.5], [1.0, -0.5], [0.0, 0.0]])   # newest first, zero padding last
+    st, phi = w.pooled_state(75, 2.0)
+    assert st.shape == (1, state_dim("pooled", 3, 2)) and np.all(np.isfinite(st))
+    # Order of users does not change the pooled state (it is a set function).
+    w2 = DifferenceWindow(3)
+    w2.reset(np.array([[-61.0, -60.0]]))
+    w2.push(np.array([[-61.5, -59.0]]), np.array([[2.0, 0.0]]))
+    w2.push(np.array([[-61.0, -58.5]]), np.array([[0.0, 2.0]]))
+    assert np.allclose(w2.pooled_state(75, 2.0)[0], st)
+
+
+def test_config_rejects_bad_values_with_field_name(tmp_path):
+    with pytest.raises(ConfigError, match="'gamma'"):
+        TrainConfig(gamma=1.5).validate()
+    with pytest.raises(ConfigError, match="'batch_size'"):
+        TrainConfig(batch_size=0).validate()
+    p = tmp_path / "c.yaml"
+    p.write_text("nonsense_key: 1\n")
+    with pytest.raises(ConfigError, match="nonsense_key"):
+        TrainConfig.from_yaml(p)
+    for f in ("train_default.yaml", "train_paper.yaml"):
+        TrainConfig.from_yaml(ROOT / "config" / f)
+
+
+def _agent():
+    torch.manual_seed(0)
+    return DPGAgent(TrainConfig(hidden=[8, 8]), state_dim("pooled", 4, 15))
+
+
+def test_checkpoint_round_trip(tmp_path):
+    a = _agent()
+    save_checkpoint(tmp_path / "c.safetensors", a, {"episodes": 7}, full=True)
+    b, progress = load_agent(tmp_path / "c.safetensors")
+    assert progress["episodes"] == 7
+    for (k, v), (k2, v2) in zip(a.actor.state_dict().items(), b.actor.state_dict().items()):
+        assert k == k2 and torch.equal(v, v2)
+    s = np.random.default_rng(0).normal(size=(3, a.state_dim))
+    assert np.array_equal(a.act(s), b.act(s))
+    # The file is safetensors, not a pickle.
+    assert not (tmp_path / "c.safetensors").read_bytes().startswith(b"\x80")
+
+
+@pytest.mark.parametrize("damage", ["truncated", "zero", "garbage", "foreign", "version", "shape", "nan", "pickle"])
+def test_bad_checkpoints_are_one_line_errors(tmp_path, damage):
+    from safetensors.torch import save_file
+    good = tmp_path / "good.safetensors"
+    save_checkpoint(good, _agent(), {}, full=False)
+    bad = tmp_path / "bad.safetensors"
+    data = good.read_bytes()
+    if damage == "truncated":
+        bad.write_bytes(data[: len(data) // 2])
+    elif damage == "zero":
+        bad.write_bytes(b"")
+    elif damage == "garbage":
+        bad.write_bytes(os.urandom(4096))
+    elif damage == "foreign":
+        save_file({"w": torch.zeros(3)}, str(bad), metadata={"format": "something.else"})
+    elif damage == "pickle":
+        torch.save({"w": torch.zeros(3)}, bad)
+    else:
+        tensors, meta = read_checkpoint(good)
+        if damage == "version":
+            meta["format_version"] = "99"
+        elif damage == "shape":
+            k = next(k for k in tensors if k.startswith("agent.actor."))
+            tensors[k] = torch.zeros(1, 1)
+        elif damage == "nan":
+            k = next(k for k in tensors if k.startswith("agent.actor."))
+            tensors[k] = torch.full_like(tensors[k], float("nan"))
+        save_file(tensors, str(bad), metadata=meta)
+    with pytest.raises(CheckpointError) as e:
+        load_agent(bad)
+    assert "\n" not in str(e.value) and str(bad) in str(e.value)
+
+
+def test_mismatched_checkpoint_for_scenario(tmp_path):
+    cfg = TrainConfig(state="paper", window=3, hidden=[8], action="polar_sigmoid", actor_init="random")
+    a = DPGAgent(cfg, state_dim("paper", 3, 15))
+    save_checkpoint(tmp_path / "p.safetensors", a, {}, full=False)
+    scn = replace(load_scenario("heterogeneous"), num_users=5)
+    with pytest.raises(CheckpointError, match="state size"):
+        load_dpg_policy(str(tmp_path / "p.safetensors"), scn)
+
+
+def _params_after(cfg, out):
+    t = Trainer(cfg, out, log=lambda m: None, show_progress=False)
+    while t.agent.updates < 150:
+        t.run_batch()
+    return [p.detach().clone() for p in t.agent.parameters()], t.agent.updates
+
+
+@pytest.mark.parametrize("name", ["default", "paper"])
+def test_same_seed_same_parameters(tmp_path, name):
+    base = TrainConfig.from_yaml(ROOT / "config" / f"train_{name}.yaml")
+    cfg = replace(base, **TINY, seed=3)
+    p1, n1 = _params_after(cfg, tmp_path / "a")
+    p2, n2 = _params_after(cfg, tmp_path / "b")
+    assert n1 == n2 >= 150
+    assert all(torch.equal(a, b) for a, b in zip(p1, p2))
+    p3, _ = _params_after(replace(cfg, seed=4), tmp_path / "c")
+    assert not all(torch.equal(a, b) for a, b in zip(p1, p3))
+
+
+def test_train_cli_smoke_resume_and_eval(tmp_path):
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(json.dumps({**TINY, "episodes": 32}))
+    out = tmp_path / "run"
+    env = {**os.environ, "UAV_RL_CACHE": str(tmp_path / "cache")}
+    cmd = [sys.executable, "-m", "uav_rl_ros.cli", "train", "--config", str(cfg), "--out", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (out / "policy.safetensors").is_file() and (out / "checkpoint.safetensors").is_file()
+    rows = (out / "curve.csv").read_text().splitlines()
+    assert rows[0].startswith("wall_s,episodes") and len(rows) >= 2
+    # Re-running with a larger budget resumes instead of starting over.
+    r = subprocess.run(cmd + ["--episodes", "64"], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "resumed from" in r.stderr
+    assert json.loads((out / "curve.json").read_text())["curve"][-1]["episodes"] == 64
+    r = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "eval", "--policy", f"dpg:{out / 'policy.safetensors'}",
+                        "--scenario", "heterogeneous", "--episodes", "2", "--seed", "1", "--json"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["policy"].startswith("dpg")
+
+
+def test_train_cli_bad_config_is_one_line(tmp_path):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("gamma: 7\n")
+    r = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "train", "--config", str(cfg), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "gamma" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

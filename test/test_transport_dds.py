@@ -1,0 +1,349 @@
+"""The DDS backend between real OS processes, checked from the wire side with a plain
+cyclonedds participant that uses its own type definitions (not the project's): topic
+names, DDS type names, USER_DATA, QoS, ``ros_discovery_info`` and latched delivery."""
+
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+from cyclonedds.builtin import (
+    BuiltinDataReader, BuiltinTopicDcpsParticipant, BuiltinTopicDcpsPublication,
+    BuiltinTopicDcpsSubscription)
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl import types as t
+from cyclonedds.qos import Policy, Qos
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+
+from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI, loopback_env
+
+REPO = Path(__file__).resolve().parents[1]
+TWIST_HASH = 'RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a'
+
+
+# --- the test's own view of the wire types ------------------------------------------
+
+@dataclass
+class WVector3(IdlStruct, typename='geometry_msgs::msg::dds_::Vector3_'):
+    x: t.float64 = 0.0
+    y: t.float64 = 0.0
+    z: t.float64 = 0.0
+
+
+@dataclass
+class WTwist(IdlStruct, typename='geometry_msgs::msg::dds_::Twist_'):
+    linear: WVector3 = field(default_factory=WVector3)
+    angular: WVector3 = field(default_factory=WVector3)
+
+
+@dataclass
+class WString(IdlStruct, typename='std_msgs::msg::dds_::String_'):
+    data: str = ''
+
+
+@dataclass
+class WGid(IdlStruct, typename='rmw_dds_common::msg::dds_::Gid_'):
+    data: t.array[t.uint8, 16] = field(default_factory=lambda: bytes(16))
+
+
+@dataclass
+class WNodeInfo(IdlStruct, typename='rmw_dds_common::msg::dds_::NodeEntitiesInfo_'):
+    node_namespace: t.bounded_str[256] = ''
+    node_name: t.bounded_str[256] = ''
+    reader_gid_seq: t.sequence[WGid] = field(default_factory=list)
+    writer_gid_seq: t.sequence[WGid] = field(default_factory=list)
+
+
+@dataclass
+class WParticipantInfo(IdlStruct,
+                       typename='rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_'):
+    gid: WGid = field(default_factory=WGid)
+    node_entities_info_seq: t.sequence[WNodeInfo] = field(default_factory=list)
+
+
+# --- node scripts run as separate processes -----------------------------------------
+
+RESPONDER = textwrap.dedent('''
+    import sys
+    from uav_rl_ros import transport as tp
+
+    def build(args):
+        node = tp.create_node('responder', args)
+        p = node.declare_parameters({'gain': 2.0})
+        Twist, V3 = tp.msg('geometry_msgs/msg/Twist'), tp.msg('geometry_msgs/msg/Vector3')
+        cmd = node.create_publisher('geometry_msgs/msg/Twist', 'cmd', tp.RELIABLE)
+        status = node.create_publisher('std_msgs/msg/String', 'status', tp.LATCHED)
+        status.publish(tp.msg('std_msgs/msg/String')(data='ready'))
+
+        def on_rss(m):
+            d, off = list(m.data), m.layout.data_offset
+            cmd.publish(Twist(linear=V3(x=p['gain'] * sum(d[off:])), angular=V3(z=d[1])))
+
+        node.create_subscription('std_msgs/msg/Float64MultiArray', 'rss', on_rss, tp.RELIABLE)
+        print('READY', node.resolve_topic('cmd'), flush=True)
+        return node
+
+    sys.exit(tp.run_node(build, sys.argv))
+''')
+
+PINGER = textwrap.dedent('''
+    import json, sys, time
+    from uav_rl_ros import transport as tp
+
+    node = tp.create_node('pinger', sys.argv)
+    F64MA = tp.msg('std_msgs/msg/Float64MultiArray')
+    Layout = tp.msg('std_msgs/msg/MultiArrayLayout')
+    Dim = tp.msg('std_msgs/msg/MultiArrayDimension')
+    replies = []
+    pub = node.create_publisher('std_msgs/msg/Float64MultiArray', 'rss', tp.RELIABLE)
+    sub = node.create_subscription(
+        'geometry_msgs/msg/Twist', 'cmd',
+        lambda m: replies.append((m.linear.x, m.angular.z)), tp.RELIABLE)
+    deadline = time.monotonic() + 20
+    while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
+        node.spin_once(0.05)
+        assert time.monotonic() < deadline, 'no match'
+    sent = []
+    for slot in range(25):
+        rss = [-90.0 + slot, -80.5, -70.25 * (slot % 3)]
+        pub.publish(F64MA(layout=Layout(dim=[Dim(label='users', size=3, stride=3)], data_offset=2),
+                          data=[0.0, float(slot)] + rss))
+        sent.append((slot, rss))
+        while len(replies) <= slot:
+            node.spin_once(0.5)
+            assert time.monotonic() < deadline, f'no reply to slot {slot}'
+    print(json.dumps({'sent': sent, 'replies': replies}), flush=True)
+    node.shutdown()
+''')
+
+
+def _script(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+def _env(domain):
+    env = loopback_env(domain)
+    env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def _start(script, args, env):
+    return subprocess.Popen([sys.executable, script] + args, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
+
+
+def _read_line(proc, prefix, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stdout], [], [], 0.2)
+        if ready:
+            line = proc.stdout.readline()
+            if line.startswith(prefix):
+                return line.strip()
+            if line == '' and proc.poll() is not None:
+                break
+    proc.kill()
+    raise AssertionError(f'no {prefix!r} line; stderr: {proc.stderr.read()}')
+
+
+def _stop(proc, sig=signal.SIGTERM):
+    proc.send_signal(sig)
+    try:
+        out, err = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    return proc.returncode, err
+
+
+def _poll(fn, timeout=15.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = fn()
+        if got:
+            return got
+        time.sleep(0.05)
+    return None
+
+
+@pytest.fixture
+def wire(monkeypatch):
+    """A plain cyclonedds participant on a fresh loopback domain: (participant, domain)."""
+    env = loopback_env()
+    monkeypatch.setenv('CYCLONEDDS_URI', LOOPBACK_CYCLONEDDS_URI)
+    domain = int(env['ROS_DOMAIN_ID'])
+    dp = DomainParticipant(domain)
+    yield dp, domain
+    del dp
+
+
+def _reliable(*extra):
+    return Qos(Policy.Reliability.Reliable(max_blocking_time=10**8),
+               Policy.History.KeepLast(50), *extra)
+
+
+def test_two_processes_exchange_twist_and_array(tmp_path, wire):
+    dp, domain = wire
+    env = _env(domain)
+    wire_cmd = DataReader(dp, Topic(dp, 'rt/cmd', WTwist), qos=_reliable())
+    responder = _start(_script(tmp_path, 'responder.py', RESPONDER),
+                       ['--ros-args', '-p', 'gain:=3'], env)
+    try:
+        assert _read_line(responder, 'READY').split() == ['READY', '/cmd']
+        pinger = subprocess.run([sys.executable, _script(tmp_path, 'pinger.py', PINGER)],
+                                capture_output=True, text=True, env=env, cwd=REPO, timeout=60)
+        assert pinger.returncode == 0, pinger.stderr
+        result = json.loads(pinger.stdout.strip().splitlines()[-1])
+        assert len(result['replies']) == 25
+        for (slot, rss), (x, z) in zip(result['sent'], result['replies']):
+            assert x == pytest.approx(3.0 * sum(rss))  # gain from -p, int promoted
+            assert z == slot
+        seen = _poll(lambda: wire_cmd.take(N=100) or None)
+        assert seen, 'the plain DDS reader saw no Twist on rt/cmd'
+        pairs = {(s.linear.x, s.angular.z) for s in seen}
+        assert pairs <= {tuple(r) for r in result['replies']}
+    finally:
+        rc, err = _stop(responder)
+    assert rc == 0 and 'Traceback' not in err, err
+    assert 'transport: cyclonedds (ROS 2 wire compatible), domain %d' % domain in err
+
+
+def _find(reader, pred):
+    return next((s for s in reader.take(N=200) if pred(s)), None)
+
+
+def test_wire_names_qos_and_discovery_info(tmp_path, wire):
+    dp, domain = wire
+    pubs = BuiltinDataReader(dp, BuiltinTopicDcpsPublication)
+    subs = BuiltinDataReader(dp, BuiltinTopicDcpsSubscription)
+    parts = BuiltinDataReader(dp, BuiltinTopicDcpsParticipant)
+    latched_qos = Qos(Policy.Reliability.Reliable(max_blocking_time=10**8),
+                      Policy.Durability.TransientLocal, Policy.History.KeepLast(1))
+    info_reader = DataReader(dp, Topic(dp, 'ros_discovery_info', WParticipantInfo),
+                             qos=latched_qos)
+    responder = _start(_script(tmp_path, 'responder.py', RESPONDER),
+                       ['--ros-args', '-r', '__ns:=/uav7', '-r', 'cmd:=cmd_remapped',
+                        '-r', '__node:=resp2'], _env(domain))
+    try:
+        assert _read_line(responder, 'READY').split() == ['READY', '/uav7/cmd_remapped']
+        seen_pubs, seen_subs = {}, {}
+
+        def collect():
+            for s in pubs.take(N=200):
+                seen_pubs[s.topic_name] = s
+            for s in subs.take(N=200):
+                seen_subs[s.topic_name] = s
+            return 'rt/uav7/cmd_remapped' in seen_pubs and 'rt/uav7/rss' in seen_subs \
+                and 'rt/uav7/status' in seen_pubs
+
+        assert _poll(collect), f'topics seen: {sorted(seen_pubs)} {sorted(seen_subs)}'
+        assert not {'rt/cmd', 'rt/uav7/cmd', 'rt/cmd_remapped'} & set(seen_pubs)
+        cmd = seen_pubs['rt/uav7/cmd_remapped']
+        assert cmd.type_name == 'geometry_msgs::msg::dds_::Twist_'
+        assert cmd.qos[Policy.Userdata].data == f'typehash={TWIST_HASH};'.encode()
+        assert cmd.qos[Policy.DataRepresentation].use_cdrv0_representation
+        assert not cmd.qos[Policy.DataRepresentation].use_xcdrv2_representation
+        assert cmd.qos[Policy.Reliability] != Policy.Reliability.BestEffort
+        assert cmd.qos[Policy.Durability] == Policy.Durability.Volatile
+        assert cmd.qos[Policy.History] == Policy.History.KeepLast(10)
+        status = seen_pubs['rt/uav7/status']
+        assert status.type_name == 'std_msgs::msg::dds_::String_'
+        assert status.qos[Policy.Durability] == Policy.Durability.TransientLocal
+        rss = seen_subs['rt/uav7/rss']
+        assert rss.type_name == 'std_msgs::msg::dds_::Float64MultiArray_'
+
+        participant = _poll(lambda: _find(parts, lambda p: p.key == cmd.participant_key))
+        assert participant is not None
+        assert participant.qos[Policy.Userdata].data == b'enclave=/;'
+
+        def node_entry():
+            for sample in info_reader.take(N=50):
+                for n in sample.node_entities_info_seq:
+                    if n.node_name == 'resp2' and len(n.writer_gid_seq) == 2:
+                        return sample, n
+            return None
+
+        found = _poll(node_entry)
+        assert found, 'ros_discovery_info never listed node resp2'
+        sample, entry = found
+        assert entry.node_namespace == '/uav7'
+        assert bytes(sample.gid.data) == cmd.participant_key.bytes
+        writer_gids = {bytes(g.data) for g in entry.writer_gid_seq}
+        assert writer_gids == {cmd.key.bytes, status.key.bytes}
+        assert {bytes(g.data) for g in entry.reader_gid_seq} == {rss.key.bytes}
+
+        # Latched: a reader that joins now still gets the 'ready' sample.
+        late = DataReader(dp, Topic(dp, 'rt/uav7/status', WString), qos=latched_qos)
+        got = _poll(lambda: late.take(N=5))
+        assert got and got[0].data == 'ready'
+    finally:
+        rc, err = _stop(responder, signal.SIGINT)
+    assert rc == 0 and 'Traceback' not in err, err
+
+
+NODE_WITH_CHECK = textwrap.dedent('''
+    import sys
+    from uav_rl_ros import transport as tp
+
+    def positive(v):
+        if v['slot_rate'] <= 0:
+            return f"parameter 'slot_rate' = {v['slot_rate']}: must be > 0"
+
+    def build(args):
+        node = tp.create_node('checker', args)
+        values = node.declare_parameters({'slot_rate': 10.0, 'name': 'x', 'k': 1},
+                                         validate=positive)
+        print('VALUES', values, flush=True)
+        return node
+
+    sys.exit(tp.run_node(build, sys.argv))
+''')
+
+
+@pytest.mark.parametrize('args, env_extra, fragments', [
+    (['-p', 'slot_rate:=fast'], {}, ["'slot_rate'", "'fast'"]),
+    (['-p', 'slot_rate:=-2'], {}, ["'slot_rate' = -2.0", 'must be > 0']),
+    (['-p', 'k:=1.5'], {}, ["'k'", '1.5']),
+    (['-p', 'name:=123'], {}, ["'name'", '123']),
+    (['-p', 'slot_rate'], {}, ["'slot_rate'"]),
+    (['--params-file', '/nonexistent/p.yaml'], {}, ['/nonexistent/p.yaml']),
+    (['-r', '__ns:=no_slash'], {}, ["'__ns:=no_slash'"]),
+    ([], {'UAV_RL_TRANSPORT': 'carrier_pigeon'}, ["'carrier_pigeon'"]),
+    ([], {'ROS_DOMAIN_ID': 'seven'}, ["'seven'"]),
+])
+def test_user_errors_exit_2_with_one_line(tmp_path, args, env_extra, fragments):
+    env = _env(loopback_env()['ROS_DOMAIN_ID'])
+    env.update(env_extra)
+    proc = subprocess.run([sys.executable, _script(tmp_path, 'checker.py', NODE_WITH_CHECK),
+                           '--ros-args'] + args, capture_output=True, text=True, env=env,
+                          cwd=REPO, timeout=60)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and '[INFO]' not in ln]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1, proc.stderr
+    assert 'Traceback' not in proc.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+def test_params_file_and_validator_accept_good_values(tmp_path):
+    params = tmp_path / 'p.yaml'
+    params.write_text('/checker:\n  ros__parameters:\n    slot_rate: 20\n    name: sim\n')
+    script = _script(tmp_path, 'checker.py', NODE_WITH_CHECK)
+    proc = _start(script, ['--ros-args', '--params-file', str(params)],
+                  _env(loopback_env()['ROS_DOMAIN_ID']))
+    line = _read_line(proc, 'VALUES')
+    rc, err = _stop(proc, signal.SIGTERM)
+    assert line == "VALUES {'slot_rate': 20.0, 'name': 'sim', 'k': 1}"
+    assert rc == 0 and 'Traceback' not in err

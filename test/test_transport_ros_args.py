@@ -1,0 +1,163 @@
+"""ROS command-line parsing and name resolution (rcl semantics), and parameter typing."""
+
+import math
+
+import pytest
+
+from uav_rl_ros.transport.common import ParameterError, resolve_parameters
+from uav_rl_ros.transport.ros_args import RosArgsError, expand_topic_name, parse_ros_args
+
+
+def test_non_ros_args_are_kept_in_order():
+    a = parse_ros_args(['prog', '--x', '1', '--ros-args', '-p', 'a:=1', '--', 'tail',
+                        '--ros-args', '-r', 'b:=c'])
+    assert a.non_ros_args == ['prog', '--x', '1', 'tail']
+    assert a.parameter_overrides('/n') == {'a': 1}
+    assert [r.match for r in a.remaps] == ['b']
+
+
+@pytest.mark.parametrize('text, value', [
+    ('5', 5), ('-3', -3), ('2.5', 2.5), ('1e3', 1000.0), ('true', True), ('False', False),
+    ('yes', True), ('off', False), ('hello', 'hello'), ("'5'", '5'), ('"true"', 'true'),
+    ('[1, 2, 3]', [1, 2, 3]), ('[0.5, 1.5]', [0.5, 1.5]), ('[a, b]', ['a', 'b']),
+    ('.inf', math.inf), ('/uav/rss', '/uav/rss'),
+])
+def test_param_values_are_yaml_typed(text, value):
+    a = parse_ros_args(['--ros-args', '-p', f'p:={text}'])
+    got = a.parameter_overrides('/any')['p']
+    assert got == value and type(got) is type(value)
+
+
+def test_params_file_wildcard_node_and_nested_namespace(tmp_path):
+    f = tmp_path / 'params.yaml'
+    f.write_text(
+        '/**:\n  ros__parameters:\n    a: 1\n    shared: x\n    group:\n      k: 2.0\n'
+        '/sim_node:\n  ros__parameters:\n    a: 2\n'
+        'uav2:\n  sim_node:\n    ros__parameters:\n      a: 3\n'
+        '/**/policy_node:\n  ros__parameters:\n    b: [1.0, 2.0]\n')
+    a = parse_ros_args(['--ros-args', '--params-file', str(f)])
+    assert a.parameter_overrides('/sim_node') == {'a': 2, 'shared': 'x', 'group.k': 2.0}
+    assert a.parameter_overrides('/uav2/sim_node')['a'] == 3
+    # rclpy matches only '/**' and the exact name; other wildcards are ignored
+    assert 'b' not in a.parameter_overrides('/uav2/policy_node')
+    assert a.params_files == [str(f)]
+
+
+def test_later_sources_override_earlier_ones_for_the_same_node_key(tmp_path):
+    f = tmp_path / 'p.yaml'
+    f.write_text('/**:\n  ros__parameters:\n    rate: 1.0\n')
+    before = parse_ros_args(['--ros-args', '-p', 'rate:=5.0', '--params-file', str(f)])
+    after = parse_ros_args(['--ros-args', '--params-file', str(f), '-p', 'rate:=5.0'])
+    assert before.parameter_overrides('/n')['rate'] == 1.0
+    assert after.parameter_overrides('/n')['rate'] == 5.0
+
+
+def test_node_specific_values_beat_wildcard_ones_in_any_order(tmp_path):
+    a = parse_ros_args(['--ros-args', '-p', 'sim_node:rate:=3', '-p', 'rate:=1'])
+    assert a.parameter_overrides('/sim_node')['rate'] == 3
+    assert a.parameter_overrides('/policy_node')['rate'] == 1
+    f = tmp_path / 'p.yaml'
+    f.write_text('/sim_node:\n  ros__parameters:\n    rate: 7\n'
+                 '/**:\n  ros__parameters:\n    rate: 2\n')
+    b = parse_ros_args(['--ros-args', '--params-file', str(f)])
+    assert b.parameter_overrides('/sim_node')['rate'] == 7
+
+
+def test_namespace_and_node_remaps():
+    a = parse_ros_args(['--ros-args', '-r', '__ns:=/uav2', '-r', '__node:=sim2',
+                        '-r', 'other:__ns:=/elsewhere'])
+    assert a.node_name('sim_node') == 'sim2'
+    assert a.node_namespace('sim_node') == '/uav2'
+    assert a.node_namespace('other') == '/uav2'  # first matching rule wins, as in rcl
+    b = parse_ros_args(['--ros-args', '-r', 'policy_node:__node:=p2'])
+    assert b.node_name('policy_node') == 'p2' and b.node_name('sim_node') == 'sim_node'
+    assert b.node_namespace('sim_node', 'relative') == '/relative'
+
+
+def test_topic_resolution_and_remaps():
+    a = parse_ros_args(['--ros-args', '-r', 'uav/rss:=rss_remapped', '-r',
+                        'sim_node:uav/pose:=/abs/pose', '-r', 'policy_node:uav/path:=x',
+                        '-r', '~/debug:=/dbg'])
+    ns, node = '/uav2', 'sim_node'
+    assert a.resolve_topic('uav/rss', node, ns) == '/uav2/rss_remapped'
+    assert a.resolve_topic('/uav2/uav/rss', node, ns) == '/uav2/rss_remapped'
+    assert a.resolve_topic('/uav/rss', node, ns) == '/uav/rss'
+    assert a.resolve_topic('uav/pose', node, ns) == '/abs/pose'
+    assert a.resolve_topic('uav/path', node, ns) == '/uav2/uav/path'
+    assert a.resolve_topic('~/debug', node, ns) == '/dbg'
+    assert a.resolve_topic('~', node, ns) == '/uav2/sim_node'
+    assert expand_topic_name('{node}/x', 'n', '/') == '/n/x'
+    assert expand_topic_name('chatter', 'n', '/') == '/chatter'
+
+
+@pytest.mark.parametrize('name', ['', 'a//b', 'a/', '1abc', 'a b', '~x', '{bogus}/x'])
+def test_bad_topic_names(name):
+    with pytest.raises(RosArgsError):
+        expand_topic_name(name, 'n', '/')
+
+
+@pytest.mark.parametrize('argv, fragment', [
+    (['--ros-args', '-p', 'rate'], "'rate'"),
+    (['--ros-args', '-p', '9x:=1'], "'9x'"),
+    (['--ros-args', '-p', 'a:=[1, 2'], "'[1, 2'"),
+    (['--ros-args', '-p', 'a:=[1, 2.5]'], 'mixes'),
+    (['--ros-args', '-p'], '-p'),
+    (['--ros-args', '--params-file', '/no/such/file.yaml'], '/no/such/file.yaml'),
+    (['--ros-args', '-r', '__ns:=relative'], "'__ns:=relative'"),
+    (['--ros-args', '-r', '__node:=bad-name'], "'bad-name'"),
+    (['--ros-args', '-r', 'a:=b//c'], "'a:=b//c'"),
+    (['--ros-args', '-r', 'nothing'], "'nothing'"),
+    (['--ros-args', '--log-level', 'loud'], "'loud'"),
+    (['--ros-args', '--unknown-flag'], "'--unknown-flag'"),
+])
+def test_bad_input_raises_one_line_naming_the_value(argv, fragment):
+    with pytest.raises(RosArgsError) as info:
+        parse_ros_args(argv)
+    text = str(info.value)
+    assert fragment in text and '\n' not in text
+
+
+@pytest.mark.parametrize('content, fragment', [
+    ('/**:\n  ros__parameters:\n    a: [1, 2\n', 'malformed YAML'),
+    ('- just\n- a list\n', 'top level'),
+    ('/**:\n  not_params: {}\n', 'no ros__parameters'),
+    ('/**:\n  not_params:\n    a: 1\n', "'a'"),
+    ('/**:\n  ros__parameters:\n    a:\n', "'a'"),
+    ('/**:\n  ros__parameters:\n    a: [1, x]\n', 'mixes'),
+])
+def test_bad_params_files(tmp_path, content, fragment):
+    f = tmp_path / 'bad.yaml'
+    f.write_text(content)
+    with pytest.raises(RosArgsError) as info:
+        parse_ros_args(['--ros-args', '--params-file', str(f)])
+    assert fragment in str(info.value) and str(f) in str(info.value)
+
+
+def test_log_levels():
+    a = parse_ros_args(['--ros-args', '--log-level', 'DEBUG', '--log-level', 'sim_node:=warn'])
+    assert a.node_log_level('sim_node') == 'warn'
+    assert a.node_log_level('other') == 'debug'
+
+
+def test_parameter_typing_and_validation():
+    defaults = {'rate': 10.0, 'k': 3, 'on': True, 'name': 'a', 'ws': [1.0, 2.0], 'any': []}
+    got = resolve_parameters(defaults, {'rate': 5, 'ws': [1, 2.5], 'any': ['x']})
+    assert got == {'rate': 5.0, 'k': 3, 'on': True, 'name': 'a', 'ws': [1.0, 2.5],
+                   'any': ['x']}
+    assert type(got['rate']) is float and all(type(w) is float for w in got['ws'])
+    for overrides, fragment in [({'rate': 'fast'}, "'rate' = 'fast'"),
+                                ({'k': 2.5}, "'k' = 2.5"),
+                                ({'on': 1}, "'on' = 1"),
+                                ({'name': 5}, "'name' = 5"),
+                                ({'ws': ['a']}, "'ws'"),
+                                ({'rate': True}, "'rate' = True")]:
+        with pytest.raises(ParameterError) as info:
+            resolve_parameters(defaults, overrides)
+        assert fragment in str(info.value)
+
+    def positive(values):
+        return None if values['rate'] > 0 else f"parameter 'rate' = {values['rate']}: must be > 0"
+
+    with pytest.raises(ParameterError, match="'rate' = -1.0: must be > 0"):
+        resolve_parameters({'rate': 1.0}, {'rate': -1}, positive)
+    assert resolve_parameters({'rate': 1.0}, {}, positive) == {'rate': 1.0}

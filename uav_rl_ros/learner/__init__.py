@@ -1,0 +1,1 @@
+"""The DPG learner of Algorithm 1 (plain PyTorch, no ROS)."""

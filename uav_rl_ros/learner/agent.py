@@ -1,0 +1,80 @@
+"""The learned policy as a `Policy`: window -> state -> mu(F(S)) -> polar move."""
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..baselines import Policy
+from ..features import DifferenceWindow, state_dim
+from .checkpoint import CheckpointError, checkpoint_config, load_into, read_checkpoint
+from .config import TrainConfig
+from .dpg import DPGAgent
+from .networks import to_move
+
+SHIPPED = "default.safetensors"
+
+
+def build_state(window: DifferenceWindow, cfg: TrainConfig, horizon: int, max_step: float):
+    """(state (N, D), frame angle (N,)): actions are read relative to the frame angle."""
+    if cfg.state == "paper":
+        return window.paper_state(cfg.rss_unit, cfg.input_scale), np.zeros(window.num_envs)
+    return window.pooled_state(horizon, max_step)
+
+
+class DpgPolicy(Policy):
+    """Batched inference with a trained actor; the same code serves eval and policy_node."""
+
+    name = "dpg"
+
+    def __init__(self, agent: DPGAgent, horizon: int, max_step: float, seed: int | None = None,
+                 noise_std: float = 0.0, label: str = "dpg"):
+        super().__init__(max_step, seed)
+        self.agent, self.cfg = agent, agent.cfg
+        self.horizon = horizon
+        self.noise_std = noise_std
+        self.window = DifferenceWindow(self.cfg.window)
+        self.name = label
+
+    def act(self, obs, truth=None):
+        if obs.slot == 0:
+            self.window.reset(obs.rss_dbw)
+        else:
+            self.window.push(obs.rss_dbw, obs.last_move)
+        n = obs.rss_dbw.shape[0]
+        if self.cfg.random_warmup and obs.slot < self.cfg.window:
+            # Footnote 2: the first L moves are random, so the window is full of real differences.
+            return self.rng.uniform(0, self.max_step, n), self.rng.uniform(0, 2 * np.pi, n)
+        s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step)
+        u = self.agent.act(s, self.noise_std, self.rng)
+        z, th = to_move(u, self.cfg.action, self.max_step)
+        return np.asarray(z, float), np.mod(np.asarray(th, float) + frame, 2 * np.pi)
+
+
+def shipped_policy_path() -> Path:
+    return Path(str(resources.files("uav_rl_ros") / "policies" / SHIPPED))
+
+
+def load_agent(path) -> tuple[DPGAgent, dict]:
+    """A policy-only agent (actor and feature network) from any of our checkpoints."""
+    tensors, meta = read_checkpoint(path)
+    cfg, sdim, progress = checkpoint_config(meta, path)
+    agent = DPGAgent(cfg, sdim)
+    load_into(agent, tensors, path, full=False)
+    agent.eval()
+    return agent, progress
+
+
+def load_dpg_policy(path: str | None, scenario, seed: int | None = None, noise_std: float = 0.0) -> DpgPolicy:
+    """`path` None means the shipped default policy."""
+    p = Path(path) if path else shipped_policy_path()
+    agent, _ = load_agent(p)
+    cfg = agent.cfg
+    need = state_dim(cfg.state, cfg.window, scenario.num_users)
+    if need != agent.state_dim:
+        raise CheckpointError(f"checkpoint {str(p)!r}: trained for state size {agent.state_dim}, "
+                              f"scenario {scenario.name!r} gives {need} (K = {scenario.num_users})")
+    torch.set_num_threads(max(1, cfg.torch_threads))
+    return DpgPolicy(agent, scenario.horizon, scenario.max_step, seed, noise_std)

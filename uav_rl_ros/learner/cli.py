@@ -1,0 +1,66 @@
+"""`uav-rl train`: the training entry point (registered into uav_rl_ros.cli)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from ..cli import CliError, positive_int, register
+
+
+def _add(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True, help="training YAML (config/train_default.yaml, config/train_paper.yaml)")
+    p.add_argument("--out", required=True, help="run directory: checkpoint, policy, learning curve; re-run to resume")
+    p.add_argument("--episodes", type=positive_int, help="override the config's episode budget")
+    p.add_argument("--time-budget", type=float, metavar="MINUTES", help="stop after this many minutes of training")
+    p.add_argument("--seed", type=int, help="override the config's seed")
+    p.add_argument("--from-logs", metavar="DIR", help="pre-fill the replay buffer from MCAP tracking runs in DIR")
+    p.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint in --out")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .checkpoint import CheckpointError
+    from .config import ConfigError, TrainConfig
+    from .train import Trainer
+
+    try:
+        cfg = TrainConfig.from_yaml(args.config)
+        over = {}
+        if args.episodes is not None:
+            over["episodes"] = args.episodes
+        if args.time_budget is not None:
+            if not args.time_budget > 0:
+                raise CliError(f"--time-budget: must be > 0 minutes, got {args.time_budget!r}")
+            over["time_budget_min"] = float(args.time_budget)
+        if args.seed is not None:
+            over["seed"] = args.seed
+        cfg = replace(cfg, **over).validate()
+        quiet = not sys.stderr.isatty()
+        trainer = Trainer(cfg, args.out, log=(lambda m: print(m, file=sys.stderr)) if quiet else (lambda m: None))
+        if args.from_logs:
+            from .logs import fill_buffer_from_logs
+            n = fill_buffer_from_logs(trainer, args.from_logs)
+            print(f"replay buffer: {n} transitions from {args.from_logs}", file=sys.stderr)
+        row = trainer.train(resume=not args.fresh)
+    except (ConfigError, CheckpointError) as e:
+        raise CliError(str(e)) from None
+    out = Path(args.out)
+    print(f"trained {row['episodes']} episodes, {row['updates']} updates, {row['wall_s']:.0f} s; "
+          f"validation ratio {row['val_mean_ratio']:.4f} (p05 {row['val_p05_ratio']:.4f})")
+    print(f"policy: {out / 'policy.safetensors'}   curve: {out / 'curve.csv'}")
+    return 0
+
+
+register(
+    "train",
+    help="train the DPG policy (resumable)",
+    description="Train the DPG agent of Algorithm 1 with the given configuration. Checkpoints go to --out "
+                "atomically; running the same command again resumes from the last one. The learning curve "
+                "(episodes, return, ratio to the optimum on a fixed validation set) is written to "
+                "--out/curve.csv and curve.json.",
+    example="uav-rl train --config config/train_default.yaml --out runs/default --time-budget 10\n"
+            "uav-rl train --config config/train_paper.yaml --out runs/paper --episodes 10000",
+    add_arguments=_add,
+    run=_run,
+)

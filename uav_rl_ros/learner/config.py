@@ -1,0 +1,184 @@
+"""Every hyperparameter of the DPG learner, in one dataclass, loadable from YAML."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A training configuration that cannot be used; one line naming the field."""
+
+
+@dataclass
+class TrainConfig:
+    """Hyperparameters of Algorithm 1 and of our improvements (see README, 'Departures')."""
+
+    name: str = "default"
+    """Label stored with checkpoints and learning curves."""
+    # -- what is learned on
+    train_scenarios: list = field(default_factory=lambda: ["anywhere"])
+    """Scenarios (built-in names or files) episodes are drawn from, round-robin per batch."""
+    num_users_range: list = field(default_factory=lambda: [15, 15])
+    """K is drawn uniformly from [min, max] per batch of episodes (the pooled state allows any K)."""
+    relocate_prob: float = 0.0
+    """Probability that a training batch's users jump to a new random cluster mid-episode."""
+    val_scenario: str = "heterogeneous"
+    """Scenario of the fixed validation set reported during training."""
+    val_episodes: int = 32
+    """Episodes in the validation set (their optimal returns are solved once)."""
+    val_every_s: float = 30.0
+    """Validate (and checkpoint) at most this often, seconds of training."""
+    # -- state and action
+    state: str = "pooled"
+    """'paper' (per-user RSS differences over L slots only) or 'pooled' (see features.py)."""
+    window: int = 4
+    """L, slots in the difference window."""
+    rss_unit: str = "db"
+    """'linear' (the paper's e_t) or 'db' (invariant to unknown powers and gains); 'paper' state only."""
+    input_scale: float = 1.0
+    """Multiplier on the paper state's differences, so inputs are O(1)."""
+    action: str = "disc"
+    """'polar_sigmoid' (the paper: sigmoid outputs scaled by V and 2 pi) or 'disc' (a point in the
+    unit disc -> step V*|u|, heading atan2, no 0/2pi seam)."""
+    random_warmup: bool = False
+    """The paper's first L random actions of every episode (else a zero-padded window)."""
+    # -- networks
+    feature: str = "none"
+    """Feature network before actor and critic: 'gru' (the paper's recurrent F over the window),
+    'none' (the state goes straight in)."""
+    feature_dim: int = 64
+    """Width of the feature network's output."""
+    hidden: list = field(default_factory=lambda: [128, 128])
+    """Hidden layer widths of actor and critic (the paper: two layers)."""
+    actor_init: str = "forward"
+    """'random' (plain initialisation) or 'forward' (the initial policy flies along the
+    egocentric frame's ascent direction at full step; 'pooled' state with 'disc' action)."""
+    twin_critic: bool = True
+    """TD3's clipped double-Q (two critics, the target takes the minimum)."""
+    # -- optimisation
+    gamma: float = 0.97
+    """Discount; the paper uses 1 (its J is undiscounted)."""
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    """Adam learning rates (the paper: 1e-6 for both)."""
+    batch_size: int = 256
+    """Minibatch size N in (2) and (3) (the paper: 64)."""
+    buffer_size: int = 1_000_000
+    """Replay buffer capacity in transitions (the paper: 15000)."""
+    learning_starts: int = 5000
+    """Transitions collected before the first update."""
+    updates_per_step: float = 0.5
+    """Gradient updates per batched environment step of all num_envs episodes."""
+    num_envs: int = 32
+    """Episodes stepped at once by the vectorised rollout."""
+    policy_delay: int = 2
+    """Actor and target updates every this many critic updates (TD3; the paper: 1)."""
+    critic_warmup: int = 0
+    """Critic-only updates before the actor first moves (a fresh critic's gradient is noise)."""
+    target_update: str = "soft"
+    """'hard' (copy every target_period) or 'soft' (Polyak with tau)."""
+    target_period: int = 10
+    """C: hard target copy every C episodes (the paper's Algorithm 1, step 13)."""
+    tau: float = 0.005
+    """Polyak coefficient for soft target updates."""
+    exploration_noise: float = 0.2
+    """Std of the Gaussian action noise N_t, in the normalised action space."""
+    exploration_noise_final: float = 0.05
+    """Noise std reached after noise_decay_episodes (linear decay)."""
+    noise_decay_episodes: int = 0
+    """Episodes over which exploration noise decays to its final value (0 = constant)."""
+    target_noise: float = 0.2
+    """TD3 target policy smoothing noise std (0 = off)."""
+    target_noise_clip: float = 0.5
+    reward_scale: float = 30.0
+    """Rewards are multiplied by this inside the learner (bit/s/Hz per slot is ~1e-3..3e-2)."""
+    grad_clip: float = 10.0
+    """Max gradient norm (0 = off)."""
+    # -- budget
+    episodes: int = 20000
+    """Training episodes (the paper: 10000)."""
+    time_budget_min: float = 0.0
+    """Stop after this many minutes of training (0 = no limit)."""
+    seed: int = 0
+    torch_threads: int = 1
+    """CPU threads for torch (small networks run fastest on one)."""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def validate(self) -> "TrainConfig":
+        def bad(name, why):
+            raise ConfigError(f"config field {name!r}: {why}, got {getattr(self, name)!r}")
+        for name in ("gamma", "tau", "relocate_prob"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0 <= v <= 1):
+                bad(name, "must be in [0, 1]")
+        for name in ("actor_lr", "critic_lr", "reward_scale"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                bad(name, "must be > 0")
+        for name in ("window", "batch_size", "buffer_size", "num_envs", "policy_delay", "target_period",
+                     "feature_dim", "val_episodes", "torch_threads"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                bad(name, "must be an integer >= 1")
+        if not isinstance(self.episodes, int) or self.episodes < 0:
+            bad("episodes", "must be an integer >= 0")
+        for name, allowed in (("state", ("paper", "pooled")), ("rss_unit", ("linear", "db")),
+                              ("action", ("polar_sigmoid", "disc")), ("feature", ("gru", "none")),
+                              ("target_update", ("hard", "soft")),
+                              ("actor_init", ("random", "forward"))):
+            if getattr(self, name) not in allowed:
+                bad(name, f"must be one of {allowed}")
+        if not self.train_scenarios:
+            bad("train_scenarios", "must list at least one scenario")
+        if (not isinstance(self.hidden, list) or not self.hidden
+                or not all(isinstance(h, int) and h > 0 for h in self.hidden)):
+            bad("hidden", "must be a list of positive integers")
+        r = self.num_users_range
+        if not (isinstance(r, list) and len(r) == 2 and all(isinstance(x, int) and x >= 1 for x in r) and r[0] <= r[1]):
+            bad("num_users_range", "must be [min, max] with 1 <= min <= max")
+        if self.state == "paper" and r[0] != r[1]:
+            bad("num_users_range", "the paper state has a fixed K")
+        for name in ("exploration_noise", "target_noise", "target_noise_clip", "grad_clip", "time_budget_min",
+                     "learning_starts", "updates_per_step", "val_every_s", "input_scale",
+                     "exploration_noise_final", "noise_decay_episodes", "critic_warmup"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                bad(name, "must be a finite number >= 0")
+        return self
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrainConfig":
+        known = {f.name for f in fields(cls)}
+        for k in data:
+            if k not in known:
+                raise ConfigError(f"config field {k!r}: unknown key")
+        cfg = cls(**data)
+        # YAML writes 1e-3 as a string without a dot in some styles; accept numeric strings.
+        for f in fields(cls):
+            v = getattr(cfg, f.name)
+            if isinstance(v, str) and f.type in ("float", "int"):
+                try:
+                    setattr(cfg, f.name, float(v) if f.type == "float" else int(v))
+                except ValueError:
+                    raise ConfigError(f"config field {f.name!r}: expected a number, got {v!r}") from None
+            elif f.type == "float" and isinstance(v, int) and not isinstance(v, bool):
+                setattr(cfg, f.name, float(v))
+        return cfg.validate()
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "TrainConfig":
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"config file {str(p)!r}: not found")
+        try:
+            data = yaml.safe_load(p.read_text()) or {}
+        except (yaml.YAMLError, UnicodeDecodeError) as e:
+            raise ConfigError(f"config file {str(p)!r}: cannot be parsed: {str(e).splitlines()[0]}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"config file {str(p)!r}: top level must be a mapping")
+        return cls.from_dict(data)

@@ -1,0 +1,77 @@
+"""Feature (F), policy (mu) and value (Q) networks of Algorithm 1.
+
+Actions live in a normalised space inside the learner, u in [-1, 1]^2 ('disc') or
+[0, 1]^2 ('polar_sigmoid'); `to_move` is the one explicit step to physical units.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def mlp(sizes: list[int], out_act: nn.Module | None = None) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    if out_act is not None:
+        layers.append(out_act)
+    return nn.Sequential(*layers)
+
+
+class FeatureNet(nn.Module):
+    """The paper's recurrent feature network over the L-step window, or the identity."""
+
+    def __init__(self, kind: str, state_dim: int, window: int, out_dim: int):
+        super().__init__()
+        self.kind, self.window = kind, window
+        if kind == "gru":
+            self.step_dim = state_dim // window
+            self.rnn = nn.GRU(self.step_dim, out_dim, batch_first=True)
+            self.out_dim = out_dim
+        else:
+            self.out_dim = state_dim
+
+    def forward(self, s: torch.Tensor) -> torch.Tensor:
+        if self.kind != "gru":
+            return s
+        # The window is stored newest first; the GRU reads it oldest first.
+        seq = s.view(s.shape[0], self.window, self.step_dim).flip(1)
+        _, h = self.rnn(seq)
+        return h[-1]
+
+
+class Actor(nn.Module):
+    def __init__(self, in_dim: int, hidden: list[int], action: str):
+        super().__init__()
+        self.action = action
+        self.net = mlp([in_dim, *hidden, 2], nn.Sigmoid() if action == "polar_sigmoid" else nn.Tanh())
+
+    def forward(self, f: torch.Tensor) -> torch.Tensor:
+        return self.net(f)
+
+
+class Critic(nn.Module):
+    def __init__(self, in_dim: int, hidden: list[int]):
+        super().__init__()
+        self.net = mlp([in_dim + 2, *hidden, 1])
+
+    def forward(self, f: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([f, u], dim=-1)).squeeze(-1)
+
+
+def to_move(u, action: str, max_step: float):
+    """Normalised action -> (step z in [0, V] metres, heading theta radians); numpy or torch."""
+    if action == "polar_sigmoid":
+        return u[..., 0] * max_step, u[..., 1] * 2 * math.pi
+    lib = torch if isinstance(u, torch.Tensor) else __import__("numpy")
+    r = lib.sqrt(u[..., 0] ** 2 + u[..., 1] ** 2)
+    step = max_step * lib.clip(r, 0.0, 1.0) if lib is not torch else max_step * r.clamp(0.0, 1.0)
+    return step, lib.arctan2(u[..., 1], u[..., 0])
+
+
+def action_bounds(action: str) -> tuple[float, float]:
+    return (0.0, 1.0) if action == "polar_sigmoid" else (-1.0, 1.0)

@@ -1,0 +1,235 @@
+"""The training loop: vectorised rollouts into replay, DPG updates, validation, checkpoints.
+
+Resumable: every validation writes `checkpoint.safetensors` atomically; re-running the
+same command finds it and continues from its counters, so a kill -9 loses at most the
+work since that checkpoint (the replay buffer is refilled, it is not saved).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..evaluate import eval_users, optimal_returns, rollout
+from ..features import DifferenceWindow, state_dim
+from ..scenarios import Scenario, UserDraw, draw_users, load_scenario
+from ..sim import BatchedSim
+from .agent import DpgPolicy, build_state
+from .buffer import ReplayBuffer
+from .checkpoint import CheckpointError, checkpoint_config, load_into, read_checkpoint, save_checkpoint
+from .config import TrainConfig
+from .dpg import DPGAgent
+from .networks import to_move
+
+CHECKPOINT = "checkpoint.safetensors"
+POLICY = "policy.safetensors"
+VAL_SEED = 900_001          # validation users; evaluation seeds are small integers, training draws its own
+CURVE_FIELDS = ["wall_s", "episodes", "updates", "train_return", "val_mean_ratio", "val_p05_ratio"]
+# Fields that may differ between a checkpoint and the command that resumes it.
+BUDGET_FIELDS = {"episodes", "time_budget_min", "val_every_s", "torch_threads"}
+
+
+def _relocate(users: UserDraw, scn: Scenario, rng: np.random.Generator) -> UserDraw:
+    """Mid-episode jump of the whole cluster to a fresh draw (mobility seen in training)."""
+    n = users.powers.shape[0]
+    switch = int(rng.integers(scn.horizon // 4, 3 * scn.horizon // 4))
+    fresh = draw_users(scn, n, rng)
+    tracks = users.tracks.copy()
+    tracks[:, switch:] = fresh.tracks[:, switch:]
+    return UserDraw(tracks, users.powers)
+
+
+class Trainer:
+    def __init__(self, cfg: TrainConfig, out_dir, log=print, show_progress: bool | None = None):
+        self.cfg = cfg.validate()
+        self.out = Path(out_dir)
+        self.log = log
+        self.show_progress = show_progress
+        torch.set_num_threads(max(1, cfg.torch_threads))
+        torch.manual_seed(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.scenarios = [load_scenario(s) for s in cfg.train_scenarios]
+        k_max = cfg.num_users_range[1]
+        self.state_dim = state_dim(cfg.state, cfg.window, k_max)
+        self.agent = DPGAgent(cfg, self.state_dim)
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.state_dim, seed=cfg.seed)
+        self.episodes = 0
+        self.wall_s = 0.0
+        self.batches = 0
+        self.pending_updates = 0.0
+        self.curve: list[dict] = []
+        self.val_scn = load_scenario(cfg.val_scenario)
+        self._val_users = None
+        self._val_opt = None
+
+    # ------------------------------------------------------------------ resume
+
+    def try_resume(self) -> bool:
+        path = self.out / CHECKPOINT
+        if not path.exists():
+            return False
+        tensors, meta = read_checkpoint(path)
+        cfg, sdim, progress = checkpoint_config(meta, path)
+        mine, theirs = self.cfg.to_dict(), cfg.to_dict()
+        diff = [k for k in mine if k not in BUDGET_FIELDS and mine[k] != theirs.get(k)]
+        if diff or sdim != self.state_dim:
+            k = diff[0] if diff else "state_dim"
+            raise CheckpointError(f"checkpoint {str(path)!r}: was trained with {k}={theirs.get(k, sdim)!r}, "
+                                  f"this run asks for {mine.get(k, self.state_dim)!r}; use another --out")
+        load_into(self.agent, tensors, path, full=True)
+        self.agent.updates = int(progress.get("updates", 0))
+        self.episodes = int(progress.get("episodes", 0))
+        self.wall_s = float(progress.get("wall_s", 0.0))
+        self.batches = int(progress.get("batches", 0))
+        self.rng = np.random.default_rng([self.cfg.seed, self.batches])
+        self.curve = self._read_curve()
+        self.log(f"resumed from {path} at episode {self.episodes} ({self.agent.updates} updates)")
+        return True
+
+    def _read_curve(self) -> list[dict]:
+        p = self.out / "curve.csv"
+        if not p.exists():
+            return []
+        with open(p) as f:
+            return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+    # ------------------------------------------------------------------ rollouts
+
+    def _batch_scenario(self) -> tuple[Scenario, UserDraw]:
+        cfg = self.cfg
+        scn = self.scenarios[self.batches % len(self.scenarios)]
+        lo, hi = cfg.num_users_range
+        k = int(self.rng.integers(lo, hi + 1))
+        if k != scn.num_users and scn.placement != "explicit":
+            scn = replace(scn, num_users=k)
+        users = draw_users(scn, cfg.num_envs, self.rng)
+        if cfg.relocate_prob > 0 and self.rng.random() < cfg.relocate_prob:
+            users = _relocate(users, scn, self.rng)
+        return scn, users
+
+    def _pad(self, s: np.ndarray) -> np.ndarray:
+        # The paper state is L x K; pad to the network's K (only relevant when K varies).
+        if s.shape[1] == self.state_dim:
+            return s
+        out = np.zeros((s.shape[0], self.state_dim), np.float32)
+        out[:, : s.shape[1]] = s
+        return out
+
+    def noise_std(self) -> float:
+        """Exploration noise, annealed linearly so late training sees (almost) the deterministic policy."""
+        cfg = self.cfg
+        if cfg.noise_decay_episodes <= 0:
+            return cfg.exploration_noise
+        frac = min(1.0, self.episodes / cfg.noise_decay_episodes)
+        return cfg.exploration_noise + frac * (cfg.exploration_noise_final - cfg.exploration_noise)
+
+    def run_batch(self) -> float:
+        """Fly num_envs episodes with exploration, store transitions, update as we go."""
+        cfg, agent = self.cfg, self.agent
+        scn, users = self._batch_scenario()
+        sim = BatchedSim(scn, cfg.num_envs, seed=int(self.rng.integers(2**31)), users=users)
+        obs = sim.reset()
+        win = DifferenceWindow(cfg.window)
+        win.reset(obs.rss_dbw)
+        s, frame = build_state(win, cfg, scn.horizon, scn.max_step)
+        s = self._pad(s)
+        total = np.zeros(cfg.num_envs)
+        lo, hi = agent.lo, agent.hi
+        for t in range(scn.horizon):
+            warm = cfg.random_warmup and t < cfg.window
+            if warm or (len(self.buffer) < cfg.learning_starts and cfg.actor_init == "random"):
+                u = self.rng.uniform(lo, hi, (cfg.num_envs, 2))
+            else:
+                u = agent.act(s, self.noise_std(), self.rng)
+            z, th = to_move(u, cfg.action, scn.max_step)
+            obs = sim.step(z, th + frame)
+            win.push(obs.rss_dbw, obs.last_move)
+            s2, frame = build_state(win, cfg, scn.horizon, scn.max_step)
+            s2 = self._pad(s2)
+            total += obs.reward
+            if not warm:
+                # The horizon is a true termination: time is part of the state (or, for the paper's
+                # state, gamma = 1 returns-to-go end there), so no bootstrap past slot T.
+                term = np.full(cfg.num_envs, float(t == scn.horizon - 1))
+                self.buffer.add(s, u, obs.reward, s2, term)
+            s = s2
+            if len(self.buffer) >= cfg.learning_starts:
+                self.pending_updates += cfg.updates_per_step
+                while self.pending_updates >= 1.0:
+                    agent.update(self.buffer.sample(cfg.batch_size))
+                    self.pending_updates -= 1.0
+        before = self.episodes // cfg.target_period
+        self.episodes += cfg.num_envs
+        self.batches += 1
+        if cfg.target_update == "hard" and self.episodes // cfg.target_period > before:
+            agent.hard_update()
+        return float(total.mean())
+
+    # ------------------------------------------------------------------ validation
+
+    def validate(self) -> tuple[float, float]:
+        if self._val_users is None:
+            self._val_users = eval_users(self.val_scn, self.cfg.val_episodes, VAL_SEED)
+            self._val_opt, _ = optimal_returns(self.val_scn, self._val_users)
+        if self.state_dim != state_dim(self.cfg.state, self.cfg.window, self.val_scn.num_users):
+            return float("nan"), float("nan")
+        pol = DpgPolicy(self.agent, self.val_scn.horizon, self.val_scn.max_step)
+        ratios = rollout(pol, self.val_scn, self._val_users, VAL_SEED).returns / self._val_opt
+        return float(ratios.mean()), float(np.percentile(ratios, 5))
+
+    def checkpoint(self, train_return: float) -> dict:
+        vm, vp = self.validate()
+        row = {"wall_s": round(self.wall_s, 2), "episodes": self.episodes, "updates": self.agent.updates,
+               "train_return": train_return, "val_mean_ratio": vm, "val_p05_ratio": vp}
+        self.curve.append(row)
+        progress = {"episodes": self.episodes, "updates": self.agent.updates, "wall_s": self.wall_s,
+                    "batches": self.batches, "val_mean_ratio": vm, "val_p05_ratio": vp}
+        save_checkpoint(self.out / CHECKPOINT, self.agent, progress, full=True)
+        save_checkpoint(self.out / POLICY, self.agent, progress, full=False)
+        self._write_curve()
+        return row
+
+    def _write_curve(self) -> None:
+        from .checkpoint import atomic_write
+        lines = [",".join(CURVE_FIELDS)] + [",".join(str(r[k]) for k in CURVE_FIELDS) for r in self.curve]
+        atomic_write(self.out / "curve.csv", ("\n".join(lines) + "\n").encode())
+        atomic_write(self.out / "curve.json", json.dumps({"config": self.cfg.to_dict(), "curve": self.curve},
+                                                         indent=1).encode())
+
+    # ------------------------------------------------------------------ main loop
+
+    def train(self, resume: bool = True) -> dict:
+        from ..progress import progress
+
+        cfg = self.cfg
+        self.out.mkdir(parents=True, exist_ok=True)
+        if resume:
+            self.try_resume()
+        (self.out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
+        budget_s = cfg.time_budget_min * 60.0 if cfg.time_budget_min > 0 else float("inf")
+        start_wall = self.wall_s
+        t0 = time.monotonic()
+        last_val = -float("inf")
+        ret = float("nan")
+        bar = progress(cfg.episodes, desc="train", enabled=self.show_progress, unit="ep")
+        bar(min(self.episodes, cfg.episodes))
+        row = None
+        while self.episodes < cfg.episodes and self.wall_s - start_wall < budget_s:
+            ret = self.run_batch()
+            self.wall_s = start_wall + time.monotonic() - t0
+            bar(cfg.num_envs)
+            if self.wall_s - last_val >= cfg.val_every_s:
+                row = self.checkpoint(ret)
+                last_val = self.wall_s
+                self.log(f"episode {self.episodes:6d}  updates {self.agent.updates:7d}  "
+                         f"return {ret:.4f}  val ratio {row['val_mean_ratio']:.4f} (p05 {row['val_p05_ratio']:.4f})"
+                         f"  {self.wall_s:.0f} s")
+        bar.close()
+        if row is None or row["episodes"] != self.episodes:
+            row = self.checkpoint(ret)
+        return row

@@ -1,0 +1,170 @@
+"""The suite's only door to the middleware.
+
+Node logic calls this API and never imports rclpy or cyclonedds. Two backends implement
+it identically: ``rclpy`` (a real ROS 2 Jazzy install) and ``dds`` (the cyclonedds PyPI
+binding speaking ROS 2's wire conventions, for machines without ROS). The backend is
+picked once per process: the ``transport`` argument of the first ``create_node``, else
+``UAV_RL_TRANSPORT`` (``auto``/``rclpy``/``dds``), else ``auto`` = rclpy if importable.
+
+Typical node::
+
+    from uav_rl_ros import transport
+
+    def check(values):
+        if values['slot_rate'] <= 0:
+            return f"parameter 'slot_rate' = {values['slot_rate']}: must be > 0"
+
+    def build(args):
+        node = transport.create_node('sim_node', args)
+        p = node.declare_parameters({'slot_rate': 10.0}, validate=check)
+        pub = node.create_publisher('std_msgs/msg/Float64', 'uav/reward', transport.RELIABLE)
+        node.create_timer(1.0 / p['slot_rate'], lambda: pub.publish(
+            transport.msg('std_msgs/msg/Float64')(data=1.0)))
+        return node
+
+    def main(args=None):
+        return transport.run_node(build, args)
+"""
+
+import importlib
+import os
+import sys
+
+from .common import (
+    LATCHED, RELIABLE, SENSOR, ParameterError, QoS, TransportError, install_signal_handlers,
+    shutdown_event)
+from .ros_args import RosArgsError, parse_ros_args
+
+__all__ = [
+    'create_node', 'run_node', 'msg', 'serialize', 'deserialize', 'stamp', 'stamp_to_ns',
+    'remove_ros_args', 'backend_name', 'QoS', 'RELIABLE', 'SENSOR', 'LATCHED',
+    'RosArgsError', 'ParameterError', 'TransportError', 'USER_ERRORS',
+]
+
+# Errors that mean "the user gave bad input": run_node prints one line, exits 2.
+USER_ERRORS = (RosArgsError, ParameterError, TransportError)
+
+_CHOICES = ('auto', 'rclpy', 'dds')
+_backend = None  # the chosen backend module, fixed at the first create_node
+
+
+def _load(choice: str):
+    if choice == 'rclpy':
+        try:
+            return importlib.import_module('.rclpy_backend', __name__)
+        except ImportError as exc:
+            raise TransportError(f'transport rclpy requested but rclpy cannot be imported '
+                                 f'({exc}); source a ROS 2 Jazzy setup or use '
+                                 'UAV_RL_TRANSPORT=dds') from None
+    return importlib.import_module('.dds_backend', __name__)
+
+
+def _requested(transport: str | None) -> str:
+    choice = transport or os.environ.get('UAV_RL_TRANSPORT', '').strip() or 'auto'
+    if choice not in _CHOICES:
+        raise TransportError(f'transport {choice!r} (UAV_RL_TRANSPORT): use one of '
+                             f'{", ".join(_CHOICES)}')
+    if choice == 'auto':
+        try:
+            importlib.import_module('rclpy')
+            choice = 'rclpy'
+        except ImportError:
+            choice = 'dds'
+    return choice
+
+
+def _select(transport: str | None = None):
+    global _backend
+    choice = _requested(transport)
+    if _backend is None:
+        _backend = _load(choice)
+    elif _backend.__name__.rsplit('.', 1)[-1] != f'{choice}_backend':
+        raise TransportError(f'transport {choice!r} asked for, but this process already '
+                             f'uses {backend_name()!r}')
+    return _backend
+
+
+def _current():
+    return _backend if _backend is not None else _load(_requested(None))
+
+
+def backend_name() -> str:
+    """'rclpy' or 'dds' -- the backend in use (or that would be chosen now)."""
+    return 'rclpy' if _current().__name__.endswith('rclpy_backend') else 'dds'
+
+
+def create_node(name: str, args: list[str] | None = None, *, transport: str | None = None,
+                namespace: str = ''):
+    """A node named ``name`` (before ``__node`` remaps) configured from ``args``
+    (``sys.argv`` when None). ``transport``: 'auto' | 'rclpy' | 'dds'."""
+    backend = _select(transport)
+    cls = backend.RclpyNode if hasattr(backend, 'RclpyNode') else backend.DdsNode
+    return cls(name, args, namespace)
+
+
+def msg(ros_type: str) -> type:
+    """The message class for ``ros_type`` ('geometry_msgs/msg/Twist' or
+    'geometry_msgs/Twist') on the active backend."""
+    return _current().message_class(ros_type)
+
+
+def serialize(message) -> bytes:
+    """CDR bytes (with the 4-byte encapsulation header) of a message of the active
+    backend."""
+    return _current().serialize(message)
+
+
+def deserialize(ros_type: str, data: bytes):
+    return _current().deserialize(ros_type, data)
+
+
+def stamp(ns: int):
+    """``builtin_interfaces/msg/Time`` for ``ns`` nanoseconds since the epoch."""
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return msg('builtin_interfaces/msg/Time')(sec=sec, nanosec=nanosec)
+
+
+def stamp_to_ns(time_msg) -> int:
+    return int(time_msg.sec) * 1_000_000_000 + int(time_msg.nanosec)
+
+
+def remove_ros_args(argv: list[str]) -> list[str]:
+    """``argv`` without its ``--ros-args`` sections (as rclpy.utilities.remove_ros_args)."""
+    return parse_ros_args(argv).non_ros_args
+
+
+def run_node(main_fn, args: list[str] | None = None) -> int:
+    """Run a node's main the Jazzy-safe way and return the process exit code.
+
+    ``main_fn(args)`` builds the node and returns it (or an object with a ``.node``);
+    run_node spins it until SIGINT/SIGTERM or shutdown, then cleans up. Bad user input
+    (RosArgsError, ParameterError, TransportError) prints one line and returns 2.
+    """
+    prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else 'node'
+    restore = install_signal_handlers()
+    node = None
+    exit_exceptions = (KeyboardInterrupt,)
+    try:
+        built = main_fn(args)
+        node = built if hasattr(built, 'spin') else getattr(built, 'node', None)
+        if node is None or not hasattr(node, 'spin'):
+            raise TypeError('run_node: main_fn must return the node or an object with .node')
+        exit_exceptions = _current().EXIT_EXCEPTIONS
+        if not shutdown_event.is_set():
+            node.spin()
+    except USER_ERRORS as exc:
+        print(f'{prog}: error: {exc}', file=sys.stderr)
+        return 2
+    except BaseException as exc:  # noqa: BLE001 -- filtered just below
+        if isinstance(exc, exit_exceptions) or type(exc).__name__ == 'ExternalShutdownException':
+            return 0
+        raise
+    finally:
+        try:
+            if node is not None:
+                node.shutdown()
+            if _backend is not None:
+                _backend.try_shutdown()
+        finally:
+            restore()
+    return 0

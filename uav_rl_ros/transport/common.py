@@ -1,0 +1,227 @@
+"""Pieces both transport backends share: QoS presets, user-error types, the logger
+front end and parameter typing. Nothing here touches a middleware."""
+
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, replace
+
+__all__ = [
+    'QoS', 'RELIABLE', 'SENSOR', 'LATCHED', 'ParameterError', 'TransportError',
+    'LoggerBase', 'StderrLogger', 'coerce_parameter', 'check_parameter_defaults',
+    'resolve_parameters', 'shutdown_event', 'install_signal_handlers',
+    'normalize_type_name',
+]
+
+# Set by SIGINT/SIGTERM under run_node; spin loops of the DDS backend watch it.
+shutdown_event = threading.Event()
+
+
+def install_signal_handlers():
+    """Make SIGINT/SIGTERM request a clean shutdown instead of raising; returns a
+    function restoring the previous handlers. (rclpy.init installs its own.)"""
+    previous = {}
+
+    def handler(signum, frame):
+        shutdown_event.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            previous[sig] = signal.signal(sig, handler)
+        except ValueError:  # not the main thread: leave signals alone
+            pass
+
+    def restore():
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+    return restore
+
+
+def normalize_type_name(ros_type: str) -> str:
+    """Accept ``pkg/Name`` as well as ``pkg/msg/Name``; return the long form."""
+    parts = ros_type.split('/') if isinstance(ros_type, str) else []
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise ValueError(f'not a ROS message type name: {ros_type!r}')
+    return '/'.join(parts)
+
+
+class ParameterError(ValueError):
+    """A parameter value a user supplied is wrong; one line naming name and value."""
+
+
+class TransportError(RuntimeError):
+    """The transport cannot be set up as asked (bad env, missing rclpy, ...)."""
+
+
+@dataclass(frozen=True)
+class QoS:
+    """The QoS knobs this suite uses. ``depth`` is the keep-last history depth."""
+    depth: int = 10
+    reliable: bool = True
+    transient_local: bool = False
+
+    def __post_init__(self):
+        if not isinstance(self.depth, int) or self.depth < 1:
+            raise ValueError(f'QoS depth must be a positive int, got {self.depth!r}')
+
+    def best_effort(self) -> 'QoS':
+        """The same profile with best-effort reliability."""
+        return replace(self, reliable=False)
+
+    def with_depth(self, depth: int) -> 'QoS':
+        return replace(self, depth=depth)
+
+
+# rclpy's default for create_publisher(T, topic, 10): commands and per-slot data.
+RELIABLE = QoS(depth=10, reliable=True, transient_local=False)
+# rmw's sensor-data profile: high-rate measurements where the newest sample matters.
+SENSOR = QoS(depth=5, reliable=False, transient_local=False)
+# Latched state: late joiners get the last sample.
+LATCHED = QoS(depth=1, reliable=True, transient_local=True)
+
+
+_SEVERITY = {'debug': 10, 'info': 20, 'warn': 30, 'error': 40, 'fatal': 50}
+
+
+class LoggerBase:
+    """info/warning/error/debug/fatal plus ``warn_throttled``; backends implement
+    ``_emit(severity, msg)``."""
+
+    def __init__(self):
+        self._throttle: dict[str, float] = {}
+
+    def debug(self, msg: str):
+        self._emit('debug', msg)
+
+    def info(self, msg: str):
+        self._emit('info', msg)
+
+    def warning(self, msg: str):
+        self._emit('warn', msg)
+
+    warn = warning
+
+    def error(self, msg: str):
+        self._emit('error', msg)
+
+    def fatal(self, msg: str):
+        self._emit('fatal', msg)
+
+    def warn_throttled(self, key: str, period_s: float, msg: str) -> bool:
+        """Log ``msg`` as a warning at most once per ``period_s`` for each ``key``;
+        returns whether it was logged."""
+        now = time.monotonic()
+        last = self._throttle.get(key)
+        if last is not None and now - last < period_s:
+            return False
+        self._throttle[key] = now
+        self._emit('warn', msg)
+        return True
+
+    def _emit(self, severity: str, msg: str):
+        raise NotImplementedError
+
+
+class StderrLogger(LoggerBase):
+    """rcutils' default console format: ``[INFO] [<epoch s>.<ns>] [<logger>]: msg``."""
+
+    def __init__(self, name: str, level: str | None = None):
+        super().__init__()
+        self.name = name
+        self.level = _SEVERITY.get((level or 'info').lower(), 20) if level != 'unset' else 20
+
+    def _emit(self, severity: str, msg: str):
+        if _SEVERITY[severity] < self.level:
+            return
+        now = time.time_ns()
+        label = 'WARN' if severity == 'warn' else severity.upper()
+        sys.stderr.write(f'[{label}] [{now // 10**9}.{now % 10**9:09d}] [{self.name}]: {msg}\n')
+        sys.stderr.flush()
+
+
+def _kind_name(value) -> str:
+    if isinstance(value, bool):
+        return 'bool'
+    if isinstance(value, int):
+        return 'int'
+    if isinstance(value, float):
+        return 'float'
+    if isinstance(value, str):
+        return 'string'
+    if isinstance(value, (list, tuple)):
+        return 'list'
+    return type(value).__name__
+
+
+def check_parameter_defaults(defaults: dict):
+    """Programmer errors in declared defaults (not user errors)."""
+    for name, value in defaults.items():
+        if not isinstance(name, str) or not name:
+            raise ValueError(f'parameter names must be non-empty strings, got {name!r}')
+        if isinstance(value, (list, tuple)):
+            kinds = {_kind_name(v) for v in value}
+            if len(kinds) > 1 or kinds - {'bool', 'int', 'float', 'string'}:
+                raise ValueError(f'default of parameter {name!r} must be a list of one '
+                                 f'scalar type, got {value!r}')
+        elif not isinstance(value, (bool, int, float, str)):
+            raise ValueError(f'default of parameter {name!r} has unsupported type '
+                             f'{type(value).__name__}')
+
+
+def coerce_parameter(name: str, default, value):
+    """``value`` typed like ``default``: ints are promoted where a float is declared
+    (also inside lists); anything else that differs raises ParameterError."""
+    if isinstance(value, tuple) or type(value).__name__ == 'array':
+        value = list(value)
+
+    def bad(expected):
+        hint = ''
+        if expected == 'a string' and not isinstance(value, (list, str)):
+            hint = f" (quote it: -p {name}:=\"'{value}'\")"
+        return ParameterError(f'parameter {name!r} = {value!r}: expected {expected}{hint}')
+
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise bad('a bool (true/false)')
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad('an integer')
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad('a float')
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise bad('a string')
+        return value
+    if isinstance(default, list):
+        if not isinstance(value, list):
+            raise bad('a list')
+        if not default:  # empty default: any list of one scalar type
+            kinds = {_kind_name(v) for v in value}
+            if len(kinds) > 1 or kinds - {'bool', 'int', 'float', 'string'}:
+                raise bad('a list of one scalar type')
+            return list(value)
+        try:
+            return [coerce_parameter(name, default[0], v) for v in value]
+        except ParameterError:
+            raise bad(f'a list of {_kind_name(default[0])}s') from None
+    raise ValueError(f'unsupported default for parameter {name!r}: {default!r}')
+
+
+def resolve_parameters(defaults: dict, overrides: dict, validate=None) -> dict:
+    """Declared defaults with overrides applied, typed and validated."""
+    defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}
+    check_parameter_defaults(defaults)
+    values = {name: coerce_parameter(name, default, overrides.get(name, default))
+              for name, default in defaults.items()}
+    if validate is not None:
+        problem = validate(dict(values))
+        if problem:
+            raise ParameterError(str(problem))
+    return values

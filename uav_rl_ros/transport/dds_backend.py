@@ -1,0 +1,453 @@
+"""Transport backend on the ``cyclonedds`` PyPI binding, speaking ROS 2 Jazzy's wire
+conventions (rmw_cyclonedds): topics ``rt/<name>``, DDS type names
+``pkg::msg::dds_::Name_``, XCDR1 payloads, ``typehash=RIHS01_...;`` in endpoint
+USER_DATA, ``enclave=/;`` in participant USER_DATA and a ``ros_discovery_info`` sample
+listing this process's nodes with their reader and writer GIDs, so ROS 2 tools on the
+same network see the nodes and topics.
+
+One DomainParticipant per process (domain ``ROS_DOMAIN_ID``, default 0). Each node has
+its own WaitSet; ``spin`` blocks in it (woken by data, by the next timer deadline, or
+every 50 ms to notice signals) and runs callbacks in the calling thread. Samples taken
+in one wake-up are delivered in source-timestamp order across the node's topics.
+"""
+
+import atexit
+import os
+import sys
+import threading
+import time
+
+from cyclonedds.core import (
+    GuardCondition, InstanceState, ReadCondition, SampleState, ViewState, WaitSet)
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.pub import DataWriter
+from cyclonedds.qos import Policy, Qos
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds._clayer import ddspy_take, ddspy_write
+
+from . import cdr, msgs
+from .common import QoS, StderrLogger, TransportError, resolve_parameters
+from .common import shutdown_event as _shutdown
+from .ros_args import parse_ros_args, validate_node_name
+
+__all__ = ['DdsNode', 'message_class', 'serialize', 'deserialize', 'try_shutdown',
+           'EXIT_EXCEPTIONS']
+
+_ANY = SampleState.Any | ViewState.Any | InstanceState.Any
+_TAKE_BATCH = 64
+_MAX_WAIT_NS = 50_000_000      # wake at least this often so signals are noticed
+_MAX_BLOCKING_NS = 1_000_000_000  # reliable write blocking bound (rmw uses infinity)
+EXIT_EXCEPTIONS = (KeyboardInterrupt,)
+
+
+def message_class(ros_type: str) -> type:
+    name = msgs.normalize_type_name(ros_type)
+    try:
+        return msgs.TYPES[name]
+    except KeyError:
+        raise TransportError(f'message type {ros_type!r} is not available on the DDS '
+                             f'transport (known: {", ".join(sorted(msgs.TYPES))})') from None
+
+
+def serialize(msg) -> bytes:
+    return cdr.encode(msg)
+
+
+def deserialize(ros_type: str, data: bytes):
+    return cdr.decode(message_class(ros_type), data)
+
+
+def _domain_id() -> int:
+    text = os.environ.get('ROS_DOMAIN_ID', '').strip()
+    if not text:
+        return 0
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 232:
+        raise TransportError(f'ROS_DOMAIN_ID={text!r}: must be an integer 0..232')
+    return value
+
+
+def _endpoint_qos(qos: QoS, ros_type: str) -> Qos:
+    """rmw_cyclonedds' create_readwrite_qos for the knobs QoS carries."""
+    policies = [
+        Policy.History.KeepLast(qos.depth),
+        (Policy.Reliability.Reliable(max_blocking_time=_MAX_BLOCKING_NS) if qos.reliable
+         else Policy.Reliability.BestEffort),
+        Policy.Durability.TransientLocal if qos.transient_local else Policy.Durability.Volatile,
+        Policy.WriterDataLifecycle(autodispose=False),
+        Policy.DataRepresentation(use_cdrv0_representation=True),
+    ]
+    if qos.transient_local:
+        # Cyclone keeps historical data per the durability service history.
+        policies.append(Policy.DurabilityService(
+            cleanup_delay=0, history=Policy.History.KeepLast(qos.depth),
+            max_samples=-1, max_instances=-1, max_samples_per_instance=-1))
+    type_hash = msgs.TYPE_HASHES.get(ros_type)
+    if type_hash:
+        policies.append(Policy.Userdata(f'typehash={type_hash};'.encode()))
+    return Qos(*policies)
+
+
+def _delete(entity):
+    """Delete a binding entity now (its __del__ is idempotent)."""
+    if entity is not None:
+        try:
+            entity.__del__()
+        except Exception:  # noqa: BLE001 -- best effort during teardown
+            pass
+
+
+class _Participant:
+    """The process's DomainParticipant, its topics and the graph announcement."""
+
+    def __init__(self, domain_id: int):
+        self.domain_id = domain_id
+        try:
+            self.dp = DomainParticipant(domain_id, qos=Qos(Policy.Userdata(b'enclave=/;')))
+        except Exception as exc:  # noqa: BLE001 -- report config problems in one line
+            raise TransportError(f'cannot create a DDS participant in domain {domain_id}: '
+                                 f'{exc} (check CYCLONEDDS_URI)') from None
+        self.gid = self.dp.guid.bytes
+        self.topics: dict[str, tuple[Topic, type]] = {}
+        self.nodes: list['DdsNode'] = []
+        info_type = 'rmw_dds_common/msg/ParticipantEntitiesInfo'
+        info_topic = Topic(self.dp, 'ros_discovery_info', msgs.ParticipantEntitiesInfo)
+        self.info_writer = DataWriter(self.dp, info_topic, qos=_endpoint_qos(
+            QoS(depth=1, reliable=True, transient_local=True), info_type))
+
+    def topic(self, dds_name: str, cls: type) -> Topic:
+        known = self.topics.get(dds_name)
+        if known is not None:
+            if known[1] is not cls:
+                raise TransportError(f'topic {dds_name[2:]!r} is already used with type '
+                                     f'{msgs.ros_type_name(known[1])} in this process')
+            return known[0]
+        topic = Topic(self.dp, dds_name, cls)
+        self.topics[dds_name] = (topic, cls)
+        return topic
+
+    def announce(self):
+        """Publish ParticipantEntitiesInfo for all live nodes (what rmw does)."""
+        info = msgs.ParticipantEntitiesInfo(
+            gid=msgs.Gid(self.gid),
+            node_entities_info_seq=[msgs.NodeEntitiesInfo(
+                node_namespace=n.namespace, node_name=n.name,
+                reader_gid_seq=[msgs.Gid(s.gid) for s in n._subs],
+                writer_gid_seq=[msgs.Gid(p.gid) for p in n._pubs]) for n in self.nodes])
+        _write(self.info_writer._ref, cdr.encode(info))
+
+    def close(self):
+        _delete(self.info_writer)
+        _delete(self.dp)
+
+
+_participant: _Participant | None = None
+_participant_lock = threading.Lock()
+
+
+def _get_participant() -> _Participant:
+    global _participant
+    with _participant_lock:
+        if _participant is None:
+            _participant = _Participant(_domain_id())
+        return _participant
+
+
+def _release_participant(part: _Participant):
+    """Delete the participant once its last node is gone (rmw does the same)."""
+    global _participant
+    with _participant_lock:
+        if part.nodes or _participant is not part:
+            return
+        _participant = None
+    part.close()
+
+
+def try_shutdown():
+    """Shut down every node still alive (the participant goes with the last one)."""
+    part = _participant
+    if part is not None:
+        for node in list(part.nodes):
+            node.shutdown()
+
+
+atexit.register(try_shutdown)
+
+
+def _write(writer_ref: int, data: bytes):
+    # The binding pads payloads to a multiple of 4 bytes (the DDSI serdata does the
+    # same); padding after the last field is ignored by every CDR reader.
+    pad = (-len(data)) & 3
+    if pad:
+        data += bytes(pad)
+    ret = ddspy_write(writer_ref, data)
+    if ret < 0:
+        raise TransportError(f'DDS write failed with code {ret}')
+
+
+class DdsPublisher:
+    """Writer for one topic; ``publish(msg)`` or ``publish_raw(cdr_bytes)``."""
+
+    def __init__(self, node: 'DdsNode', ros_type: str, topic: str, qos: QoS):
+        self.ros_type = msgs.normalize_type_name(ros_type)
+        self.msg_type = message_class(self.ros_type)
+        self.topic_name = node.resolve_topic(topic)
+        self.qos = qos
+        part = node._part
+        dds_topic = part.topic('rt' + self.topic_name, self.msg_type)
+        self._writer = DataWriter(part.dp, dds_topic, qos=_endpoint_qos(qos, self.ros_type))
+        self._ref = self._writer._ref
+        self.gid = self._writer.guid.bytes
+
+    def publish(self, msg):
+        if type(msg) is not self.msg_type:
+            raise TypeError(f'{self.topic_name} publishes {self.ros_type}, '
+                            f'got {type(msg).__name__}')
+        _write(self._ref, cdr.encode(msg))
+
+    def publish_raw(self, data: bytes):
+        """Publish an already serialised CDR payload (4-byte header included)."""
+        data = bytes(data)
+        if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
+            raise ValueError(f'{self.topic_name}: not an XCDR1 payload '
+                             f'(header {data[:4].hex()})')
+        _write(self._ref, data)
+
+    def get_subscription_count(self) -> int:
+        return len(self._writer.get_matched_subscriptions())
+
+    def _close(self):
+        _delete(self._writer)
+
+
+class DdsSubscription:
+    def __init__(self, node: 'DdsNode', ros_type: str, topic: str, callback, qos: QoS,
+                 raw: bool):
+        self.ros_type = msgs.normalize_type_name(ros_type)
+        self.msg_type = message_class(self.ros_type)
+        self.topic_name = node.resolve_topic(topic)
+        self.callback = callback
+        self.qos = qos
+        self.raw = raw
+        part = node._part
+        dds_topic = part.topic('rt' + self.topic_name, self.msg_type)
+        self._reader = DataReader(part.dp, dds_topic, qos=_endpoint_qos(qos, self.ros_type))
+        self._ref = self._reader._ref
+        self._condition = ReadCondition(
+            self._reader, SampleState.NotRead | ViewState.Any | InstanceState.Any)
+        self.gid = self._reader.guid.bytes
+
+    def get_publisher_count(self) -> int:
+        return len(self._reader.get_matched_publications())
+
+    def _take(self):
+        """All valid samples now in the reader: [(source_timestamp, payload)]."""
+        out = []
+        while True:
+            batch = ddspy_take(self._ref, _ANY, _TAKE_BATCH)
+            if isinstance(batch, int):
+                raise TransportError(f'DDS take on {self.topic_name} failed with code {batch}')
+            for data, info in batch:
+                if info.valid_data:
+                    out.append((info.source_timestamp, data))
+            if len(batch) < _TAKE_BATCH:
+                return out
+
+    def _close(self):
+        _delete(self._condition)
+        _delete(self._reader)
+
+
+class DdsTimer:
+    """Periodic callback driven by the owning node's spin loop (monotonic clock)."""
+
+    def __init__(self, period_s: float, callback):
+        if not period_s > 0:
+            raise ValueError(f'timer period must be > 0 s, got {period_s!r}')
+        self.timer_period_ns = int(round(period_s * 1e9))
+        self.callback = callback
+        self._next_ns = time.monotonic_ns() + self.timer_period_ns
+        self._canceled = False
+
+    def cancel(self):
+        self._canceled = True
+
+    def is_canceled(self) -> bool:
+        return self._canceled
+
+    def reset(self):
+        self._canceled = False
+        self._next_ns = time.monotonic_ns() + self.timer_period_ns
+
+    def _due(self, now: int) -> bool:
+        if self._canceled or now < self._next_ns:
+            return False
+        # Skip missed periods rather than firing a burst (rcl does the same).
+        missed = (now - self._next_ns) // self.timer_period_ns + 1
+        self._next_ns += missed * self.timer_period_ns
+        return True
+
+
+class DdsNode:
+    """A ROS node on the DDS transport. Use ``transport.create_node`` to make one."""
+
+    transport_name = 'dds'
+
+    def __init__(self, name: str, args: list[str] | None = None, namespace: str = ''):
+        argv = sys.argv if args is None else args
+        self.ros_args = parse_ros_args(argv)
+        base = validate_node_name(name)
+        self.name = self.ros_args.node_name(base)
+        self.namespace = self.ros_args.node_namespace(base, namespace)
+        self.fully_qualified_name = (f'/{self.name}' if self.namespace == '/'
+                                     else f'{self.namespace}/{self.name}')
+        self.non_ros_args = list(self.ros_args.non_ros_args)
+        logger_name = (self.name if self.namespace == '/'
+                       else self.namespace[1:].replace('/', '.') + '.' + self.name)
+        level = (self.ros_args.logger_levels.get(logger_name)
+                 or self.ros_args.node_log_level(self.name))
+        self.logger = StderrLogger(logger_name, level)
+        self._param_values: dict[str, object] = {}
+        self._pubs: list[DdsPublisher] = []
+        self._subs: list[DdsSubscription] = []
+        self._timers: list[DdsTimer] = []
+        self._alive = True
+        self._part = _get_participant()
+        self._waitset = WaitSet(self._part.dp)
+        self._wake = GuardCondition(self._part.dp)
+        self._waitset.attach(self._wake)
+        self._part.nodes.append(self)
+        self._part.announce()
+        self.logger.info(f'transport: cyclonedds (ROS 2 wire compatible), domain '
+                         f'{self._part.domain_id}')
+
+    # --- parameters ------------------------------------------------------------------
+
+    def declare_parameters(self, defaults: dict, validate=None) -> dict:
+        already = [n for n in defaults if n in self._param_values]
+        if already:
+            raise ValueError(f'parameters already declared: {", ".join(already)}')
+        overrides = self.ros_args.parameter_overrides(self.fully_qualified_name)
+        values = resolve_parameters(defaults, overrides, validate)
+        self._param_values.update(values)
+        return dict(values)
+
+    # --- endpoints -------------------------------------------------------------------
+
+    def create_publisher(self, ros_type: str, topic: str, qos: QoS) -> DdsPublisher:
+        self._check_alive()
+        pub = DdsPublisher(self, ros_type, topic, qos)
+        self._pubs.append(pub)
+        self._part.announce()
+        return pub
+
+    def create_subscription(self, ros_type: str, topic: str, callback, qos: QoS,
+                            raw: bool = False) -> DdsSubscription:
+        self._check_alive()
+        sub = DdsSubscription(self, ros_type, topic, callback, qos, raw)
+        self._subs.append(sub)
+        self._waitset.attach(sub._condition)
+        self._part.announce()
+        return sub
+
+    def create_timer(self, period_s: float, callback) -> DdsTimer:
+        self._check_alive()
+        timer = DdsTimer(period_s, callback)
+        self._timers.append(timer)
+        self._wake.set(True)  # let a blocked wait recompute its deadline
+        return timer
+
+    def destroy_timer(self, timer: DdsTimer):
+        timer.cancel()
+        if timer in self._timers:
+            self._timers.remove(timer)
+
+    def resolve_topic(self, name: str) -> str:
+        return self.ros_args.resolve_topic(name, self.name, self.namespace)
+
+    def now_ns(self) -> int:
+        return time.time_ns()
+
+    # --- executor --------------------------------------------------------------------
+
+    def spin(self):
+        """Run callbacks until shutdown() or SIGINT/SIGTERM (under run_node)."""
+        while self._alive and not _shutdown.is_set():
+            self._run_once(_MAX_WAIT_NS)
+
+    def spin_once(self, timeout_s: float | None = None):
+        """Wait up to ``timeout_s`` (None: until there is work) and run everything
+        that is ready: all taken samples and due timers."""
+        deadline = None if timeout_s is None else time.monotonic_ns() + int(timeout_s * 1e9)
+        while self._alive and not _shutdown.is_set():
+            remaining = _MAX_WAIT_NS if deadline is None else deadline - time.monotonic_ns()
+            ran = self._run_once(max(0, min(remaining, _MAX_WAIT_NS)))
+            if ran or (deadline is not None and time.monotonic_ns() >= deadline):
+                return
+
+    def _run_once(self, max_wait_ns: int) -> int:
+        wait_ns = max_wait_ns
+        live_timers = [t for t in self._timers if not t._canceled]
+        if live_timers:
+            next_due = min(t._next_ns for t in live_timers)
+            wait_ns = min(wait_ns, max(0, next_due - time.monotonic_ns()))
+        self._waitset.wait(wait_ns)
+        self._wake.take()
+        ran = 0
+        ready = []
+        for sub in list(self._subs):
+            for stamp, data in sub._take():
+                ready.append((stamp, sub, data))
+        if len(self._subs) > 1:
+            ready.sort(key=lambda item: item[0])
+        for _, sub, data in ready:
+            if not self._alive:
+                return ran
+            if sub.raw:
+                sub.callback(data)
+            else:
+                sub.callback(cdr.decode(sub.msg_type, data))
+            ran += 1
+        now = time.monotonic_ns()
+        for timer in list(self._timers):
+            if self._alive and timer._due(now):
+                timer.callback()
+                ran += 1
+        return ran
+
+    # --- lifecycle -------------------------------------------------------------------
+
+    def shutdown(self):
+        """Destroy the node's endpoints and withdraw it from the ROS graph."""
+        if not self._alive:
+            return
+        self._alive = False
+        part = self._part
+        if self in part.nodes:
+            part.nodes.remove(self)
+        for sub in self._subs:
+            try:
+                self._waitset.detach(sub._condition)
+            except Exception:  # noqa: BLE001 -- teardown
+                pass
+            sub._close()
+        for pub in self._pubs:
+            pub._close()
+        self._subs, self._pubs, self._timers = [], [], []
+        _delete(self._waitset)
+        _delete(self._wake)
+        try:
+            part.announce()
+        except Exception:  # noqa: BLE001 -- teardown
+            pass
+        _release_participant(part)
+
+    destroy_node = shutdown
+
+    def _check_alive(self):
+        if not self._alive:
+            raise RuntimeError(f'node {self.name!r} is shut down')
