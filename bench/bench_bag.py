@@ -15,20 +15,21 @@ Usage: python bench/bench_bag.py [--messages N] [--episodes E] [--horizon T] [--
 
 import argparse
 import json
+from pathlib import Path
 import statistics
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
+# Run as a script from anywhere: make the repository's package importable.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from uav_rl_ros.bag import BagWriter, open_bag, read_tracking_run  # noqa: E402
-from uav_rl_ros.bag.cdr import (decode_float64_multiarray_rows, decode_rss,  # noqa: E402
-                                encode_float64, encode_path, encode_point_stamped,
-                                encode_rss, encode_string, encode_twist)
+from uav_rl_ros.bag import BagWriter, open_bag, read_tracking_run  # noqa: E402,I100
+from uav_rl_ros.bag.cdr import (  # noqa: E402
+    decode_float64_multiarray_rows, decode_rss, encode_float64, encode_path,
+    encode_point_stamped, encode_rss, encode_string, encode_twist)
 
 
 def bench_write(path, n, k, compression):
@@ -61,7 +62,7 @@ def bench_read_bulk(path):
 
 
 def write_run(path, episodes, horizon, k, with_path):
-    """A lockstep tracking run as sim_node/policy_node would produce it."""
+    """Write a lockstep tracking run as sim_node and policy_node would produce it."""
     rng = np.random.default_rng(1)
     with BagWriter(path, overwrite=True) as w:
         for name, ros_type, profile in [

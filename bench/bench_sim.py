@@ -1,4 +1,5 @@
-"""Throughput of the batched simulator against a naive per-episode, per-user Python loop.
+"""Throughput of the batched simulator against naive loops: per episode (the same simulator
+stepping one episode at a time) and per episode and user in pure Python.
 
 Both fly the same pre-drawn random moves over the same users and compute the same
 channel (move clipped to V and to the area, RSS in dBW and log2 sum rate per user and
@@ -57,6 +58,19 @@ def naive_pass(scn, tracks, powers, z, th, episodes) -> list[float]:
     return totals
 
 
+def per_episode_pass(scn, users, z, th, episodes) -> np.ndarray:
+    """The same simulator driven one episode at a time (numpy over users, Python over episodes)."""
+    from uav_rl_ros.scenarios import UserDraw
+    totals = np.zeros(episodes)
+    for n in range(episodes):
+        one = UserDraw(users.tracks[n:n + 1], users.powers[n:n + 1])
+        sim = BatchedSim(scn, 1, seed=0, users=one)
+        sim.reset()
+        for t in range(scn.horizon):
+            totals[n] += sim.step(z[t, n:n + 1], th[t, n:n + 1]).reward[0]
+    return totals
+
+
 def timed(fn, repeats: int) -> tuple[float, object]:
     times, out = [], None
     for _ in range(repeats):
@@ -90,7 +104,9 @@ def main(argv=None) -> int:
 
     t_batch, j_batch = timed(lambda: batched_pass(scn, users, z, th), a.repeats)
     t_naive, j_naive = timed(lambda: naive_pass(scn, tracks_l, powers_l, z_l, th_l, nn), max(1, a.repeats // 2))
-    err = np.max(np.abs(np.array(j_naive) - j_batch[:nn]) / np.abs(j_batch[:nn]))
+    t_epi, j_epi = timed(lambda: per_episode_pass(scn, users, z, th, nn), max(1, a.repeats // 2))
+    err = max(np.max(np.abs(np.array(j_naive) - j_batch[:nn]) / np.abs(j_batch[:nn])),
+              np.max(np.abs(j_epi - j_batch[:nn]) / np.abs(j_batch[:nn])))
     if err > 1e-9:
         raise SystemExit(f"batched and naive returns disagree (max relative error {err:.3g})")
 
@@ -99,7 +115,10 @@ def main(argv=None) -> int:
     print(f"scenario {scn.name}: K = {a.users}, T = {scn.horizon}; returns agree to {err:.1e}")
     print(f"batched  N = {a.episodes:5d}: {t_batch * 1e3:9.1f} ms per pass, {rate_batch:12.4g} user-slot updates/s")
     print(f"naive    N = {nn:5d}: {t_naive * 1e3:9.1f} ms per pass, {rate_naive:12.4g} user-slot updates/s")
-    print(f"speed-up {rate_batch / rate_naive:.0f}x (target >= 100x)")
+    rate_epi = nn * a.users * scn.horizon / t_epi
+    print(f"per-episode loop N = {nn:5d}: {t_epi * 1e3:9.1f} ms per pass, {rate_epi:12.4g} user-slot updates/s")
+    print(f"speed-up vs the per-episode loop {rate_batch / rate_epi:.0f}x (target >= 100x)")
+    print(f"speed-up vs the pure-Python per-user loop {rate_batch / rate_naive:.0f}x")
     return 0
 
 

@@ -2,10 +2,11 @@
 
 import numpy as np
 import pytest
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 
 from uav_rl_ros.bag import cdr
 from uav_rl_ros.bag.errors import BagError, CdrError
+
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types

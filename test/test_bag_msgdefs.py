@@ -1,9 +1,10 @@
 """The bag layer's message definitions and type hashes agree with ROS 2 Jazzy (rosbags)."""
 
 import pytest
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
 from uav_rl_ros.bag import msgdefs
+
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
 

@@ -2,23 +2,24 @@
 
 import logging
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
+from mcap.writer import Writer as McapWriter
 import numpy as np
 import pytest
-from mcap.writer import Writer as McapWriter
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
-from rosbags.interfaces import QosTime
+from rosbags.interfaces import (
+    Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+)
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as RosbagsWriter
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 
-from uav_rl_ros.bag import BagError, BagWriter, open_bag
-from uav_rl_ros.bag import cdr
+from uav_rl_ros.bag import BagError, BagWriter, cdr, open_bag
+
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 ROOT = Path(__file__).resolve().parents[1]
@@ -238,7 +239,27 @@ def test_random_cuts_raise_nothing_but_bag_error(tmp_path):
     assert opened > len(cuts) // 2
 
 
-CHILD = r'''
+def test_corrupted_bytes_raise_nothing_but_bag_error(tmp_path):
+    full = tmp_path / 'full.mcap'
+    _reference_bag(full)
+    data = full.read_bytes()
+    rng = np.random.default_rng(8)
+    bad = tmp_path / 'bad.mcap'
+    for _ in range(150):
+        damaged = bytearray(data)
+        for pos in rng.integers(0, len(data), rng.integers(1, 4)):
+            damaged[pos] = int(rng.integers(0, 256))
+        bad.write_bytes(bytes(damaged))
+        try:
+            with open_bag(bad) as bag:
+                list(bag.messages())
+                bag.read_topics(list(bag.topics))
+                bag.metadata
+        except BagError as err:
+            assert '\n' not in str(err)
+
+
+CHILD = r"""
 import sys, time
 sys.path.insert(0, sys.argv[2])
 from uav_rl_ros.bag import BagWriter
@@ -252,7 +273,7 @@ while True:
         print('writing', flush=True)
     i += 1
     time.sleep(0.005)
-'''
+"""
 
 
 def test_sigkill_loses_at_most_about_a_second(tmp_path, caplog):
@@ -280,3 +301,39 @@ def test_sigkill_loses_at_most_about_a_second(tmp_path, caplog):
     assert values == [float(i) for i in range(len(values))]
     assert got[-1][0] <= killed_at
     assert got[-1][0] >= killed_at - 1_000_000_000, 'lost more than 1 s of messages'
+
+
+def test_bulk_read_equals_streaming_read(tmp_path):
+    path = tmp_path / 'ref.mcap'
+    reference = _reference_bag(path)
+    with open_bag(path) as bag:
+        assert bag._files[0].indexed()  # the fast path is the one under test
+        data = bag.read_topics(list(bag.topics))
+    merged = []
+    for topic, td in data.items():
+        rows = td.payloads if isinstance(td.payloads, list) else \
+            [row.tobytes() for row in td.payloads]
+        assert len(rows) == len(td.log_time) == len(td.publish_time)
+        merged.extend(zip(td.order.tolist(), [topic] * len(rows), td.log_time.tolist(), rows))
+    # The order keys put all topics back into file order.
+    assert [(topic, t, raw) for _, topic, t, raw in sorted(merged)] == reference
+    assert isinstance(data['/uav/rss'].payloads, np.ndarray)
+    assert isinstance(data['/uav/path'].payloads, list)  # lengths differ
+
+
+def test_a_bag_directory_cut_short_before_metadata_yaml(tmp_path):
+    bag = tmp_path / 'live'
+    writer = BagWriter(bag, bag_dir=True)
+    try:
+        writer.add_topic('/uav/reward', 'std_msgs/msg/Float64')
+        for i in range(5):
+            writer.write('/uav/reward', cdr.encode_float64(float(i)), i)
+        writer.flush()
+        with open_bag(bag) as live:
+            assert live.truncated and live.files == [bag / 'live_0.mcap']
+            assert [cdr.decode_float64(raw) for _, _, raw in live.messages()] == \
+                [0.0, 1.0, 2.0, 3.0, 4.0]
+    finally:
+        writer.close()
+    with open_bag(bag) as done:
+        assert not done.truncated and done.topics['/uav/reward'].count == 5

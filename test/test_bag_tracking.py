@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as RosbagsWriter
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 
-from uav_rl_ros.bag import BagError, BagWriter, NotATrackingRun, read_tracking_run
-from uav_rl_ros.bag import cdr
+from uav_rl_ros.bag import BagError, BagWriter, cdr, NotATrackingRun, read_tracking_run
+
 
 SHARED = Path(__file__).resolve().parents[1] / '..' / 'shared' / 'data' / 'rosbag2_mcap'
 TOPICS = [('uav/rss', 'std_msgs/msg/Float64MultiArray', 'reliable'),

@@ -1,19 +1,19 @@
 """BagWriter output is a rosbag2 Jazzy MCAP bag that rosbags and the mcap library read."""
 
+from pathlib import Path
 import threading
 import time
-from pathlib import Path
 
-import numpy as np
-import pytest
-import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+import pytest
 from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
+import yaml
 
-from uav_rl_ros.bag import BagError, BagWriter, msgdefs, open_bag
-from uav_rl_ros.bag import cdr, qos
+from uav_rl_ros.bag import BagError, BagWriter, cdr, msgdefs, open_bag, qos
+
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 SHARED = Path(__file__).resolve().parents[1] / '..' / 'shared' / 'data' / 'rosbag2_mcap'
@@ -262,6 +262,7 @@ def test_writer_errors_are_one_line_bag_errors(tmp_path):
             lambda: writer.add_topic('/x', 'sensor_msgs/msg/Image'),
             lambda: writer.add_topic('/y', 'std_msgs/msg/String', 'fast'),
             lambda: writer.add_metadata('m', {'k': 1}),
+            lambda: writer.write('/uav/rss', cdr.encode_rss(0, 0, [1.0]), -5),
         ]
         for case in cases:
             with pytest.raises(BagError) as info:

@@ -25,9 +25,10 @@ class Observation:
     reward: np.ndarray
     """(N,) observed sum rate R_t (0 at slot 0)."""
     last_move: np.ndarray
-    """(N, 2) displacement actually flown in the last slot (dx, dy), metres."""
+    """(N, 2) the last commanded move (dx, dy) after clipping z to [0, V], metres: what the UAV
+    knows it asked for. (At an area edge the flown move can be shorter.)"""
     position: np.ndarray
-    """(N, 2) q_t relative to q_0: the UAV's own dead-reckoning, not the users'."""
+    """(N, 2) sum of commanded moves since q_0: the UAV's own dead-reckoning, not the users'."""
 
 
 def polar_to_xy(step: np.ndarray, heading: np.ndarray) -> np.ndarray:
@@ -76,6 +77,7 @@ class BatchedSim:
         self.num_envs = self.users.powers.shape[0]
         self.q = np.broadcast_to(np.asarray(self.scenario.start, float), (self.num_envs, 2)).copy()
         self.t = 0
+        self.dead_reckoning = np.zeros((self.num_envs, 2))
         rss, _ = channel.observe(self.q, self.user_positions(), self.users.powers, self.scenario.channel, self.rng)
         return Observation(0, rss, np.zeros(self.num_envs), np.zeros((self.num_envs, 2)), np.zeros((self.num_envs, 2)))
 
@@ -86,8 +88,8 @@ class BatchedSim:
         scn = self.scenario
         z, th = sanitize_move(np.broadcast_to(step, (self.num_envs,)), np.broadcast_to(heading, (self.num_envs,)),
                               scn.max_step)
-        q_prev = self.q
-        q = q_prev + polar_to_xy(z, th)
+        move = polar_to_xy(z, th)
+        q = self.q + move
         if scn.bounds:
             lo = np.array([scn.area[0][0], scn.area[1][0]])
             hi = np.array([scn.area[0][1], scn.area[1][1]])
@@ -95,8 +97,8 @@ class BatchedSim:
         self.q = q
         self.t += 1
         rss, reward = channel.observe(q, self.user_positions(), self.users.powers, scn.channel, self.rng)
-        start = np.asarray(scn.start, float)
-        return Observation(self.t, rss, reward, q - q_prev, q - start)
+        self.dead_reckoning = self.dead_reckoning + move
+        return Observation(self.t, rss, reward, move, self.dead_reckoning.copy())
 
     @property
     def done(self) -> bool:

@@ -7,10 +7,11 @@ per-episode numpy arrays. The CDR encoders/decoders of the tracking types live i
 """
 
 from .errors import BagError, CdrError
-from .msgdefs import MSGDEFS, TYPE_HASHES, msgdef
-from .reader import Bag, MetadataRecord, TopicData, TopicInfo, open_bag
+from .msgdefs import msgdef, MSGDEFS, TYPE_HASHES
+from .reader import Bag, MetadataRecord, open_bag, TopicData, TopicInfo
 from .tracking import Episode, NotATrackingRun, read_tracking_run
 from .writer import BagWriter
+
 
 __all__ = ['Bag', 'BagError', 'BagWriter', 'CdrError', 'Episode', 'MSGDEFS',
            'MetadataRecord', 'NotATrackingRun', 'TYPE_HASHES', 'TopicData', 'TopicInfo',

@@ -7,6 +7,7 @@ maps a uint32 byte length followed by their entries.
 
 import struct
 
+
 MAGIC = b'\x89MCAP0\r\n'
 
 OP_HEADER = 0x01
@@ -120,7 +121,7 @@ class Cursor:
         return out
 
     def id_map(self):
-        """A map<uint16, uint64>."""
+        """Read a map<uint16, uint64>."""
         n = self.u32()
         self._need(n)
         if n % 10:

@@ -12,12 +12,13 @@ header; strings are a uint32 length that includes the NUL, the bytes, and the NU
 sequences are a uint32 count and the elements.
 """
 
-import struct
 from collections import namedtuple
+import struct
 
 import numpy as np
 
 from .errors import CdrError
+
 
 CDR_LE = b'\x00\x01\x00\x00'
 
@@ -85,7 +86,7 @@ class _Out:
         self.time(stamp_ns)
         self.string(frame_id)
 
-    def bytes(self):
+    def to_bytes(self):
         return bytes(self.b)
 
 
@@ -237,7 +238,7 @@ def _multiarray_prefix(dims, data_offset, n):
         out.u32(n)
         if n:  # an empty sequence gets no padding
             out.align(8)
-        prefix = out.bytes()
+        prefix = out.to_bytes()
         if len(_ARRAY_PREFIXES) > 256:
             _ARRAY_PREFIXES.clear()
         _ARRAY_PREFIXES[key] = prefix
@@ -275,7 +276,7 @@ def encode_point_stamped(x, y, z, *, stamp_ns=0, frame_id='map') -> bytes:
     out.header(stamp_ns, frame_id)
     out.align(8)
     out.b += _LE['3d'].pack(x, y, z)
-    return out.bytes()
+    return out.to_bytes()
 
 
 def encode_path(positions, *, stamp_ns=0, frame_id='map', stamps_ns=None,
@@ -299,7 +300,7 @@ def encode_path(positions, *, stamp_ns=0, frame_id='map', stamps_ns=None,
         out.align(8)
         q = (0.0, 0.0, 0.0, 1.0) if orientations is None else orientations[i]
         out.b += _LE['7d'].pack(p[0], p[1], p[2], *q)
-    return out.bytes()
+    return out.to_bytes()
 
 
 MARKER_DEFAULTS = {
@@ -356,7 +357,7 @@ def encode_marker_array(markers) -> bytes:
         out.string(m['mesh_filename'])
         out.octets(m['mesh_data'])
         out.boolean(m['mesh_use_embedded_materials'])
-    return out.bytes()
+    return out.to_bytes()
 
 
 # ---------------------------------------------------------------- decoders
@@ -542,7 +543,7 @@ def _rows(payloads):
 
 
 def _uniform_prefix(mat, end):
-    """True when every row has the bytes of row 0 in [0, end) (same layout, LE)."""
+    """Tell whether every row has the bytes of row 0 in [0, end) (one layout)."""
     if mat.shape[1] < end:
         return False
     return bool((mat[:, :end] == mat[0, :end]).all())

@@ -10,6 +10,7 @@ Jazzy type store of rosbags, and the RIHS01 hashes against ones computed from it
 
 import re
 
+
 SEPARATOR = '=' * 80
 
 # Each type's own definition; field types name other packages as ``pkg/Type``.

@@ -7,6 +7,7 @@ with string enums since version 9; older bags hold the integer enums of rmw.
 
 import yaml
 
+
 # What Jazzy's rmw reports for an unset deadline/lifespan/lease: RMW_DURATION_INFINITE.
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}
 

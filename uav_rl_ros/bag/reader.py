@@ -14,25 +14,36 @@ the chunk message indexes where the file has them), for bulk loading.
 The CDR decoders of the tracking types are re-exported here from ``cdr``.
 """
 
+from collections import namedtuple
 import logging
 import mmap
-import zlib
-from collections import namedtuple
 from pathlib import Path
+import struct
+import zlib
 
 import numpy as np
 import yaml
 
 from . import qos as qosmod
-from ._mcap import (CHUNK_FIELDS, CHUNK_INDEX_FIELDS, FOOTER, FOOTER_SIZE, MAGIC,
-                    MESSAGE_HEAD, OP_CHANNEL, OP_CHUNK, OP_CHUNK_INDEX, OP_DATA_END,
-                    OP_FOOTER, OP_HEADER, OP_MESSAGE, OP_METADATA, OP_METADATA_INDEX,
-                    OP_SCHEMA, OP_STATISTICS, STATISTICS_FIELDS, U64, Cursor)
-from .cdr import (decode_float64, decode_float64_multiarray,  # noqa: F401
-                  decode_float64_multiarray_rows, decode_float64_rows, decode_marker_array,
-                  decode_move, decode_path, decode_point_stamped, decode_point_stamped_rows,
-                  decode_rss, decode_string, decode_twist, decode_twist_rows, payload_matrix)
+from ._mcap import (
+    CHUNK_FIELDS, CHUNK_INDEX_FIELDS, Cursor, FOOTER, FOOTER_SIZE, MAGIC, MESSAGE_HEAD, OP_CHANNEL,
+    OP_CHUNK, OP_CHUNK_INDEX, OP_DATA_END, OP_FOOTER, OP_HEADER, OP_MESSAGE, OP_METADATA,
+    OP_METADATA_INDEX, OP_SCHEMA, OP_STATISTICS, STATISTICS_FIELDS, U64
+)
+from .cdr import decode_float64
+from .cdr import (
+    decode_float64_multiarray, decode_float64_multiarray_rows, decode_float64_rows,
+    decode_marker_array, decode_move, decode_path, decode_point_stamped, decode_point_stamped_rows,
+    decode_rss, decode_string, decode_twist, decode_twist_rows, payload_matrix
+)
 from .errors import BagError
+
+
+__all__ = ['Bag', 'BagError', 'MetadataRecord', 'TopicData', 'TopicInfo', 'decode_float64',
+           'decode_float64_multiarray', 'decode_float64_multiarray_rows', 'decode_float64_rows',
+           'decode_marker_array', 'decode_move', 'decode_path', 'decode_point_stamped',
+           'decode_point_stamped_rows', 'decode_rss', 'decode_string', 'decode_twist',
+           'decode_twist_rows', 'open_bag', 'payload_matrix']
 
 log = logging.getLogger('uav_rl_ros.bag')
 
@@ -46,6 +57,9 @@ TopicData.__doc__ = """One topic read whole: int64 arrays ``log_time``, ``publis
 an (n, L) uint8 array when every payload has length L, else a list of bytes."""
 
 SCHEMA_ENCODINGS = ('ros2msg', 'ros2idl', '')
+# What malformed bytes raise deep inside parsing; reported as BagError.
+_MALFORMED = (ValueError, IndexError, UnicodeDecodeError, struct.error, OverflowError)
+_MAX_CHUNK = 1 << 32  # larger "uncompressed sizes" are corruption, not data
 _SQLITE = b'SQLite format 3\x00'
 
 
@@ -121,9 +135,9 @@ class _McapFile:
         except BagError:
             self.close()
             raise
-        except (ValueError, IndexError, UnicodeDecodeError) as err:
+        except _MALFORMED as err:
             self.close()
-            raise BagError(f'{path}: corrupt MCAP file ({err})') from None
+            raise BagError(f'{path}: corrupt MCAP file ({type(err).__name__}: {err})') from None
 
     def close(self):
         if self.buf is not None:
@@ -289,6 +303,8 @@ class _McapFile:
         name = cur.string()
         n = cur.u64()
         data = cur.raw(n)
+        if size > _MAX_CHUNK or (name == '' and size != n):
+            self._fail(f'chunk at byte {pos - 9} claims {size} uncompressed bytes')
         raw = self._decompress(name, data, size, pos - 9)
         if len(raw) != size:
             self._fail(f'chunk at byte {pos - 9} holds {len(raw)} bytes, not {size}')
@@ -301,6 +317,12 @@ class _McapFile:
 
         ``want``: a set of channel ids, or None for all. Stops at a cut and records it.
         """
+        try:
+            yield from self._iter_messages(want, collect_metadata)
+        except _MALFORMED as err:
+            self._fail(f'corrupt MCAP data ({type(err).__name__}: {err})')
+
+    def _iter_messages(self, want, collect_metadata):
         buf = self.buf
         limit = self.data_limit
         pos = self.data_start
@@ -376,6 +398,12 @@ class _McapFile:
             self.cut_at = pos
 
     def load_metadata(self):
+        try:
+            return self._load_metadata()
+        except _MALFORMED as err:
+            self._fail(f'corrupt MCAP metadata ({type(err).__name__}: {err})')
+
+    def _load_metadata(self):
         if self.metadata is not None:
             return self.metadata
         if self.metadata_offsets is None:
@@ -396,7 +424,7 @@ class _McapFile:
         return out
 
     def rosbag2_metadata(self):
-        """The last ``rosbag2`` metadata record's bag metadata, parsed; None without."""
+        """Parse the bag metadata of the last ``rosbag2`` metadata record; None without."""
         if self.metadata is not None:
             records = [m for m in self.metadata if m.name == 'rosbag2']
         elif self.metadata_offsets is not None:
@@ -419,7 +447,7 @@ class _McapFile:
     # -- bulk reading through the message indexes
 
     def indexed(self):
-        """True when the chunk message indexes account for every message."""
+        """Tell whether the chunk message indexes account for every message."""
         if self.truncated or self.statistics is None or not self.chunk_indexes:
             return False
         total = 0
@@ -508,7 +536,7 @@ def _gather_u64(arr, starts):
 
 
 def _resolve_dir(path: Path):
-    """The .mcap files of a bag directory, and its metadata.yaml content (or None)."""
+    """Return the .mcap files of a bag directory and its metadata.yaml content (or None)."""
     meta_path = path / 'metadata.yaml'
     if not meta_path.exists():
         files = sorted(path.glob('*.mcap'))
@@ -536,7 +564,15 @@ def _resolve_dir(path: Path):
 
 
 class Bag:
-    """An open bag: ``topics``, ``metadata``, ``truncated``, ``messages()``."""
+    """An open bag (see open_bag).
+
+    Attributes: ``path``; ``files`` (the .mcap files); ``topics`` {name: TopicInfo};
+    ``metadata`` (list of MetadataRecord, read on first use); ``truncated`` (a file had
+    no footer/summary, messages were read up to the cut); ``message_count``;
+    ``start_time_ns``/``end_time_ns``; ``profile``/``library`` (MCAP header);
+    ``bag_metadata`` (rosbag2 bag metadata from metadata.yaml or the ``rosbag2``
+    record, or None).
+    """
 
     def __init__(self, path):
         self.path = Path(path)
@@ -557,7 +593,7 @@ class Bag:
         if self.bag_metadata is None:
             try:
                 self.bag_metadata = first.rosbag2_metadata()
-            except (ValueError, UnicodeDecodeError):
+            except _MALFORMED:
                 self.bag_metadata = None
         self.profile = first.profile
         self.library = first.library
@@ -641,8 +677,8 @@ class Bag:
                     topic = cid_topic[cid] = ch.topic
                 yield topic, log_time, data
 
-    def read_topics(self, topics) -> dict:
-        """Read whole topics at once -> ``{topic: TopicData}``; see TopicData."""
+    def read_topics(self, topics=None) -> dict:
+        """Read whole topics at once -> ``{topic: TopicData}`` (``topics``: names)."""
         names = self._want(topics)
         parts = {name: [] for name in names}
         for index, f in enumerate(self._files):
@@ -653,8 +689,8 @@ class Bag:
             if f.indexed():
                 try:
                     got = f.read_indexed(want)
-                except _Fallback:
-                    got = None
+                except (_Fallback, *_MALFORMED):
+                    got = None  # the index is damaged; the data may still be fine
             if got is None:
                 got = f.read_scanned(want)
             for cid, pieces in got.items():

@@ -15,18 +15,20 @@ k-th episode of that id), decoded from JSON on first access of ``Episode.truth``
 A last episode cut short (crash, Ctrl-C) is kept with ``complete = False``.
 """
 
-import json
-import logging
 from bisect import bisect_left, bisect_right
 from dataclasses import dataclass, field
+import json
+import logging
 
 import numpy as np
 
-from .cdr import (decode_float64_multiarray, decode_float64_multiarray_rows,
-                  decode_float64_rows, decode_point_stamped_rows, decode_string,
-                  decode_twist_rows)
+from .cdr import (
+    decode_float64_multiarray, decode_float64_multiarray_rows, decode_float64_rows,
+    decode_point_stamped_rows, decode_string, decode_twist_rows
+)
 from .errors import BagError, CdrError
 from .reader import open_bag
+
 
 log = logging.getLogger('uav_rl_ros.bag')
 
@@ -84,8 +86,11 @@ class Episode:
 
     @property
     def truth(self):
-        """The hidden truth decoded: ``scenario`` and ``channel`` dicts, ``users``
-        (T+1, K, 2), ``powers`` and ``start`` arrays; None without a record."""
+        """Return the hidden truth decoded, or None without a truth record.
+
+        Keys: ``scenario`` and ``channel`` dicts, ``users`` (T+1, K, 2), ``powers`` and
+        ``start`` arrays.
+        """
         if self._truth is None and self.truth_record is not None:
             self._truth = _decode_truth(self.truth_record)
         return self._truth
@@ -201,7 +206,7 @@ def _events(path, td, ranks):
 
 
 def _last_per_row(js, n, first=False):
-    """Indices into js (sorted) keeping one entry per row index: the last or first."""
+    """Return indices into sorted ``js`` that keep one entry per row: the last or first."""
     if len(js) == 0:
         return np.zeros(0, dtype=np.int64)
     if first:
@@ -311,7 +316,7 @@ def _episodes(path, datas, truth):
         k = seen.get(ep, 0)
         seen[ep] = k + 1
         records = truth.get(ep, [])
-        rows = values[a:b] if isinstance(values, np.ndarray) else values[a:b]
+        rows = values[a:b]
         if not isinstance(rows, np.ndarray):
             if len({len(r) for r in rows}) > 1:
                 raise BagError(f'{path}: episode {ep} changes its number of users')
@@ -339,7 +344,7 @@ def _episodes(path, datas, truth):
 
 
 def _pick(lists, lo, hi, last):
-    """The last (or first) event of ``lists`` with lo < rank < hi, or None."""
+    """Return the last (or first) event of ``lists`` with lo < rank < hi, or None."""
     if not lists:
         return None
     ranks, events = lists

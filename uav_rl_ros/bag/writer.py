@@ -17,24 +17,33 @@ writing thread, to bound what a power loss takes without stalling the hot path.
 The CDR encoders of the tracking types are re-exported here from ``cdr``.
 """
 
+import json
 import os
+from pathlib import Path
 import struct
 import threading
 import time
 import zlib
-from pathlib import Path
 
 from . import qos as qosmod
-from ._mcap import (MAGIC, MESSAGE_HEAD, OP_CHANNEL, OP_CHUNK, OP_CHUNK_INDEX,
-                    OP_DATA_END, OP_FOOTER, OP_HEADER, OP_MESSAGE_INDEX, OP_METADATA,
-                    OP_METADATA_INDEX, OP_SCHEMA, OP_STATISTICS, OP_SUMMARY_OFFSET,
-                    CHUNK_FIELDS, CHUNK_INDEX_FIELDS, STATISTICS_FIELDS, U16, U32, U64,
-                    pack_bytes32, pack_map, pack_str, record)
-from .cdr import (encode_float64, encode_float64_multiarray, encode_marker_array,  # noqa: F401
-                  encode_path, encode_point_stamped, encode_rss, encode_string,
-                  encode_twist, encode_twist_vectors)
+from ._mcap import (
+    CHUNK_FIELDS, CHUNK_INDEX_FIELDS, MAGIC, MESSAGE_HEAD, OP_CHANNEL, OP_CHUNK, OP_CHUNK_INDEX,
+    OP_DATA_END, OP_FOOTER, OP_HEADER, OP_MESSAGE_INDEX, OP_METADATA, OP_METADATA_INDEX, OP_SCHEMA,
+    OP_STATISTICS, OP_SUMMARY_OFFSET, pack_bytes32, pack_map, pack_str, record, STATISTICS_FIELDS,
+    U16, U32, U64
+)
+from .cdr import (
+    encode_float64, encode_float64_multiarray, encode_marker_array, encode_path,
+    encode_point_stamped, encode_rss, encode_string, encode_twist, encode_twist_vectors
+)
 from .errors import BagError
-from .msgdefs import TYPE_HASHES, known_types, msgdef
+from .msgdefs import known_types, msgdef, TYPE_HASHES
+
+
+__all__ = ['BagWriter', 'COMPRESSIONS', 'LIBRARY', 'encode_float64',
+           'encode_float64_multiarray', 'encode_marker_array', 'encode_path',
+           'encode_point_stamped', 'encode_rss', 'encode_string', 'encode_twist',
+           'encode_twist_vectors']
 
 LIBRARY = 'uav_rl_ros.bag 0.1 (rosbag2 Jazzy MCAP conventions)'
 METADATA_VERSION = 9
@@ -184,20 +193,28 @@ class BagWriter:
             self._topics[name] = _Topic(name, ros_type, channel_id, profiles, type_hash)
 
     def write(self, topic: str, cdr_bytes, log_time_ns: int, publish_time_ns=None) -> None:
-        """Record one message: ``log_time_ns`` = receive time, ``publish_time_ns`` = send
-        time (defaults to the receive time)."""
+        """Record one message of ``topic``.
+
+        ``log_time_ns`` is the receive time, ``publish_time_ns`` the send time (by default
+        the receive time); a recorder should pass the DDS source timestamp there.
+        """
         t = self._topics.get(topic)
         if t is None:
             raise BagError(f'{self.path}: topic {topic} was not added')
         n = len(cdr_bytes)
         pub = log_time_ns if publish_time_ns is None else publish_time_ns
         cid = t.channel_id
+        try:
+            head = MESSAGE_HEAD.pack(0x05, 22 + n, cid, 0, log_time_ns, pub)
+        except struct.error:
+            raise BagError(f'{self.path}: times must be integer nanoseconds in [0, 2**64), '
+                           f'got {log_time_ns!r}, {pub!r}') from None
         with self._lock:
             if self._closed:
                 raise BagError(f'{self.path}: bag is closed')
             offset = self._chunk_len
             parts = self._chunk_parts
-            parts.append(MESSAGE_HEAD.pack(0x05, 22 + n, cid, 0, log_time_ns, pub))
+            parts.append(head)
             parts.append(cdr_bytes)
             self._chunk_len = offset + 31 + n
             index = self._chunk_index.get(cid)
@@ -237,8 +254,10 @@ class BagWriter:
         return {name: (t.ros_type, t.count) for name, t in self._topics.items()}
 
     def close(self) -> None:
-        """Finish the file (metadata record, summary, footer) and, for a bag directory,
-        write ``metadata.yaml``. Idempotent."""
+        """Finish the file: metadata record, summary, footer; and ``metadata.yaml``.
+
+        Idempotent; the bag directory's ``metadata.yaml`` is written last, atomically.
+        """
         if self._thread is not None:
             self._stop.set()
             self._thread.join()
@@ -442,7 +461,6 @@ _YAML_WORDS = {'true', 'false', 'null', 'yes', 'no', 'on', 'off', '~', 'y', 'n'}
 
 
 def _scalar(value):
-    import json
     if value is None:
         return '~'
     if isinstance(value, bool):

@@ -63,6 +63,7 @@ class Trainer:
         self.batches = 0
         self.pending_updates = 0.0
         self.curve: list[dict] = []
+        self.best_val = -np.inf
         self.val_scn = load_scenario(cfg.val_scenario)
         self._val_users = None
         self._val_opt = None
@@ -86,6 +87,7 @@ class Trainer:
         self.episodes = int(progress.get("episodes", 0))
         self.wall_s = float(progress.get("wall_s", 0.0))
         self.batches = int(progress.get("batches", 0))
+        self.best_val = float(progress.get("best_val_mean_ratio", -np.inf))
         self.rng = np.random.default_rng([self.cfg.seed, self.batches])
         self.curve = self._read_curve()
         self.log(f"resumed from {path} at episode {self.episodes} ({self.agent.updates} updates)")
@@ -189,8 +191,13 @@ class Trainer:
         self.curve.append(row)
         progress = {"episodes": self.episodes, "updates": self.agent.updates, "wall_s": self.wall_s,
                     "batches": self.batches, "val_mean_ratio": vm, "val_p05_ratio": vp}
+        # Model selection on the validation set: policy.safetensors is the best seen so far.
+        best = self.best_val if np.isfinite(self.best_val) else -np.inf
+        if not np.isfinite(vm) or vm > best:
+            self.best_val = vm
+            save_checkpoint(self.out / POLICY, self.agent, progress, full=False)
+        progress["best_val_mean_ratio"] = self.best_val
         save_checkpoint(self.out / CHECKPOINT, self.agent, progress, full=True)
-        save_checkpoint(self.out / POLICY, self.agent, progress, full=False)
         self._write_curve()
         return row
 

@@ -47,7 +47,8 @@ class RosArgsError(ValueError):
 
 @dataclass(frozen=True)
 class RemapRule:
-    """``[node:]match:=replacement``; kind is 'topic', 'ns' (``__ns``) or 'node'."""
+    """``[node:]match:=replacement``; kind is 'topic', 'ns' (``__ns``), 'node'
+    (``__node``) or 'service' (``rosservice://`` rules, kept but unused here)."""
     kind: str
     match: str
     replacement: str

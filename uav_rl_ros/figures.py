@@ -1,0 +1,88 @@
+"""`uav-rl figures`: the paper's Figs. 3-5 and the learning curve, regenerated in-process."""
+from __future__ import annotations
+
+import argparse
+import json
+from datetime import datetime
+from pathlib import Path
+
+
+from .cli import CliError, make_policy, register
+from .evaluate import eval_users, optimal_returns, rollout
+from .scenarios import load_scenario
+
+FIGURES = (("fig3_homogeneous", "homogeneous", "Fig. 3: homogeneous users"),
+           ("fig4_heterogeneous", "heterogeneous", "Fig. 4: heterogeneous users"),
+           ("fig5_two_stage", "two-stage", "Fig. 5: two-stage mobile users"))
+
+
+def scenario_figures(out: Path, scenario_name: str, stem: str, title: str, seed: int,
+                     policies=("dpg", "es"), policy_specs: dict | None = None) -> dict:
+    """One episode of `scenario_name`: trajectory and per-slot rate PNGs; returns J per policy."""
+    from .plots import rate_figure, trajectory_figure
+
+    scn = load_scenario(scenario_name)
+    users = eval_users(scn, 1, seed)
+    opt_j, opt_q = optimal_returns(scn, users)
+    trajs, rates, returns = {"optimal": opt_q[0]}, {}, {"optimal": float(opt_j[0])}
+    from .evaluate import OptimalReplay
+    ro = rollout(OptimalReplay(opt_q, scn.max_step), scn, users, seed)
+    rates["optimal"] = ro.rewards[0]
+    for name in policies:
+        spec = (policy_specs or {}).get(name, name)
+        ro = rollout(make_policy(spec, scn, seed), scn, users, seed)
+        trajs[name], rates[name], returns[name] = ro.trajectories[0], ro.rewards[0], float(ro.returns[0])
+    switch = scn.mobility.switch_slot if scn.mobility.model == "two_stage" else None
+    trajectory_figure(out / f"{stem}.png", f"{title} (seed {seed})", trajs, users.tracks[0], scn.start, scn.area,
+                      returns, switch)
+    rate_figure(out / f"{stem}_rate.png", f"{title}: per-slot sum rate", rates)
+    return returns
+
+
+def _add(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", help="output folder (default: a new figures-<time> folder here)")
+    p.add_argument("--seed", type=int, default=1, help="episode seed (the same users for every policy)")
+    p.add_argument("--policy", default="dpg", help="learned policy: dpg (shipped) or dpg:PATH")
+    p.add_argument("--run", action="append", default=[], metavar="DIR",
+                   help="training run folder(s) with curve.csv for the learning-curve figure (repeatable)")
+
+
+def _run(args) -> int:
+    from .plots import learning_curve_figure
+
+    out = Path(args.out or f"figures-{datetime.now():%Y%m%d-%H%M%S}")
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {}
+    for stem, scn, title in FIGURES:
+        summary[scn] = scenario_figures(out, scn, stem, title, args.seed, policy_specs={"dpg": args.policy})
+    curves = {}
+    for run in args.run:
+        p = Path(run) / "curve.json"
+        if not p.is_file():
+            raise CliError(f"--run {run!r}: no curve.json there (is it a training run folder?)")
+        try:
+            data = json.loads(p.read_text())
+            curves[data.get("config", {}).get("name", Path(run).name)] = data["curve"]
+        except (ValueError, KeyError) as e:
+            raise CliError(f"--run {run!r}: unreadable curve.json ({e})") from None
+    if curves:
+        learning_curve_figure(out / "learning_curve.png", curves)
+    (out / "figures.json").write_text(json.dumps(summary, indent=1))
+    for scn, js in summary.items():
+        opt = js["optimal"]
+        print(f"{scn:14s} " + "  ".join(f"{k} J={v:.4f} ({v / opt:.3f})" for k, v in js.items()))
+    print(f"figures in {out}/")
+    return 0
+
+
+register(
+    "figures",
+    help="regenerate the paper's Figs. 3-5 and the learning curve as PNGs",
+    description="Fly the learned policy, the extremum-seeking baseline and the SCA optimum on one seeded "
+                "episode of the homogeneous (Fig. 3), heterogeneous (Fig. 4) and two-stage mobile (Fig. 5) "
+                "scenarios and draw the trajectories with the users and the start point, plus per-slot sum "
+                "rates; with --run, also the learning curve of training runs.",
+    example="uav-rl figures --out figs --run runs/default --run runs/paper",
+    add_arguments=_add,
+    run=_run,
+)

@@ -1,0 +1,89 @@
+"""Paper-style figures: trajectories against the SCA optimum (Figs. 3-5), per-slot sum
+rate, and the learning curve. matplotlib with the Agg backend: no screen needed."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+STYLE = {"optimal": dict(color="k", ls="--", lw=1.6), "dpg": dict(color="tab:blue", lw=1.8),
+         "es": dict(color="tab:orange", lw=1.4), "oracle": dict(color="tab:green", lw=1.2),
+         "hover": dict(color="tab:gray", lw=1.0), "random": dict(color="tab:gray", lw=0.8)}
+
+
+def _style(name: str) -> dict:
+    return STYLE.get(name.split(":")[0], dict(lw=1.4))
+
+
+def trajectory_figure(path, title: str, trajectories: dict, users: np.ndarray, start, area,
+                      returns: dict | None = None, switch_slot: int | None = None) -> Path:
+    """trajectories: name -> (T+1, 2); users: (T+1, K, 2) track (two groups drawn if they move)."""
+    fig, ax = plt.subplots(figsize=(5.6, 5.4), dpi=120)
+    first, last = users[0], users[-1]
+    moved = not np.allclose(first, last)
+    ax.scatter(first[:, 0], first[:, 1], marker="^", s=36, c="tab:red", label="users" + (" (stage 1)" if moved else ""),
+               zorder=3)
+    if moved:
+        ax.scatter(last[:, 0], last[:, 1], marker="v", s=36, c="tab:purple", label="users (stage 2)", zorder=3)
+    for name, q in trajectories.items():
+        lab = name if not returns else f"{name} (J = {returns[name]:.3f})"
+        ax.plot(q[:, 0], q[:, 1], label=lab, **_style(name))
+        if switch_slot is not None and moved and switch_slot < len(q):
+            ax.plot(*q[switch_slot], marker="x", color=_style(name).get("color", "k"), ms=7)
+    ax.plot(*start, marker="o", ms=9, mfc="white", mec="k", ls="", label="start $q_0$", zorder=4)
+    ax.set_xlim(*area[0])
+    ax.set_ylim(*area[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7.5, loc="upper left")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def rate_figure(path, title: str, rewards: dict) -> Path:
+    """rewards: name -> (T,) per-slot sum rate."""
+    fig, ax = plt.subplots(figsize=(6.0, 3.6), dpi=120)
+    for name, r in rewards.items():
+        ax.plot(np.arange(1, len(r) + 1), r, label=name, **_style(name))
+    ax.set_xlabel("slot t")
+    ax.set_ylabel("sum rate $R_t$ (bit/s/Hz)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def learning_curve_figure(path, curves: dict) -> Path:
+    """curves: label -> list of rows with 'wall_s', 'episodes', 'val_mean_ratio'."""
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), dpi=120)
+    for label, rows in curves.items():
+        ep = [r["episodes"] for r in rows]
+        wall = [r["wall_s"] / 60 for r in rows]
+        ratio = [r["val_mean_ratio"] for r in rows]
+        axes[0].plot(ep, ratio, marker=".", label=label)
+        axes[1].plot(wall, ratio, marker=".", label=label)
+    axes[0].set_xlabel("training episodes")
+    axes[1].set_xlabel("training wall time (min)")
+    for ax in axes:
+        ax.set_ylabel("validation J / J optimal")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("DPG learning curve (heterogeneous validation set)", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
