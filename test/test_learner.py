@@ -71,7 +71,7 @@ def test_action_scaling_paper_and_disc():
     z, th = to_move(u, "polar_sigmoid", 2.0)
     assert np.allclose(z, [1.0, 2.0, 0.0]) and np.allclose(th, [math.pi / 2, 2 * math.pi, 0.0])
     z, th = to_move(np.array([[1.0, 1.0], [0.0, -0.5], [0.3, 0.4]]), "disc", 2.0)
-    assert np.allclose(z, [2.0, 1.0, 1.0])            # |u| capped at 1 -> V
+    assert np.allclose(z, [2.0, 1.25, 1.25])           # |u| >= 0.8 is a full step V
     assert np.allclose(th, [math.pi / 4, -math.pi / 2, math.atan2(0.4, 0.3)])
     zt, _ = to_move(torch.tensor([[3.0, 4.0]]), "disc", 2.0)
     assert float(zt) == pytest.approx(2.0)

@@ -26,7 +26,8 @@ import numpy as np
 from .scenarios import BUILTIN, Scenario, ScenarioError, load_scenario
 
 PROG = "uav-rl"
-EXTENSION_MODULES: tuple[str, ...] = ("uav_rl_ros.learner.cli", "uav_rl_ros.bag.cli", "uav_rl_ros.figures", "uav_rl_ros.demo")
+EXTENSION_MODULES: tuple[str, ...] = ("uav_rl_ros.learner.cli", "uav_rl_ros.bag.cli", "uav_rl_ros.figures", "uav_rl_ros.demo",
+                                     "uav_rl_ros.launch_local")
 """Modules imported before the parser is built, each registering its own subcommands.
 A listed module that does not exist yet is skipped; any other import error is a bug and raises."""
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+JUMP_DB = 3.0           # a total-power change larger than any 2 m move can cause: the users moved
 DB_SCALE = 4.0          # total-power changes are ~0.01-0.3 dB per 2 m move
 POS_SCALE = 100.0       # metres, the paper's area side
 
@@ -32,8 +33,9 @@ def total_power_db(rss_dbw: np.ndarray) -> np.ndarray:
 class DifferenceWindow:
     """Batched ring of the last L RSS differences and moves (zero-padded at the start)."""
 
-    def __init__(self, window: int, num_envs: int = 1, num_users: int | None = None):
+    def __init__(self, window: int, num_envs: int = 1, num_users: int | None = None, jump_db: float = JUMP_DB):
         self.window = window
+        self.jump_db = jump_db
         self.num_envs = num_envs
         self.num_users = num_users
         self.slot = 0
@@ -52,7 +54,7 @@ class DifferenceWindow:
         # Dead-reckoned positions and total powers for the least-squares gradient (L+1 points).
         self.pos_hist = np.zeros((n, L + 1, 2))
         self.tot_hist = np.repeat(self.total[:, None], L + 1, axis=1)
-        self.count = 1
+        self.count = np.ones(n, int)               # valid points in the history, per episode
         self.position = np.zeros((n, 2))
         self.slot = 0
 
@@ -72,7 +74,9 @@ class DifferenceWindow:
         self.tot_hist = np.roll(self.tot_hist, 1, axis=1)
         self.pos_hist[:, 0] = self.position
         self.tot_hist[:, 0] = total
-        self.count = min(self.count + 1, self.window + 1)
+        # A change no V-metre move can cause means the users moved: fit only what came after.
+        jumped = np.abs(total - self.total) > self.jump_db
+        self.count = np.where(jumped, 1, np.minimum(self.count + 1, self.window + 1))
         self.rss, self.total = rss_dbw.astype(float).copy(), total
         self.slot += 1
 
@@ -90,17 +94,18 @@ class DifferenceWindow:
         fewer than 3 points, or points on a line, the fit only knows the along-track part.
         """
         n = self.num_envs
-        if self.count < 3:
-            return np.zeros((n, 2)), np.ones(n), np.zeros(n, bool)
-        p = self.pos_hist[:, : self.count]
-        y = self.tot_hist[:, : self.count]
-        pc = p - p.mean(axis=1, keepdims=True)
-        yc = y - y.mean(axis=1, keepdims=True)
+        w = (np.arange(self.window + 1)[None, :] < self.count[:, None]).astype(float)   # (N, L+1)
+        cnt = w.sum(axis=1, keepdims=True)
+        p, y = self.pos_hist, self.tot_hist
+        pc = (p - (w[..., None] * p).sum(1, keepdims=True) / cnt[..., None]) * w[..., None]
+        yc = (y - (w * y).sum(1, keepdims=True) / cnt) * w
         scatter = np.einsum("nmi,nmj->nij", pc, pc)
         g = np.linalg.solve(scatter + 1e-3 * np.eye(2), np.einsum("nmi,nm->ni", pc, yc)[..., None])[..., 0]
         ev = np.linalg.eigvalsh(scatter)
         collinear = 1.0 - ev[:, 0] / np.maximum(ev[:, 1], 1e-9)
-        return g, collinear, ev[:, 1] > 1e-6
+        valid = (self.count >= 3) & (ev[:, 1] > 1e-6)
+        g = np.where(valid[:, None], g, 0.0)
+        return g, np.where(valid, collinear, 1.0), valid
 
     def frame_angle(self, g: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """The egocentric frame: the fitted ascent direction, else the last move, else +x."""

@@ -23,7 +23,7 @@ class Observation:
     rss_dbw: np.ndarray
     """(N, K) received signal strength per user's channel, dBW."""
     reward: np.ndarray
-    """(N,) observed sum rate R_t (0 at slot 0)."""
+    """(N,) observed sum rate R_t (R_0 at the start point is measured but not counted in J)."""
     last_move: np.ndarray
     """(N, 2) the last commanded move (dx, dy) after clipping z to [0, V], metres: what the UAV
     knows it asked for. (At an area edge the flown move can be shorter.)"""
@@ -78,8 +78,9 @@ class BatchedSim:
         self.q = np.broadcast_to(np.asarray(self.scenario.start, float), (self.num_envs, 2)).copy()
         self.t = 0
         self.dead_reckoning = np.zeros((self.num_envs, 2))
-        rss, _ = channel.observe(self.q, self.user_positions(), self.users.powers, self.scenario.channel, self.rng)
-        return Observation(0, rss, np.zeros(self.num_envs), np.zeros((self.num_envs, 2)), np.zeros((self.num_envs, 2)))
+        rss, reward = channel.observe(self.q, self.user_positions(), self.users.powers, self.scenario.channel, self.rng)
+        # R_0 at q_0 is observed but not part of J, which sums slots 1..T.
+        return Observation(0, rss, reward, np.zeros((self.num_envs, 2)), np.zeros((self.num_envs, 2)))
 
     def step(self, step: np.ndarray, heading: np.ndarray) -> Observation:
         """Apply one polar move per episode (z metres, theta radians) and observe slot t+1."""

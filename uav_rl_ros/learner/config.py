@@ -93,8 +93,11 @@ class TrainConfig:
     target_noise: float = 0.2
     """TD3 target policy smoothing noise std (0 = off)."""
     target_noise_clip: float = 0.5
+    reward_transform: str = "linear"
+    """'linear' (R_t, the paper), 'log' (log R_t: every slot's move matters on the same scale,
+    whether the UAV is 100 m away or overhead) or 'log_diff' (log R_{t+1} - log R_t)."""
     reward_scale: float = 30.0
-    """Rewards are multiplied by this inside the learner (bit/s/Hz per slot is ~1e-3..3e-2)."""
+    """Learner rewards are multiplied by this (bit/s/Hz per slot is ~1e-3..3e-2)."""
     grad_clip: float = 10.0
     """Max gradient norm (0 = off)."""
     # -- budget
@@ -130,7 +133,8 @@ class TrainConfig:
         for name, allowed in (("state", ("paper", "pooled")), ("rss_unit", ("linear", "db")),
                               ("action", ("polar_sigmoid", "disc")), ("feature", ("gru", "none")),
                               ("target_update", ("hard", "soft")),
-                              ("actor_init", ("random", "forward"))):
+                              ("actor_init", ("random", "forward")),
+                              ("reward_transform", ("linear", "log", "log_diff"))):
             if getattr(self, name) not in allowed:
                 bad(name, f"must be one of {allowed}")
         if not self.train_scenarios:

@@ -8,6 +8,7 @@ and, as in the paper, is trained by both losses.
 from __future__ import annotations
 
 import copy
+import math
 
 import numpy as np
 import torch
@@ -16,6 +17,20 @@ from torch import nn
 from .buffer import Batch
 from .config import TrainConfig
 from .networks import Actor, Critic, FeatureNet, action_bounds
+
+
+def learning_reward(cfg: TrainConfig, reward: np.ndarray, prev_reward: np.ndarray) -> np.ndarray:
+    """The reward the learner stores for R_{t+1} (the slot's sum rate), per `reward_transform`.
+
+    'linear' is the paper's R_t; 'log' and 'log_diff' (the potential-based shaping
+    log R_{t+1} - log R_t) put moves far from and close to the users on one scale.
+    """
+    r = np.asarray(reward, float)
+    if cfg.reward_transform == "log":
+        r = np.log(np.maximum(r, 1e-12))
+    elif cfg.reward_transform == "log_diff":
+        r = np.log(np.maximum(r, 1e-12)) - np.log(np.maximum(np.asarray(prev_reward, float), 1e-12))
+    return r * cfg.reward_scale
 
 
 class DPGAgent(nn.Module):
@@ -43,7 +58,7 @@ class DPGAgent(nn.Module):
             with torch.no_grad():
                 last = self.actor.net[-2]
                 last.weight.mul_(0.1)
-                last.bias.copy_(torch.tensor([3.0, 0.0]))
+                last.bias.copy_(torch.tensor([math.atanh(0.85), 0.0]))   # |u| = 0.85: full step
             self.actor_targ.load_state_dict(self.actor.state_dict())
 
     # ------------------------------------------------------------------ acting
@@ -61,7 +76,6 @@ class DPGAgent(nn.Module):
     def update(self, batch: Batch) -> dict:
         cfg = self.cfg
         s, a, r, s2, term = batch
-        r = r * cfg.reward_scale
         with torch.no_grad():
             f2 = self.feature_targ(s2)
             a2 = self.actor_targ(f2)

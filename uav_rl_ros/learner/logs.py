@@ -4,6 +4,12 @@ Each recorded episode is replayed through the same difference window and state b
 the live agent uses, so a transition from a log is the transition the agent would have
 stored had it flown that episode itself. Episodes of equal length and K are rebuilt
 together, batched, which is what lets 10,000 episodes load in well under a minute.
+With the paper's random warm-up, the first L transitions of an episode are left out, as
+the live learner leaves them out.
+
+`simulate_to_bag` goes the other way: it flies a policy through simulated episodes and
+writes them as the tracking run recorder_node would have recorded of sim_node, so logs
+can be made (for tests, benchmarks, offline training) without any middleware.
 """
 from __future__ import annotations
 
@@ -14,24 +20,33 @@ import numpy as np
 
 from ..features import DifferenceWindow
 from .agent import build_state
+from .dpg import learning_reward
+from .config import ConfigError
+
+
+class LogsError(ConfigError):
+    """`--from-logs` names nothing readable (a ConfigError: `uav-rl train` prints one line)."""
 
 
 def log_files(path) -> list[Path]:
+    """The .mcap files of a file, a bag directory or a directory tree of them."""
     p = Path(path)
     if p.is_file():
         return [p]
     if not p.is_dir():
-        raise FileNotFoundError(f"logs {str(p)!r}: no such file or directory")
+        raise LogsError(f"logs {str(p)!r}: no such file or directory")
     return sorted(x for x in p.rglob("*.mcap") if x.is_file())
 
 
 def move_to_action(z, theta, frame, action: str, max_step: float) -> np.ndarray:
     """Invert `networks.to_move` (+ the egocentric frame) for a recorded Twist."""
+    from .networks import DISC_FULL
+
     z = np.clip(z, 0.0, max_step) / max_step
     if action == "polar_sigmoid":
         return np.stack([z, np.mod(theta, 2 * np.pi) / (2 * np.pi)], -1)
     rel = theta - frame
-    return np.stack([z * np.cos(rel), z * np.sin(rel)], -1)
+    return DISC_FULL * np.stack([z * np.cos(rel), z * np.sin(rel)], -1)
 
 
 def episode_arrays(ep, max_step_default: float = 2.0):
@@ -53,25 +68,38 @@ def episode_arrays(ep, max_step_default: float = 2.0):
 
 
 def transitions(cfg, state_dim: int, rss: np.ndarray, moves: np.ndarray, reward: np.ndarray,
-                horizon: int, max_step: float, complete: np.ndarray):
-    """Batched rebuild: rss (N, n, K), moves (N, n-1, 2), reward (N, n-1) -> buffer arrays."""
+                horizon: int, max_step: float, complete: np.ndarray, reward0: np.ndarray | None = None):
+    """Batched rebuild: rss (N, n, K), moves (N, n-1, 2), reward (N, n-1) -> buffer arrays.
+
+    reward0 (N,): R_0 at q_0 where recorded (NaN where not), the previous reward of slot 1.
+    """
     N, n, _ = rss.shape
+    first_prev = reward[:, 0] if reward0 is None else np.where(np.isfinite(reward0), reward0, reward[:, 0])
     win = DifferenceWindow(cfg.window)
     win.reset(rss[:, 0])
     s, frame = build_state(win, cfg, horizon, max_step)
     out_s, out_a, out_r, out_s2, out_d = [], [], [], [], []
+    # The live learner stores no transition of the random warm-up moves (footnote 2).
+    warm = cfg.window if cfg.random_warmup else 0
     for t in range(n - 1):
         z = np.clip(moves[:, t, 0], 0.0, max_step)
         th = moves[:, t, 1]
-        out_a.append(move_to_action(z, th, frame, cfg.action, max_step))
+        a = move_to_action(z, th, frame, cfg.action, max_step)
         win.push(rss[:, t + 1], np.stack([z * np.cos(th), z * np.sin(th)], -1))
         s2, frame = build_state(win, cfg, horizon, max_step)
-        out_s.append(s)
-        out_s2.append(s2)
-        out_r.append(reward[:, t])
-        last = (t == n - 2)
-        out_d.append(np.where(complete & last & (n - 1 == horizon), 1.0, 0.0))
+        if t >= warm:
+            out_s.append(s)
+            out_a.append(a)
+            out_s2.append(s2)
+            # Without a recorded R_0 (older sim_node, or a reader that does not pass it
+            # on), a shaped first reward (log_diff) is taken as 0.
+            out_r.append(learning_reward(cfg, reward[:, t], reward[:, t - 1] if t > 0 else first_prev))
+            last = (t == n - 2)
+            out_d.append(np.where(complete & last & (n - 1 == horizon), 1.0, 0.0))
         s = s2
+    if not out_s:
+        empty = np.zeros((0, state_dim))
+        return empty, np.zeros((0, 2)), np.zeros(0), empty.copy(), np.zeros(0)
 
     def cat(xs):
         return np.concatenate(xs, axis=0)
@@ -107,7 +135,10 @@ def fill_buffer_from_logs(trainer, path) -> int:
                 continue
             rss, moves, reward, v = arr
             horizon = int(ep.horizon or (len(rss) - 1))
-            groups[(rss.shape, horizon, v)].append((rss, moves, reward, bool(ep.complete)))
+            # R_0, the /uav/reward before slot 0's /uav/rss, where the reader provides it.
+            r0 = getattr(ep, "reward0", None)
+            r0 = float(r0) if isinstance(r0, (int, float, np.floating)) else np.nan
+            groups[(rss.shape, horizon, v)].append((rss, moves, reward, bool(ep.complete), r0))
     added = 0
     for (shape, horizon, v), eps in groups.items():
         if cfg.state == "paper" and shape[1] * cfg.window > trainer.state_dim:
@@ -118,9 +149,107 @@ def fill_buffer_from_logs(trainer, path) -> int:
             moves = np.stack([e[1] for e in chunk])
             reward = np.stack([e[2] for e in chunk])
             complete = np.array([e[3] for e in chunk])
-            S, A, R, S2, D = transitions(cfg, trainer.state_dim, rss, moves, reward, horizon, v, complete)
+            reward0 = np.array([e[4] for e in chunk])
+            S, A, R, S2, D = transitions(cfg, trainer.state_dim, rss, moves, reward, horizon, v, complete,
+                                         reward0)
             trainer.buffer.add(S, A, R, S2, D)
             added += len(R)
     if skipped:
         trainer.log(f"{skipped} file(s) under {path} were not tracking runs")
     return added
+
+
+# ---------------------------------------------------------------------------- simulated logs
+
+def _block_users(scenario, n: int, seed: int, block: int):
+    from ..evaluate import eval_users
+
+    # Block 0 is exactly `uav-rl eval --seed seed`'s users; later blocks get their own seeds.
+    s = seed if block == 0 else int(np.random.SeedSequence([seed, 3, block]).generate_state(1)[0])
+    return eval_users(scenario, n, s), s
+
+
+def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, block: int = 1000,
+                    truth: bool = True, record_pose: bool = True, slot_period_s: float = 0.1,
+                    start_ns: int | None = None, **writer_options) -> dict:
+    """Fly `policy` through `episodes` episodes of `scenario` and write them as a tracking run.
+
+    The bag holds what recorder_node records of sim_node and policy_node in lockstep:
+    per episode a start event, the truth metadata record `uav_rl_ros.episode.<id>`, then
+    per slot `/uav/reward` (R_0 at slot 0 too), `/uav/pose`, `/uav/rss` and the answering
+    `/uav/cmd_move`,
+    and an end event carrying the return. Episodes are simulated `block` at a time with
+    the batched simulator; the first block's users are those of `uav-rl eval --seed seed`.
+    `writer_options` go to BagWriter. Returns the arrays written: 'returns' (N,),
+    'rewards' (N, T), 'moves' (N, T, 2) as flown (z, theta), 'rss' (N, T+1, K) dBW and
+    'trajectories' (N, T+1, 2).
+    """
+    import json
+
+    from ..bag.cdr import encode_float64, encode_point_stamped, encode_rss, encode_string, encode_twist
+    from ..bag.writer import BagWriter
+    from ..sim import BatchedSim, sanitize_move
+
+    scn = scenario
+    T, K, V = scn.horizon, scn.num_users, scn.max_step
+    period = int(round(slot_period_s * 1e9))
+    t_ns = int(start_ns if start_ns is not None else 1_700_000_000_000_000_000)
+    writer_options.setdefault("flush_interval_s", None)
+    out = {"returns": [], "rewards": [], "moves": [], "rss": [], "trajectories": []}
+    with BagWriter(path, **writer_options) as w:
+        for name, ros_type, qos in (("/uav/episode", "std_msgs/msg/String", "latched"),
+                                    ("/uav/reward", "std_msgs/msg/Float64", "reliable"),
+                                    ("/uav/pose", "geometry_msgs/msg/PointStamped", "reliable"),
+                                    ("/uav/rss", "std_msgs/msg/Float64MultiArray", "reliable"),
+                                    ("/uav/cmd_move", "geometry_msgs/msg/Twist", "reliable")):
+            if name != "/uav/pose" or record_pose:
+                w.add_topic(name, ros_type, qos)
+        done = 0
+        b = 0
+        while done < episodes:
+            n = min(block, episodes - done)
+            users, s = _block_users(scn, n, seed, b)
+            sim = BatchedSim(scn, n, seed=np.random.SeedSequence([s, 1]).generate_state(1)[0], users=users)
+            obs = sim.reset()
+            policy.reset(n)
+            rew0 = obs.reward.copy()
+            rss, rew, mv, traj = [obs.rss_dbw], [], [], [sim.q.copy()]
+            while not sim.done:
+                truth_now = sim.user_positions() if policy.needs_truth else None
+                z, th = policy.act(obs, truth_now)
+                z, th = sanitize_move(np.broadcast_to(z, (n,)), np.broadcast_to(th, (n,)), V)
+                obs = sim.step(z, th)
+                mv.append(np.stack([z, th], -1))
+                rss.append(obs.rss_dbw)
+                rew.append(obs.reward)
+                traj.append(sim.q.copy())
+            rss, rew, mv, traj = np.stack(rss, 1), np.stack(rew, 1), np.stack(mv, 1), np.stack(traj, 1)
+            scn_dict = scn.to_dict()
+            for i in range(n):
+                ep = done + i
+                J = float(rew[i].sum())
+                head = {"episode": ep, "slot": 0, "horizon": T, "num_users": K}
+                w.write("/uav/episode", encode_string(json.dumps({"event": "start", **head, "max_step": V})), t_ns)
+                if truth:
+                    w.add_metadata(f"uav_rl_ros.episode.{ep}", {
+                        "scenario": json.dumps(scn_dict), "channel": json.dumps(scn_dict["channel"]),
+                        "start": json.dumps(list(scn.start)), "users": json.dumps(users.tracks[i].tolist()),
+                        "powers": json.dumps(users.powers[i].tolist())})
+                for t in range(T + 1):
+                    base = t_ns + t * period
+                    w.write("/uav/reward", encode_float64(rew[i, t - 1] if t else rew0[i]), base + 1000)
+                    if record_pose:
+                        w.write("/uav/pose", encode_point_stamped(traj[i, t, 0], traj[i, t, 1],
+                                                                  scn.channel.altitude, stamp_ns=base), base + 2000)
+                    w.write("/uav/rss", encode_rss(ep, t, rss[i, t]), base + 3000)
+                    if t < T:
+                        w.write("/uav/cmd_move", encode_twist(mv[i, t, 0], mv[i, t, 1]), base + 4000)
+                end = {"event": "end", **head, "slot": T, "return": J}
+                w.write("/uav/episode", encode_string(json.dumps(end)), t_ns + T * period + 5000)
+                t_ns += (T + 1) * period
+            for key, arr in (("returns", rew.sum(1)), ("rewards", rew), ("moves", mv), ("rss", rss),
+                             ("trajectories", traj)):
+                out[key].append(arr)
+            done += n
+            b += 1
+    return {k: np.concatenate(v) for k, v in out.items()}

@@ -63,12 +63,17 @@ class Critic(nn.Module):
         return self.net(torch.cat([f, u], dim=-1)).squeeze(-1)
 
 
+DISC_FULL = 0.8
+"""'disc' action: |u| >= DISC_FULL is a full step V, so full speed is reachable without
+saturating tanh (a saturated tanh has no gradient left to learn to slow down with)."""
+
+
 def to_move(u, action: str, max_step: float):
     """Normalised action -> (step z in [0, V] metres, heading theta radians); numpy or torch."""
     if action == "polar_sigmoid":
         return u[..., 0] * max_step, u[..., 1] * 2 * math.pi
     lib = torch if isinstance(u, torch.Tensor) else __import__("numpy")
-    r = lib.sqrt(u[..., 0] ** 2 + u[..., 1] ** 2)
+    r = lib.sqrt(u[..., 0] ** 2 + u[..., 1] ** 2) / DISC_FULL
     step = max_step * lib.clip(r, 0.0, 1.0) if lib is not torch else max_step * r.clamp(0.0, 1.0)
     return step, lib.arctan2(u[..., 1], u[..., 0])
 

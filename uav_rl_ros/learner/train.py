@@ -23,7 +23,7 @@ from .agent import DpgPolicy, build_state
 from .buffer import ReplayBuffer
 from .checkpoint import CheckpointError, checkpoint_config, load_into, read_checkpoint, save_checkpoint
 from .config import TrainConfig
-from .dpg import DPGAgent
+from .dpg import DPGAgent, learning_reward
 from .networks import to_move
 
 CHECKPOINT = "checkpoint.safetensors"
@@ -149,6 +149,7 @@ class Trainer:
             else:
                 u = agent.act(s, self.noise_std(), self.rng)
             z, th = to_move(u, cfg.action, scn.max_step)
+            prev_reward = obs.reward
             obs = sim.step(z, th + frame)
             win.push(obs.rss_dbw, obs.last_move)
             s2, frame = build_state(win, cfg, scn.horizon, scn.max_step)
@@ -158,7 +159,7 @@ class Trainer:
                 # The horizon is a true termination: time is part of the state (or, for the paper's
                 # state, gamma = 1 returns-to-go end there), so no bootstrap past slot T.
                 term = np.full(cfg.num_envs, float(t == scn.horizon - 1))
-                self.buffer.add(s, u, obs.reward, s2, term)
+                self.buffer.add(s, u, learning_reward(cfg, obs.reward, prev_reward), s2, term)
             s = s2
             if len(self.buffer) >= cfg.learning_starts:
                 self.pending_updates += cfg.updates_per_step
@@ -220,15 +221,16 @@ class Trainer:
         (self.out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
         budget_s = cfg.time_budget_min * 60.0 if cfg.time_budget_min > 0 else float("inf")
         start_wall = self.wall_s
-        t0 = time.monotonic()
         last_val = -float("inf")
         ret = float("nan")
         bar = progress(cfg.episodes, desc="train", enabled=self.show_progress, unit="ep")
         bar(min(self.episodes, cfg.episodes))
         row = None
         while self.episodes < cfg.episodes and self.wall_s - start_wall < budget_s:
+            t0 = time.monotonic()
             ret = self.run_batch()
-            self.wall_s = start_wall + time.monotonic() - t0
+            # The training clock counts rollouts and updates only, not validation or checkpoints.
+            self.wall_s += time.monotonic() - t0
             bar(cfg.num_envs)
             if self.wall_s - last_val >= cfg.val_every_s:
                 row = self.checkpoint(ret)

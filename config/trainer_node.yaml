@@ -1,0 +1,9 @@
+# trainer_node parameters (ros__parameters format; msg_docs/nodes.md explains each one).
+# Use: trainer_node --ros-args --params-file config/trainer_node.yaml
+/trainer_node:
+  ros__parameters:
+    config: ''                # TrainConfig YAML; '' = the package's config/train_default.yaml
+    out_dir: runs/trainer_node   # checkpoint.safetensors, policy.safetensors go here
+    checkpoint_every_s: 60.0  # write and announce a checkpoint this often (and at exit)
+    logs_dir: ''              # MCAP tracking runs to pre-fill the replay buffer from
+    resume: true              # continue from out_dir/checkpoint.safetensors if present

@@ -1,0 +1,74 @@
+# Copyright 2025 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Fly the default scenario with sim_node and policy_node (and trainer_node).
+
+The ROS-free equivalent is ``uav-rl launch``.
+
+    ros2 launch uav_rl_ros tracking.launch.py
+    ros2 launch uav_rl_ros tracking.launch.py with_trainer:=true namespace:=/uav2
+    ros2 launch uav_rl_ros tracking.launch.py sim_node_params:=my_sim.yaml
+
+Each node gets the ``ros__parameters`` of its params file (by default the package's
+``config/<node>.yaml``). They are read here and handed to the node as a dictionary, which
+launch_ros writes out under the ``/**`` key, so they apply under any ``namespace`` too.
+When sim_node exits (``exit_when_done``) the launch shuts down.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+import yaml
+
+NODES = ('sim_node', 'policy_node', 'trainer_node')
+
+
+def _parameters(name, context):
+    path = LaunchConfiguration(f'{name}_params').perform(context)
+    with open(path) as f:
+        data = yaml.safe_load(f) or {}
+    block = data.get(f'/{name}', data.get(name)) or {}
+    return [dict(block.get('ros__parameters') or {})]
+
+
+def _nodes(context):
+    namespace = LaunchConfiguration('namespace').perform(context)
+    with_trainer = LaunchConfiguration('with_trainer').perform(context).lower()
+    names = NODES if with_trainer in ('true', '1', 'yes', 'on') else NODES[:2]
+    actions = []
+    for name in names:
+        extra = {'on_exit': Shutdown(reason='sim_node exited')} if name == 'sim_node' else {}
+        actions.append(Node(package='uav_rl_ros', executable=name, name=name,
+                            namespace=namespace, parameters=_parameters(name, context),
+                            output='screen', emulate_tty=True, **extra))
+    return actions
+
+
+def generate_launch_description():
+    config = os.path.join(get_package_share_directory('uav_rl_ros'), 'config')
+    arguments = [
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace of every node, e.g. /uav2'),
+        DeclareLaunchArgument('with_trainer', default_value='false',
+                              description='also start trainer_node'),
+    ]
+    for name in NODES:
+        arguments.append(DeclareLaunchArgument(
+            f'{name}_params', default_value=os.path.join(config, f'{name}.yaml'),
+            description=f'params file of {name} (ros__parameters format)'))
+    return LaunchDescription(arguments + [OpaqueFunction(function=_nodes)])

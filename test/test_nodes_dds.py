@@ -1,0 +1,302 @@
+"""The nodes as separate OS processes over real Cyclone DDS on loopback.
+
+The test process joins the domain as a plain cyclonedds participant with its own type
+definitions (not the project's): it reads the wire as a ROS 2 tool would and, for the
+injection tests, writes hostile samples itself.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+from uav_rl_ros.cli import make_policy
+from uav_rl_ros.evaluate import eval_users, rollout
+from uav_rl_ros.nodes.common import rss_data
+from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyFactory
+from uav_rl_ros.nodes.sim_core import SimCore
+from uav_rl_ros.scenarios import UserDraw, load_scenario
+from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
+
+from test_nodes_helpers import (
+    NodeProc, Wire, finite_moves, make_checkpoint, matched, node_env, take, wait_for)
+
+FAST = ["-p", "slot_rate:=0.0", "-p", "exit_when_done:=true"]
+
+
+@pytest.fixture
+def wire(monkeypatch):
+    env = node_env()
+    monkeypatch.setenv("CYCLONEDDS_URI", LOOPBACK_CYCLONEDDS_URI)
+    w = Wire(int(env["ROS_DOMAIN_ID"]))
+    procs = []
+    yield w, env, procs
+    for p in procs:
+        p.kill()
+    w.close()
+
+
+def _run_until_sim_exits(w, sim, readers, timeout=40.0):
+    """Collect samples from the raw readers until sim_node exits; {name: [samples]}."""
+    got = {name: [] for name in readers}
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for name, r in readers.items():
+            got[name] += take(r, 1000)
+        if sim.proc.poll() is not None:
+            time.sleep(0.2)
+            for name, r in readers.items():
+                got[name] += take(r, 1000)
+            return got
+        time.sleep(0.02)
+    raise AssertionError(f"sim_node did not finish; stderr:\n{sim.stderr}")
+
+
+def _ends(samples):
+    events = [json.loads(s.data) for s in samples]
+    return [e for e in events if e["event"] == "end"]
+
+
+def _node_names(samples):
+    return {(n.node_namespace.rstrip("/") + "/" + n.node_name)
+            for s in samples for n in s.node_entities_info_seq}
+
+
+def test_lockstep_es_matches_eval_and_the_wire_speaks_ros(wire):
+    """Two processes fly two lockstep episodes: J equals `uav-rl eval`'s (evaluate.rollout);
+    a plain DDS reader decodes every move on rt/uav/cmd_move as a Twist; both nodes are
+    listed on ros_discovery_info."""
+    w, env, procs = wire
+    readers = {"episode": w.reader("rt/uav/episode", "String", latched=True),
+               "cmd": w.reader("rt/uav/cmd_move", "Twist"),
+               "info": w.reader("ros_discovery_info", "ParticipantInfo", latched=True)}
+    procs.append(NodeProc("policy_node", ["--ros-args", "-p", "policy:=es", "-p", "seed:=3"],
+                          env))
+    sim = NodeProc("sim_node", ["--ros-args", "-p", "episodes:=2", "-p", "seed:=3"] + FAST,
+                   env)
+    procs.append(sim)
+    got = _run_until_sim_exits(w, sim, readers)
+    assert sim.wait() == 0, sim.stderr
+    scn = load_scenario("heterogeneous")
+    ref = rollout(make_policy("es", scn, 3), scn, eval_users(scn, 2, 3), 3).returns
+    js = [e["return"] for e in _ends(got["episode"])]
+    np.testing.assert_allclose(js, ref, rtol=1e-6)
+    moves = finite_moves(got["cmd"])
+    assert len(moves) >= 2 * scn.horizon and np.isfinite(moves).all()
+    assert (moves[:, 0] >= 0).all() and (moves[:, 0] <= scn.max_step).all()
+    assert {"/sim_node", "/policy_node"} <= _node_names(got["info"])
+    assert sim.stderr.count(": J = ") == 2 and "Traceback" not in sim.stderr
+    policy = procs[0]
+    assert policy.stop() == 0 and "Traceback" not in policy.stderr
+
+
+def test_lockstep_dpg_matches_in_process_rollouts(wire, tmp_path):
+    w, env, procs = wire
+    ckpt = make_checkpoint(tmp_path / "p.safetensors", seed=3)
+    episodes = w.reader("rt/uav/episode", "String", latched=True)
+    procs.append(NodeProc("policy_node", ["--ros-args", "-p", f"checkpoint:={ckpt}"], env))
+    sim = NodeProc("sim_node", ["--ros-args", "-p", "episodes:=2", "-p", "seed:=1",
+                                "-p", "scenario:=two-stage"] + FAST, env)
+    procs.append(sim)
+    got = _run_until_sim_exits(w, sim, {"episode": episodes})
+    assert sim.wait() == 0, sim.stderr
+    js = [e["return"] for e in _ends(got["episode"])]
+    scn = load_scenario("two-stage")
+    users = eval_users(scn, 2, 1)
+    for i, j in enumerate(js):
+        # rollout of that one episode: the same N = 1 inference as the node's (see
+        # test_nodes_policy_core for why a batched eval can differ at ~1e-5).
+        one = UserDraw(users.tracks[i:i + 1], users.powers[i:i + 1])
+        ref = rollout(make_policy(f"dpg:{ckpt}", scn, 1), scn, one, 1).returns[0]
+        assert j == pytest.approx(ref, rel=1e-6)
+    assert len(js) == 2
+
+
+@pytest.mark.parametrize("args, cmd_topic, ns", [
+    (["-r", "__ns:=/uav2", "-r", "uav/cmd_move:=/x"], "rt/x", "/uav2"),
+    (["-r", "/uav/cmd_move:=/x"], "rt/x", ""),
+])
+def test_remap_and_namespace_move_both_nodes_and_they_still_fly(wire, args, cmd_topic, ns):
+    w, env, procs = wire
+    cmd = w.reader(cmd_topic, "Twist")
+    stray = w.reader("rt/uav/cmd_move", "Twist")
+    episodes = w.reader(f"rt{ns}/uav/episode", "String", latched=True)
+    info = w.reader("ros_discovery_info", "ParticipantInfo", latched=True)
+    procs.append(NodeProc("policy_node", ["--ros-args", "-p", "policy:=es"] + args, env))
+    sim = NodeProc("sim_node", ["--ros-args", "-p", "episodes:=1"] + FAST + args, env)
+    procs.append(sim)
+    got = _run_until_sim_exits(w, sim, {"cmd": cmd, "episode": episodes, "info": info,
+                                        "stray": stray})
+    assert sim.wait() == 0, sim.stderr
+    assert len(_ends(got["episode"])) == 1
+    assert len(finite_moves(got["cmd"])) >= 75 and got["stray"] == []
+    assert "moves on /x" in sim.stderr
+    assert {f"{ns}/sim_node", f"{ns}/policy_node"} <= _node_names(got["info"])
+
+
+def test_hostile_rss_never_gets_a_bad_move_out_of_policy_node(wire, tmp_path):
+    w, env, procs = wire
+    ckpt = make_checkpoint(tmp_path / "p.safetensors")
+    cmd = w.reader("rt/uav/cmd_move", "Twist")
+    rss = w.writer("rt/uav/rss", "F64Array")
+    policy = NodeProc("policy_node", ["--ros-args", "-p", f"checkpoint:={ckpt}"], env)
+    procs.append(policy)
+    policy.wait_line("answering")
+    wait_for(lambda: matched(cmd) and matched(rss), what="policy_node endpoints")
+    good = [-80.0 - i for i in range(15)]
+    nan = list(good)
+    nan[3] = math.nan
+    inf = list(good)
+    inf[0] = math.inf
+    script = [
+        (0, 0, good, 2, "move"), (0, 1, good, 2, "move"), (0, 2, nan, 2, "hover"),
+        (0, 3, inf, 2, "hover"), (0, 4, good[:7], 2, "move"),            # K changed
+        (0, 4, good[:7], 2, None),            # duplicate: crossed a delivered move
+        (0, 4, good[:7], 2, "repeat"),        # asked again: the cached move
+        (0, 1, good, 2, None),                # out of order
+        (0, 6, good[:7], 2, "move"),          # dropped slot
+        (-1, 7, good, 2, None), (0, 7.5, good, 2, None), (0, 7, good, 0, None),
+        (0, 7, [], 2, None), (0, 7, [1e300] * 15, 2, "any"),
+        (1, 0, good, 2, "move"),              # new episode
+    ]
+    expected = [e for *_, e in script if e is not None]
+    got = []
+    for episode, slot, values, offset, _ in script:
+        rss.write(w.rss(episode, slot, values, offset))
+        time.sleep(0.05)
+    got = wait_for(lambda: got.extend(take(cmd, 100)) or (len(got) >= len(expected) and got),
+                   what="the moves")
+    time.sleep(0.3)
+    got += take(cmd, 100)
+    moves = finite_moves(got)
+    assert len(moves) == len(expected)
+    assert np.isfinite(moves).all() and (moves[:, 0] >= 0).all() and (moves[:, 0] <= 2).all()
+    for (z, th), kind, prev in zip(moves, expected, [None] + list(moves[:-1])):
+        if kind == "hover":
+            assert (z, th) == (0.0, 0.0)
+        if kind == "repeat":
+            assert (z, th) == tuple(prev)
+    assert policy.proc.poll() is None
+    for fragment in ("NaN or inf", "users", "older", "jumped", "data_offset", "stamp"):
+        assert fragment in policy.stderr, fragment
+    assert policy.stop() == 0 and "Traceback" not in policy.stderr
+
+
+def test_hostile_moves_are_clipped_or_hover_in_sim_node(wire, tmp_path):
+    w, env, procs = wire
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text("name: short\nhorizon: 8\nstart: [50, 50]\n"
+                        "users: {count: 4, region: [[70, 90], [30, 50]]}\n")
+    rss = w.reader("rt/uav/rss", "F64Array")
+    pose = w.reader("rt/uav/pose", "PointStamped")
+    cmd = w.writer("rt/uav/cmd_move", "Twist")
+    sim = NodeProc("sim_node", ["--ros-args", "-p", f"scenario:={scenario}",
+                                "-p", "episodes:=1"] + FAST, env)
+    procs.append(sim)
+    hostile = [(math.nan, 0.0, 0.0), (1.0, math.inf, 0.0), (-1.0, 0.3, 0.0), (1e9, 0.0, 2.0),
+               (1.0, 1.0, 1.0), (2.0, math.nan, 0.0), (3.0, 1.0, 2.0), (0.5, 1e300, 0.5)]
+    answered, poses = set(), []
+    deadline = time.monotonic() + 30
+    while sim.proc.poll() is None and time.monotonic() < deadline:
+        for s in take(rss, 50):
+            key = (int(s.data[0]), int(s.data[1]))
+            assert np.isfinite(s.data).all()
+            if key[1] < len(hostile) and key not in answered:
+                answered.add(key)
+                z, th, _ = hostile[key[1]]
+                cmd.write(w.twist(z, th))
+        poses += take(pose, 50)
+        time.sleep(0.01)
+    poses += take(pose, 50)
+    assert sim.wait() == 0, sim.stderr
+    xy = np.array([(p.point.x, p.point.y) for p in poses])
+    assert len(xy) == 9 and np.isfinite(xy).all()
+    steps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    np.testing.assert_allclose(steps, [h[2] for h in hostile], atol=1e-9)
+    assert "non-finite move" in sim.stderr and "outside [0, 2]" in sim.stderr
+
+
+def test_hot_reload_switches_the_policy(wire, tmp_path):
+    w, env, procs = wire
+    a = make_checkpoint(tmp_path / "a.safetensors", seed=1)
+    b = make_checkpoint(tmp_path / "b.safetensors", seed=2)
+    cmd = w.reader("rt/uav/cmd_move", "Twist")
+    rss = w.writer("rt/uav/rss", "F64Array")
+    announce = w.writer("rt/trainer/checkpoint", "String", latched=True)
+    policy = NodeProc("policy_node", ["--ros-args", "-p", f"checkpoint:={a}"], env)
+    procs.append(policy)
+    policy.wait_line("answering")
+    wait_for(lambda: matched(cmd) and matched(rss) and matched(announce), what="endpoints")
+    sim = SimCore(load_scenario("heterogeneous"), 0, 0)
+    rows = [sim.begin_episode()[-1].payload.rss_dbw]
+    for _ in range(5):
+        rows.append([e for e in sim.step(1.0, 0.5) if e.kind == "slot"][0].payload.rss_dbw)
+
+    def episode(ep):
+        got = []
+        for slot, row in enumerate(rows):
+            rss.write(w.rss(ep, slot, row))
+        wait_for(lambda: got.extend(take(cmd, 20)) or len(got) >= len(rows), what="moves")
+        return finite_moves(got)
+
+    with_a = episode(0)
+    announce.write(w.t["String"](data=str(b)))
+    policy.wait_line(f"loaded checkpoint {b}")
+    with_b = episode(1)
+    announce.write(w.t["String"](data=str(tmp_path / "missing.safetensors")))
+    policy.wait_line("reload failed")
+    still_b = episode(2)
+    # In-process reference: the core fed the same samples with policy b.
+    core = PolicyCore(PolicyFactory("dpg", str(b)))
+    ref = np.array([(m.z, m.theta) for m in
+                    (core.on_rss(rss_data(1, s, row)) for s, row in enumerate(rows))])
+    assert not np.allclose(with_a, with_b)
+    np.testing.assert_allclose(with_b, ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(still_b, ref, rtol=1e-12, atol=1e-12)
+    assert policy.stop() == 0 and "Traceback" not in policy.stderr
+
+
+def test_a_late_policy_node_gets_the_waiting_slot_again(wire):
+    """Something else reads /uav/rss first, so sim_node starts before policy_node is up;
+    the retransmission lets the late policy_node fly the episode all the same."""
+    w, env, procs = wire
+    early = w.reader("rt/uav/rss", "F64Array")
+    episodes = w.reader("rt/uav/episode", "String", latched=True)
+    sim = NodeProc("sim_node", ["--ros-args", "-p", "episodes:=1", "-p", "retransmit_s:=0.3"]
+                   + FAST, env)
+    procs.append(sim)
+    wait_for(lambda: take(early, 10), what="slot 0 before any policy")
+    procs.append(NodeProc("policy_node", ["--ros-args", "-p", "policy:=es"], env))
+    got = _run_until_sim_exits(w, sim, {"episode": episodes, "rss": early})
+    assert sim.wait() == 0, sim.stderr
+    scn = load_scenario("heterogeneous")
+    ref = rollout(make_policy("es", scn, 0), scn, eval_users(scn, 1, 0), 0).returns
+    np.testing.assert_allclose([e["return"] for e in _ends(got["episode"])], ref, rtol=1e-6)
+    assert "re-published" in sim.stderr
+
+
+def test_params_file_sets_the_run(wire, tmp_path):
+    w, env, procs = wire
+    import yaml
+
+    from uav_rl_ros.scenarios import config_dir
+
+    data = yaml.safe_load((config_dir() / "sim_node.yaml").read_text())
+    data["/sim_node"]["ros__parameters"].update(
+        scenario="two-stage", seed=2, episodes=1, slot_rate=0.0, exit_when_done=True)
+    params = tmp_path / "sim.yaml"
+    params.write_text(yaml.safe_dump(data))
+    episodes = w.reader("rt/uav/episode", "String", latched=True)
+    procs.append(NodeProc("policy_node", ["--ros-args", "-p", "policy:=es", "-p", "seed:=2"],
+                          env))
+    sim = NodeProc("sim_node", ["--ros-args", "--params-file", str(params)], env)
+    procs.append(sim)
+    got = _run_until_sim_exits(w, sim, {"episode": episodes})
+    assert sim.wait() == 0, sim.stderr
+    scn = load_scenario("two-stage")
+    ref = rollout(make_policy("es", scn, 2), scn, eval_users(scn, 1, 2), 2).returns
+    np.testing.assert_allclose([e["return"] for e in _ends(got["episode"])], ref, rtol=1e-6)
+    assert "scenario two-stage" in sim.stderr

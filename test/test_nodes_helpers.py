@@ -1,0 +1,328 @@
+"""Shared pieces of the node tests (this module holds no tests).
+
+- ``make_checkpoint``: a small, real DPG policy file (forward-initialised actor), so the
+  tests do not depend on the shipped policy;
+- ``fly``: the closed loop SimCore -> PolicyCore in one process, no middleware;
+- ``NodeProc``: a node as a real OS process whose stderr is drained by a thread (so a
+  chatty node never blocks on a full pipe) and can be waited on for a line;
+- ``Wire``: a plain cyclonedds participant with the test's own IDL types (not the
+  project's), for reading and writing the suite's topics from outside.
+"""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+V = 2.0
+
+
+def make_checkpoint(path, seed: int = 1, hidden=(32, 32)) -> Path:
+    """A policy-only DPG checkpoint of a fresh agent (pooled state, disc action)."""
+    import torch
+
+    from uav_rl_ros.features import state_dim
+    from uav_rl_ros.learner.checkpoint import save_checkpoint
+    from uav_rl_ros.learner.config import TrainConfig
+    from uav_rl_ros.learner.dpg import DPGAgent
+
+    torch.manual_seed(seed)
+    cfg = TrainConfig(hidden=list(hidden))
+    agent = DPGAgent(cfg, state_dim(cfg.state, cfg.window, 15))
+    with torch.no_grad():   # make two seeds fly visibly different policies
+        agent.actor.net[-2].weight.mul_(20.0)
+    save_checkpoint(path, agent, {'episodes': seed, 'updates': 0}, full=False)
+    return Path(path)
+
+
+def fly(sim_core, policy_core, max_slots: int = 100_000):
+    """Run both cores in one loop until the sim is finished; return (returns, moves)."""
+    from uav_rl_ros.nodes.common import rss_data
+
+    returns, moves = [], []
+    events = sim_core.begin_episode()
+    for _ in range(max_slots):
+        move = None
+        for e in events:
+            if e.kind == 'episode':
+                policy_core.on_episode(e.payload)
+                if e.payload['event'] == 'end':
+                    returns.append(e.payload['return'])
+            elif e.kind == 'slot':
+                s = e.payload
+                assert policy_core.on_reward(s.reward) is None
+                got = policy_core.on_rss(rss_data(s.episode, s.slot, s.rss_dbw))
+                if got is not None:
+                    move = got
+        if move is None:
+            break
+        moves.append((move.z, move.theta))
+        events = sim_core.step(move.z, move.theta)
+    return returns, moves
+
+
+def node_env(domain: int | None = None) -> dict:
+    """Environment for a node process: loopback Cyclone, own domain, this repo first."""
+    from uav_rl_ros.transport.testing import loopback_env
+
+    env = loopback_env(domain)
+    env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
+    env['PYTHONUNBUFFERED'] = '1'
+    env['UAV_RL_PROGRESS'] = '0'
+    return env
+
+
+class NodeProc:
+    """``python -m uav_rl_ros.nodes.<node> ARGS`` with its stderr collected line by line."""
+
+    def __init__(self, node: str, args, env, cwd=REPO):
+        self.node = node
+        self.proc = subprocess.Popen([sys.executable, '-m', f'uav_rl_ros.nodes.{node}']
+                                     + [str(a) for a in args],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                     text=True, env=env, cwd=cwd)
+        self.lines: list[str] = []
+        self._lock = threading.Lock()
+        self._reader = threading.Thread(target=self._drain, daemon=True)
+        self._reader.start()
+
+    def _drain(self):
+        for line in self.proc.stderr:
+            with self._lock:
+                self.lines.append(line.rstrip('\n'))
+
+    @property
+    def stderr(self) -> str:
+        with self._lock:
+            return '\n'.join(self.lines)
+
+    def wait_line(self, pattern: str, timeout: float = 30.0) -> str:
+        """The first stderr line matching the regex ``pattern`` (waits for it)."""
+        rx = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        seen = 0
+        while time.monotonic() < deadline:
+            with self._lock:
+                new = self.lines[seen:]
+                seen = len(self.lines)
+            for line in new:
+                if rx.search(line):
+                    return line
+            if self.proc.poll() is not None and not self._reader.is_alive():
+                with self._lock:
+                    if len(self.lines) == seen:
+                        break
+            time.sleep(0.02)
+        raise AssertionError(f'{self.node}: no line matching {pattern!r}; stderr:\n'
+                             f'{self.stderr}')
+
+    def wait(self, timeout: float = 30.0) -> int:
+        try:
+            rc = self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            raise AssertionError(f'{self.node} did not exit; stderr:\n{self.stderr}') from None
+        self._reader.join(5)
+        return rc
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 20.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        return self.wait(timeout)
+
+    def kill(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+# --- the wire, seen with the test's own type definitions ---------------------------------
+
+def _wire_types():
+    from cyclonedds.idl import IdlStruct
+    from cyclonedds.idl import types as t
+
+    @dataclass
+    class Vector3(IdlStruct, typename='geometry_msgs::msg::dds_::Vector3_'):
+        x: t.float64 = 0.0
+        y: t.float64 = 0.0
+        z: t.float64 = 0.0
+
+    @dataclass
+    class Twist(IdlStruct, typename='geometry_msgs::msg::dds_::Twist_'):
+        linear: Vector3 = field(default_factory=Vector3)
+        angular: Vector3 = field(default_factory=Vector3)
+
+    @dataclass
+    class String(IdlStruct, typename='std_msgs::msg::dds_::String_'):
+        data: str = ''
+
+    @dataclass
+    class Float64(IdlStruct, typename='std_msgs::msg::dds_::Float64_'):
+        data: t.float64 = 0.0
+
+    @dataclass
+    class Dim(IdlStruct, typename='std_msgs::msg::dds_::MultiArrayDimension_'):
+        label: str = ''
+        size: t.uint32 = 0
+        stride: t.uint32 = 0
+
+    @dataclass
+    class Layout(IdlStruct, typename='std_msgs::msg::dds_::MultiArrayLayout_'):
+        dim: t.sequence[Dim] = field(default_factory=list)
+        data_offset: t.uint32 = 0
+
+    @dataclass
+    class F64Array(IdlStruct, typename='std_msgs::msg::dds_::Float64MultiArray_'):
+        layout: Layout = field(default_factory=Layout)
+        data: t.sequence[t.float64] = field(default_factory=list)
+
+    @dataclass
+    class Time(IdlStruct, typename='builtin_interfaces::msg::dds_::Time_'):
+        sec: t.int32 = 0
+        nanosec: t.uint32 = 0
+
+    @dataclass
+    class Header(IdlStruct, typename='std_msgs::msg::dds_::Header_'):
+        stamp: Time = field(default_factory=Time)
+        frame_id: str = ''
+
+    @dataclass
+    class Point(IdlStruct, typename='geometry_msgs::msg::dds_::Point_'):
+        x: t.float64 = 0.0
+        y: t.float64 = 0.0
+        z: t.float64 = 0.0
+
+    @dataclass
+    class PointStamped(IdlStruct, typename='geometry_msgs::msg::dds_::PointStamped_'):
+        header: Header = field(default_factory=Header)
+        point: Point = field(default_factory=Point)
+
+    @dataclass
+    class Gid(IdlStruct, typename='rmw_dds_common::msg::dds_::Gid_'):
+        data: t.array[t.uint8, 16] = field(default_factory=lambda: bytes(16))
+
+    @dataclass
+    class NodeInfo(IdlStruct, typename='rmw_dds_common::msg::dds_::NodeEntitiesInfo_'):
+        node_namespace: t.bounded_str[256] = ''
+        node_name: t.bounded_str[256] = ''
+        reader_gid_seq: t.sequence[Gid] = field(default_factory=list)
+        writer_gid_seq: t.sequence[Gid] = field(default_factory=list)
+
+    @dataclass
+    class ParticipantInfo(IdlStruct,
+                          typename='rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_'):
+        gid: Gid = field(default_factory=Gid)
+        node_entities_info_seq: t.sequence[NodeInfo] = field(default_factory=list)
+
+    return {c.__name__: c for c in (Vector3, Twist, String, Float64, Dim, Layout, F64Array,
+                                      Time, Header, Point, PointStamped, ParticipantInfo)}
+
+
+_TYPES = None
+
+
+def wire_types() -> dict:
+    global _TYPES
+    if _TYPES is None:
+        _TYPES = _wire_types()
+    return _TYPES
+
+
+class Wire:
+    """A plain cyclonedds participant on ``domain`` (CYCLONEDDS_URI must be set)."""
+
+    def __init__(self, domain: int):
+        from cyclonedds.domain import DomainParticipant
+
+        self.dp = DomainParticipant(domain)
+        self.t = wire_types()
+        self._topics = {}
+
+    def _topic(self, name, cls):
+        from cyclonedds.topic import Topic
+
+        if name not in self._topics:
+            self._topics[name] = Topic(self.dp, name, cls)
+        return self._topics[name]
+
+    @staticmethod
+    def qos(latched: bool = False, depth: int = 1000):
+        from cyclonedds.qos import Policy, Qos
+
+        policies = [Policy.Reliability.Reliable(max_blocking_time=10**9),
+                    Policy.History.KeepLast(depth),
+                    Policy.DataRepresentation(use_cdrv0_representation=True)]
+        if latched:
+            policies.append(Policy.Durability.TransientLocal)
+        return Qos(*policies)
+
+    def reader(self, topic: str, type_name: str, latched: bool = False, depth: int = 1000):
+        from cyclonedds.sub import DataReader
+
+        return DataReader(self.dp, self._topic(topic, self.t[type_name]),
+                          qos=self.qos(latched, depth))
+
+    def writer(self, topic: str, type_name: str, latched: bool = False, depth: int = 1000):
+        from cyclonedds.pub import DataWriter
+
+        return DataWriter(self.dp, self._topic(topic, self.t[type_name]),
+                          qos=self.qos(latched, 1 if latched else depth))
+
+    def rss(self, episode, slot, values, data_offset: int = 2):
+        t = self.t
+        values = [float(v) for v in values]
+        k = max(0, len(values))
+        return t['F64Array'](layout=t['Layout'](dim=[t['Dim'](label='users', size=k,
+                                                                   stride=k)],
+                                                  data_offset=data_offset),
+                             data=[float(episode), float(slot)] + values)
+
+    def twist(self, z, theta):
+        t = self.t
+        return t['Twist'](linear=t['Vector3'](x=float(z)), angular=t['Vector3'](z=float(theta)))
+
+    def close(self):
+        del self.dp
+
+
+def take(reader, n: int = 1000) -> list:
+    """The valid samples a raw reader holds (dispose/unregister notices dropped)."""
+    return [s for s in reader.take(N=n) if type(s).__name__ != 'InvalidSample']
+
+
+def wait_for(fn, timeout: float = 20.0, what: str = 'condition'):
+    """Poll ``fn`` until it returns something truthy; return that."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = fn()
+        if got:
+            return got
+        time.sleep(0.02)
+    raise AssertionError(f'timed out waiting for {what}')
+
+
+def matched(endpoint) -> bool:
+    """A raw reader or writer has at least one match."""
+    try:
+        return len(endpoint.get_matched_publications()) > 0
+    except AttributeError:
+        return len(endpoint.get_matched_subscriptions()) > 0
+
+
+def finite_moves(samples):
+    """(n, 2) array of (z, theta) from Twist samples; asserts the other fields are 0."""
+    out = []
+    for s in samples:
+        assert (s.linear.y, s.linear.z, s.angular.x, s.angular.y) == (0.0, 0.0, 0.0, 0.0)
+        out.append((s.linear.x, s.angular.z))
+    return np.array(out, float).reshape(-1, 2)

@@ -1,0 +1,117 @@
+"""`uav-rl launch` (separate node processes, real DDS) and the ROS launch file."""
+from __future__ import annotations
+
+import ast
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from test_nodes_helpers import REPO, node_env
+
+LAUNCH_FILE = REPO / "launch" / "tracking.launch.py"
+
+
+def _launch(*args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "uav_rl_ros.cli", "launch", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=node_env(), cwd=REPO, **kw)
+
+
+def _pids(stderr):
+    return [int(p) for p in re.findall(r"started \w+ \(pid (\d+)\)", stderr)]
+
+
+def _gone(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@pytest.mark.parametrize("namespace", [[], ["--namespace", "/uav2"]])
+def test_launch_flies_and_exits_with_sim_node(namespace):
+    proc = _launch("-p", "sim_node:episodes:=1", "-p", "sim_node:exit_when_done:=true",
+                   "-p", "sim_node:slot_rate:=0.0", "-p", "policy_node:policy:=es", *namespace)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert re.search(r"sim_node\]: episode 0: J = \d", err), err
+    prefix = "/uav2" if namespace else ""
+    assert f"moves on {prefix}/uav/cmd_move" in err
+    pids = _pids(err)
+    assert len(pids) == 2 and all(_gone(p) for p in pids)
+    assert "Traceback" not in err
+
+
+def test_ctrl_c_reaches_every_node():
+    proc = _launch("-p", "policy_node:policy:=es", "-p", "sim_node:slot_rate:=50.0")
+    err = ""
+    deadline = time.monotonic() + 40
+    while "flying" not in err and time.monotonic() < deadline:
+        err += proc.stderr.readline()
+    assert "flying" in err, err
+    proc.send_signal(signal.SIGINT)
+    rest_out, rest_err = proc.communicate(timeout=30)
+    err += rest_err
+    assert proc.returncode == 0, err
+    pids = _pids(err)
+    assert len(pids) == 2 and all(_gone(p) for p in pids)
+    assert "Traceback" not in err
+
+
+def test_a_failing_node_stops_the_launch():
+    proc = _launch("-p", "policy_node:policy:=oracle")
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2, err
+    assert "policy_node exited with code 2" in err and "'oracle'" in err
+    assert all(_gone(p) for p in _pids(err))
+
+
+@pytest.mark.parametrize("bad, fragment", [
+    ("sim_node:episodes", "NODE:NAME:=VALUE"),
+    ("ghost_node:x:=1", "'ghost_node' is not launched"),
+    ("trainer_node:out_dir:=x", "'trainer_node' is not launched"),
+])
+def test_bad_override_is_one_line(bad, fragment):
+    proc = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "launch", "-p", bad],
+                          capture_output=True, text=True, env=node_env(), cwd=REPO, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0], proc.stderr
+
+
+def test_launch_file_starts_the_three_executables_with_their_params():
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+    assert {"LaunchDescription", "Node", "Shutdown", "OpaqueFunction"} <= names
+    consts = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)}
+    assert {"sim_node", "policy_node", "trainer_node", "uav_rl_ros"} <= consts
+    setup = (REPO / "setup.py").read_text()
+    for node in ("sim_node", "policy_node", "trainer_node"):
+        assert f"'{node} = uav_rl_ros.nodes.{node}:main'" in setup
+        assert (REPO / "config" / f"{node}.yaml").is_file()
+    compile(LAUNCH_FILE.read_text(), str(LAUNCH_FILE), "exec")
+
+
+def test_launch_file_builds_under_ros():
+    pytest.importorskip("launch_ros", reason="ROS 2 launch is not installed here")
+    pytest.importorskip("ament_index_python", reason="ROS 2 launch is not installed here")
+    import importlib.util
+
+    from launch import LaunchContext, LaunchDescription
+
+    spec = importlib.util.spec_from_file_location("tracking_launch", LAUNCH_FILE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    desc = module.generate_launch_description()
+    assert isinstance(desc, LaunchDescription)
+    context = LaunchContext()
+    for entity in desc.entities[:-1]:
+        entity.visit(context)
+    nodes = desc.entities[-1].execute(context)
+    assert [n.node_executable for n in nodes] == ["sim_node", "policy_node"]

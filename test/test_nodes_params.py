@@ -1,0 +1,70 @@
+"""Node parameters: the shipped params files mirror the declared defaults, and a bad value
+ends the node at start with exit code 2 and one line naming it."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from uav_rl_ros.nodes import policy_node, sim_node, trainer_node
+from uav_rl_ros.scenarios import config_dir
+
+from test_nodes_helpers import REPO, node_env
+
+MODULES = {"sim_node": sim_node, "policy_node": policy_node, "trainer_node": trainer_node}
+
+
+@pytest.mark.parametrize("node", sorted(MODULES))
+def test_params_file_mirrors_the_declared_defaults(node):
+    data = yaml.safe_load((config_dir() / f"{node}.yaml").read_text())
+    assert list(data) == [f"/{node}"]
+    params = data[f"/{node}"]["ros__parameters"]
+    assert params == MODULES[node].DEFAULTS
+    assert MODULES[node].check_parameters(dict(MODULES[node].DEFAULTS)) is None
+
+
+@pytest.mark.parametrize("node, args, fragments", [
+    ("sim_node", ["-p", "clock:=sideways"], ["'clock'", "'sideways'"]),
+    ("sim_node", ["-p", "slot_rate:=-1"], ["'slot_rate' = -1.0", ">= 0"]),
+    ("sim_node", ["-p", "clock:=realtime", "-p", "slot_rate:=0.0"], ["realtime"]),
+    ("sim_node", ["-p", "scenario:=missing.yaml"], ["'scenario'", "missing.yaml"]),
+    ("sim_node", ["-p", "episodes:=-3"], ["'episodes'", "-3"]),
+    ("sim_node", ["-p", "retransmit_s:=nan"], ["'retransmit_s'"]),
+    ("sim_node", ["-p", "seed:=zero"], ["'seed'", "'zero'"]),
+    ("policy_node", ["-p", "checkpoint:=/nonexistent"], ["'checkpoint'", "/nonexistent"]),
+    ("policy_node", ["-p", "policy:=oracle"], ["'oracle'", "truth"]),
+    ("policy_node", ["-p", "exploration_noise:=-0.1"], ["'exploration_noise'"]),
+    ("policy_node", ["-p", "area:=[0.0, 100.0, 50.0]"], ["'area'"]),
+    ("policy_node", ["-p", "policy:=es", "-p", "checkpoint:=x.safetensors"], ["only policy dpg"]),
+    ("trainer_node", ["-p", "checkpoint_every_s:=0.0"], ["'checkpoint_every_s'"]),
+    ("trainer_node", ["-p", "config:=/nonexistent.yaml"], ["'config'", "/nonexistent.yaml"]),
+])
+def test_bad_parameter_exits_2_with_one_line(node, args, fragments):
+    proc = subprocess.run([sys.executable, "-m", f"uav_rl_ros.nodes.{node}", "--ros-args"] + args,
+                          capture_output=True, text=True, env=node_env(), cwd=REPO, timeout=60)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and "[INFO]" not in ln]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert lines[0].startswith(f"{node}.py: error: parameter ")
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+def test_a_trainer_config_that_does_not_fit_the_checkpoint_is_refused(tmp_path):
+    import torch  # noqa: F401 -- the trainer builds networks
+
+    from uav_rl_ros.learner.config import TrainConfig
+    from uav_rl_ros.nodes.trainer_core import TrainerCore
+
+    cfg = dict(hidden=[8], buffer_size=100, val_episodes=2, train_scenarios=["heterogeneous"])
+    TrainerCore(TrainConfig(**cfg), tmp_path / "run", resume=False).checkpoint()
+    other = tmp_path / "other.yaml"
+    other.write_text(yaml.safe_dump({**cfg, "hidden": [16]}))
+    proc = subprocess.run([sys.executable, "-m", "uav_rl_ros.nodes.trainer_node", "--ros-args",
+                           "-p", f"config:={other}", "-p", f"out_dir:={tmp_path / 'run'}"],
+                          capture_output=True, text=True, env=node_env(), cwd=REPO, timeout=60)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and "[INFO]" not in ln]
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "'out_dir'" in lines[0] and "hidden" in lines[0]

@@ -1,0 +1,292 @@
+"""PolicyCore without middleware: the same moves as in-process evaluation, and every kind
+of gap and bad input handled explicitly, never a non-finite or out-of-range move."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from uav_rl_ros.cli import make_policy
+from uav_rl_ros.evaluate import eval_users, rollout
+from uav_rl_ros.nodes.common import rss_data
+from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyError, PolicyFactory
+from uav_rl_ros.nodes.sim_core import SimCore
+from uav_rl_ros.scenarios import UserDraw, load_scenario
+
+from test_nodes_helpers import fly, make_checkpoint
+
+
+@pytest.fixture(scope="module")
+def ckpts(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ckpt")
+    return make_checkpoint(d / "a.safetensors", seed=1), make_checkpoint(d / "b.safetensors", seed=2)
+
+
+class Log:
+    def __init__(self):
+        self.warnings, self.infos = [], []
+
+    def warn(self, key, text):
+        self.warnings.append((key, text))
+
+    def info(self, text):
+        self.infos.append(text)
+
+    def keys(self):
+        return [k for k, _ in self.warnings]
+
+
+def _core(spec="dpg", ckpt=None, log=None, **kw):
+    log = log or Log()
+    factory = PolicyFactory(spec, str(ckpt) if ckpt else "", seed=kw.pop("seed", 0), **kw)
+    return PolicyCore(factory, warn=log.warn, info=log.info), log
+
+
+def _samples(n=8, seed=0, k=15):
+    """A hover episode's real RSS rows from the simulator: (slot, rss) pairs."""
+    core = SimCore(dataclasses.replace(load_scenario("heterogeneous"), num_users=k), seed, 1)
+    rows = [core.begin_episode()[-1].payload.rss_dbw]
+    for _ in range(n - 1):
+        rows.append([e for e in core.step(0.5, 0.7) if e.kind == "slot"][0].payload.rss_dbw)
+    return rows
+
+
+def _feed(core, episode, slots, rows):
+    return [core.on_rss(rss_data(episode, s, rows[i])) for i, s in enumerate(slots)]
+
+
+def _zt(moves):
+    return [(m.z, m.theta) for m in moves]
+
+
+def test_dpg_closed_loop_matches_single_episode_rollouts(ckpts):
+    """The node's N = 1 inference flies exactly what rollout flies for one episode.
+
+    (A batched `uav-rl eval` of several episodes runs the actor on a batch, whose float32
+    sums round differently; the pooled state can amplify that to ~1e-5 of J.)"""
+    scn = load_scenario("two-stage")
+    seed, episodes = 2, 3
+    core = SimCore(scn, seed, episodes)
+    returns, _ = fly(core, _core("dpg", ckpts[0])[0])
+    users = eval_users(scn, episodes, seed)
+    for i in range(episodes):
+        one = UserDraw(users.tracks[i:i + 1], users.powers[i:i + 1])
+        ref = rollout(make_policy(f"dpg:{ckpts[0]}", scn, seed), scn, one, seed).returns[0]
+        assert returns[i] == pytest.approx(ref, rel=1e-12)
+
+
+def test_new_episode_and_restart_start_the_window_over(ckpts):
+    rows = _samples()
+    core, log = _core("dpg", ckpts[0])
+    _feed(core, 0, range(5), rows)
+    again = _feed(core, 1, range(4), rows)                # episode 1 from slot 0
+    restart = _feed(core, 0, range(4), rows)              # sim_node restarted: ids from 0
+    fresh = _feed(_core("dpg", ckpts[0])[0], 0, range(4), rows)
+    assert _zt(again) == _zt(fresh) and _zt(restart) == _zt(fresh)
+    assert core.policy.window.slot == 3 and log.warnings == []
+
+
+def test_joining_a_run_late_and_restart_mid_episode(ckpts):
+    rows = _samples()
+    core, log = _core("dpg", ckpts[0])
+    first = core.on_rss(rss_data(4, 6, rows[0]))          # first sample ever: episode 4, slot 6
+    assert first is not None and core.policy.window.slot == 0
+    _feed(core, 4, [7], rows[1:])
+    m = core.on_rss(rss_data(0, 3, rows[2]))              # ids back to 0 mid-episode
+    assert m is not None and "rss_restart" in log.keys() and core.policy.window.slot == 0
+
+
+def test_dropped_slots_restart_the_window_but_keep_flying(ckpts):
+    rows = _samples()
+    core, log = _core("dpg", ckpts[0])
+    _feed(core, 0, range(3), rows)
+    position = core._position.copy()
+    m = core.on_rss(rss_data(0, 5, rows[5]))
+    assert m is not None and math.isfinite(m.z) and m.slot == 5
+    assert log.keys() == ["rss_gap"] and "jumped" in log.warnings[0][1]
+    assert core.policy.window.slot == 0 and core.policy.horizon == 75 - 5
+    np.testing.assert_allclose(core._position - core._last_move, position, atol=1e-12)
+    assert core.on_rss(rss_data(0, 6, rows[6])) is not None and core.policy.window.slot == 1
+
+
+@pytest.mark.parametrize("reached", [False, True])
+def test_duplicate_is_answered_from_cache_without_touching_the_window(ckpts, reached):
+    rows = _samples()
+    core, log = _core("dpg", ckpts[0])
+    plain, _ = _core("dpg", ckpts[0])
+    m0 = core.on_rss(rss_data(0, 0, rows[0]))
+    core.note_published(reached)
+    dup = core.on_rss(rss_data(0, 0, rows[0]))
+    if reached:
+        # The first copy crossed a move that reached a subscriber: answering it would give
+        # sim_node two moves for one slot. A second copy means the move was lost: answer.
+        assert dup is None
+        dup = core.on_rss(rss_data(0, 0, rows[0]))
+    assert dup.repeat and (dup.z, dup.theta, dup.slot) == (m0.z, m0.theta, 0)
+    assert core.policy.window.slot == 0
+    _feed(plain, 0, [0], rows)
+    assert _zt(_feed(core, 0, [1, 2], rows[1:])) == _zt(_feed(plain, 0, [1, 2], rows[1:]))
+    assert log.warnings == []
+
+
+def test_older_samples_are_ignored(ckpts):
+    rows = _samples()
+    core, log = _core("dpg", ckpts[0])
+    plain, _ = _core("dpg", ckpts[0])
+    _feed(core, 3, range(3), rows)
+    _feed(plain, 3, range(3), rows)
+    assert core.on_rss(rss_data(3, 1, rows[1])) is None
+    assert core.on_rss(rss_data(2, 7, rows[1])) is None   # an older episode
+    assert log.keys() == ["rss_older", "rss_older"]
+    assert _zt(_feed(core, 3, [3], rows[3:])) == _zt(_feed(plain, 3, [3], rows[3:]))
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_nonfinite_rss_is_a_hover_and_restarts_the_window(ckpts, bad):
+    rows = _samples()
+    core, log = _core("dpg", ckpts[0])
+    _feed(core, 0, range(2), rows)
+    poisoned = list(rows[2])
+    poisoned[4] = bad
+    m = core.on_rss(rss_data(0, 2, poisoned))
+    assert (m.z, m.theta) == (0.0, 0.0) and log.keys() == ["rss_nonfinite"]
+    nxt = core.on_rss(rss_data(0, 3, rows[3]))
+    assert nxt is not None and core.policy.window.slot == 0 and len(log.warnings) == 1
+
+
+def test_changed_number_of_users_is_a_new_episode(ckpts):
+    rows, small = _samples(), _samples(k=6)
+    core, log = _core("dpg", ckpts[0])
+    _feed(core, 0, range(3), rows)
+    m = core.on_rss(rss_data(0, 3, small[0]))
+    assert m is not None and log.keys() == ["rss_users"] and core.num_users == 6
+    assert core.policy.window.num_users == 6 and core.policy.window.slot == 0
+
+
+@pytest.mark.parametrize("data, offset", [
+    ([-1.0, 0.0, -90.0], 2), ([0.0, 0.5, -90.0], 2), ([0.0, float("nan"), -90.0], 2),
+    ([0.0, 1.0], 2), ([], 2), ([0.0, 0.0, -90.0], 0), ([0.0, 0.0, -90.0], 3),
+])
+def test_malformed_samples_are_refused_with_a_warning(ckpts, data, offset):
+    core, log = _core("dpg", ckpts[0])
+    assert core.on_rss(data, offset) is None
+    assert len(log.keys()) == 1 and log.keys()[0] in ("rss_stamp", "rss_length", "rss_layout")
+    assert core.last_key is None
+
+
+def test_no_move_after_the_horizon_and_event_sets_t_and_v(ckpts):
+    rows = _samples()
+    core, log = _core("es")
+    core.on_episode({"event": "start", "episode": 0, "slot": 0, "horizon": 3,
+                     "num_users": 15, "max_step": 1.5})
+    assert (core.horizon, core.max_step) == (3, 1.5)
+    moves = _feed(core, 0, [0], rows)
+    for s in (1, 2, 3):
+        core.on_reward(0.01 * s)
+        moves += _feed(core, 0, [s], rows[s:])
+    assert moves[-1] is None and all(0 <= m.z <= 1.5 for m in moves[:-1])
+    core.on_episode({"event": "start", "horizon": "many", "max_step": -1})
+    assert (core.horizon, core.max_step) == (3, 1.5) and log.keys() == ["episode_event"] * 2
+
+
+def test_es_pairs_each_reward_with_its_rss_in_either_order():
+    rows = _samples()
+    rewards = [None, 0.011, 0.012, 0.0135, 0.014, 0.0152]
+    before, _ = _core("es")
+    after, _ = _core("es")
+    a, b = [], []
+    for s in range(6):
+        if rewards[s] is not None:
+            assert before.on_reward(rewards[s]) is None
+        a.append(before.on_rss(rss_data(0, s, rows[s])))
+        got = after.on_rss(rss_data(0, s, rows[s]))
+        if rewards[s] is not None:
+            assert got is None                  # waits for its reward ...
+            got = after.on_reward(rewards[s])   # ... which completes it
+        b.append(got)
+    assert _zt(a) == _zt(b)
+
+
+def test_random_hostile_stream_never_yields_a_bad_move(ckpts):
+    """Fuzz: random stamps, lengths, extreme and non-finite values, duplicates."""
+    rng = np.random.default_rng(0)
+    for spec in ("dpg", "es", "random"):
+        core, _ = _core(spec, ckpts[0] if spec == "dpg" else None, noise_std=0.3)
+        ep, slot = 0, 0
+        for _ in range(400):
+            r = rng.random()
+            if r < 0.6:
+                slot += 1
+            elif r < 0.7:
+                slot = 0
+                ep += int(rng.integers(-1, 3))
+            elif r < 0.8:
+                slot = max(0, slot - int(rng.integers(0, 3)))
+            k = 15 if rng.random() < 0.85 else int(rng.integers(1, 30))
+            values = rng.normal(-80, 20, k)
+            if rng.random() < 0.2:
+                values[rng.integers(k)] = rng.choice([np.nan, np.inf, -np.inf, 1e308, -1e308])
+            if rng.random() < 0.3:
+                core.on_reward(float(rng.choice([0.01, np.nan, -1.0, 1e300])))
+            m = core.on_rss([float(max(ep, 0)), float(slot)] + values.tolist())
+            if m is not None:
+                assert math.isfinite(m.z) and math.isfinite(m.theta) and 0.0 <= m.z <= 2.0
+
+
+def test_extreme_rss_makes_the_network_nonfinite_and_the_core_hovers(ckpts):
+    rows = _samples()
+    core, log = _core("dpg", ckpts[0])
+    _feed(core, 0, range(3), rows)
+    m = core.on_rss(rss_data(0, 3, [1e298] * 15))   # finite, but 10**(x/10) is inf
+    assert (m.z, m.theta) == (0.0, 0.0) and log.keys() == ["policy_nonfinite"]
+
+
+def test_hot_reload_switches_and_a_bad_file_keeps_the_old_policy(ckpts, tmp_path):
+    rows = _samples()
+    core, log = _core("dpg", ckpts[0])
+    plain, _ = _core("dpg", ckpts[0])
+    _feed(core, 0, range(3), rows)
+    _feed(plain, 0, range(3), rows)
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"not a checkpoint")
+    assert not core.reload(str(junk)) and not core.reload(str(tmp_path / "missing"))
+    assert log.keys() == ["reload", "reload"] and core.factory.checkpoint == str(ckpts[0])
+    assert _zt(_feed(core, 0, [3], rows[3:])) == _zt(_feed(plain, 0, [3], rows[3:]))
+    assert core.reload(str(ckpts[1])) and "loaded checkpoint" in log.infos[-1]
+    assert core.policy.window.slot == 3          # the window carried over, no restart
+    switched = _feed(core, 0, range(4, 8), rows[4:])
+    kept = _feed(plain, 0, range(4, 8), rows[4:])
+    assert all(math.isfinite(m.z) for m in switched)
+    assert _zt(switched) != _zt(kept)
+
+
+def test_exploration_noise_is_seeded(ckpts):
+    rows = _samples()
+    for spec, ck in (("dpg", ckpts[0]), ("es", None)):
+        quiet = _zt(_feed(_core(spec, ck)[0], 0, range(1), rows))
+        noisy1 = _zt(_feed(_core(spec, ck, noise_std=0.3, seed=5)[0], 0, range(1), rows))
+        noisy2 = _zt(_feed(_core(spec, ck, noise_std=0.3, seed=5)[0], 0, range(1), rows))
+        assert noisy1 == noisy2 and noisy1 != quiet
+
+
+def test_policies_that_need_the_truth_and_missing_files_are_refused(tmp_path):
+    for name in ("oracle", "optimal"):
+        with pytest.raises(PolicyError, match="hidden truth"):
+            PolicyFactory(name)
+    with pytest.raises(PolicyError, match="teleport"):
+        PolicyFactory("teleport")
+    missing = tmp_path / "nope.safetensors"
+    with pytest.raises(PolicyError, match=str(missing)):
+        PolicyFactory("dpg", str(missing))
+
+
+def test_shipped_default_loads_or_says_how_to_fix():
+    from uav_rl_ros.learner.agent import shipped_policy_path
+
+    if shipped_policy_path().is_file():
+        assert PolicyFactory("dpg").checkpoint == str(shipped_policy_path())
+    else:
+        with pytest.raises(PolicyError, match="checkpoint:=PATH"):
+            PolicyFactory("dpg")

@@ -1,0 +1,187 @@
+"""TrainerCore without middleware: the transitions it assembles from the topic stream are
+the learner's own, gaps and bad values drop an episode's rest, and checkpoints resume."""
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import numpy as np
+import pytest
+
+from uav_rl_ros.learner.agent import load_agent
+from uav_rl_ros.learner.checkpoint import CheckpointError
+from uav_rl_ros.learner.config import TrainConfig
+from uav_rl_ros.learner.networks import DISC_FULL, to_move
+from uav_rl_ros.learner.train import Trainer
+from uav_rl_ros.nodes.common import rss_data
+from uav_rl_ros.nodes.sim_core import SimCore
+from uav_rl_ros.nodes.trainer_core import TrainerCore
+from uav_rl_ros.scenarios import load_scenario
+
+
+def _cfg(**kw):
+    base = dict(hidden=[16, 16], num_envs=1, buffer_size=2000, learning_starts=10**9,
+                relocate_prob=0.0, train_scenarios=["heterogeneous"], val_episodes=2)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+class Log:
+    def __init__(self):
+        self.warnings = []
+
+    def warn(self, key, text):
+        self.warnings.append((key, text))
+
+    def keys(self):
+        return [k for k, _ in self.warnings]
+
+
+def _stream(sim, trainer, events, reward_first=True, drop=()):
+    """Deliver SimCore events to the trainer as the topics would carry them."""
+    for e in events:
+        if e.kind == "episode":
+            trainer.on_episode(e.payload)
+        elif e.kind == "slot":
+            s = e.payload
+            if (s.episode, s.slot) in drop:
+                continue
+            msg = rss_data(s.episode, s.slot, s.rss_dbw)
+            if reward_first:
+                trainer.on_reward(s.reward)
+            trainer.on_rss(msg)
+            if not reward_first:
+                trainer.on_reward(s.reward)
+
+
+def _fly(sim, trainer, moves, **kw):
+    """Feed the moves (z, theta) for consecutive slots, episode after episode."""
+    _stream(sim, trainer, sim.begin_episode(), **kw)
+    for z, th in moves:
+        trainer.on_move(z, th)
+        _stream(sim, trainer, sim.step(z, th), **kw)
+
+
+def _buffer(b):
+    n = len(b)
+    return b.state[:n], b.action[:n], b.reward[:n], b.next_state[:n], b.terminal[:n]
+
+
+@pytest.mark.parametrize("transform", ["linear", "log_diff"])
+def test_transitions_equal_the_offline_trainers_for_the_same_moves(tmp_path, transform):
+    """Run the learner's own rollout (Trainer.run_batch, one episode), then replay its moves
+    through SimCore and TrainerCore: the same (S, A, R, S', terminal)."""
+    cfg = _cfg(reward_transform=transform)
+    ref = Trainer(cfg, tmp_path / "ref", log=lambda m: None, show_progress=False)
+    twin = copy.deepcopy(ref)
+    scn, users = twin._batch_scenario()      # the users run_batch is about to draw
+    ref.run_batch()
+    S, A, R, S2, D = _buffer(ref.buffer)
+    assert len(R) == scn.horizon
+    # The move run_batch flew: the action read in the egocentric frame of S (its last
+    # two entries are cos and sin of the frame angle).
+    z, th = to_move(A.astype(float), cfg.action, scn.max_step)
+    theta = th + np.arctan2(S[:, -1], S[:, -2])
+    core = TrainerCore(cfg, tmp_path / "live", resume=False)
+    _fly(SimCore(scn, 0, users=users), core, zip(z.tolist(), theta.tolist()))
+    s, a, r, s2, d = _buffer(core.buffer)
+    # Replaying float32 actions moves the UAV by ~1e-7 m: states agree to float32 noise.
+    np.testing.assert_allclose(s, S, atol=1e-5)
+    np.testing.assert_allclose(s2, S2, atol=1e-5)
+    np.testing.assert_allclose(r, R, rtol=1e-4, atol=1e-5)
+    np.testing.assert_array_equal(d, D)
+    assert d[-1] == 1.0 and d[:-1].sum() == 0
+    # A Twist carries z <= V: an action beyond the full-step radius reads back on it.
+    radius = np.linalg.norm(A, axis=1, keepdims=True)
+    np.testing.assert_allclose(a, A * np.minimum(1.0, DISC_FULL / radius), atol=1e-5)
+    assert core.trainer.episodes == 1 and core.transitions == scn.horizon
+
+
+def _moves(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return list(zip(rng.uniform(0, 2, n).tolist(), rng.uniform(0, 6.28, n).tolist()))
+
+
+def test_reward_after_rss_gives_the_same_buffer(tmp_path):
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    a = TrainerCore(_cfg(), tmp_path / "a", resume=False)
+    b = TrainerCore(_cfg(), tmp_path / "b", resume=False)
+    moves = _moves(12)
+    _fly(SimCore(scn, 1, 2), a, moves, reward_first=True)
+    _fly(SimCore(scn, 1, 2), b, moves, reward_first=False)
+    for x, y in zip(_buffer(a.buffer), _buffer(b.buffer)):
+        np.testing.assert_array_equal(x, y)
+    assert a.transitions == 12 and a.trainer.episodes == 2
+
+
+def test_dropped_slot_drops_the_rest_of_the_episode_only(tmp_path):
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    log = Log()
+    core = TrainerCore(_cfg(), tmp_path, resume=False, warn=log.warn)
+    _fly(SimCore(scn, 1, 2), core, _moves(12), drop={(0, 3)})
+    # Episode 0: slots 0->1, 1->2 kept, then nothing; episode 1 whole.
+    assert core.transitions == 2 + 6 and core.trainer.episodes == 1
+    assert log.keys() == ["transition_drop"] and "jumped" in log.warnings[0][1]
+
+
+def test_missing_move_nonfinite_and_duplicates(tmp_path):
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=4)
+    log = Log()
+    core = TrainerCore(_cfg(), tmp_path, resume=False, warn=log.warn)
+    sim = SimCore(scn, 2, 3)
+    _stream(sim, core, sim.begin_episode())
+    core.on_rss(rss_data(0, 0, sim.current.rss_dbw))      # a retransmission: ignored
+    _stream(sim, core, sim.step(1.0, 0.2))                # no move heard: dropped
+    assert core.transitions == 0 and log.keys() == ["transition_drop"]
+    for _ in range(3):
+        _stream(sim, core, sim.step(1.0, 0.2))
+    # Episode 1: a non-finite reward drops it.
+    core.on_move(1.0, 0.2)
+    core.on_reward(float("nan"))
+    assert log.keys()[-1] == "transition_drop"
+    for _ in range(4):
+        sim.step(1.0, 0.2)
+    # Episode 2: two moves for slot 0 -- the first counts, as in sim_node.
+    _stream(sim, core, sim.begin_episode())
+    core.on_move(1.0, 0.2)
+    core.on_move(2.0, 3.0)
+    _stream(sim, core, sim.step(1.0, 0.2))
+    assert core.transitions == 1
+    a = core.buffer.action[0]
+    assert np.linalg.norm(a) == pytest.approx(DISC_FULL * 0.5, rel=1e-6)
+
+
+def test_nonfinite_or_resized_rss_and_missing_horizon(tmp_path):
+    log = Log()
+    core = TrainerCore(_cfg(), tmp_path, resume=False, warn=log.warn)
+    core.on_rss(rss_data(0, 0, [-80.0] * 15))             # no start event yet
+    assert log.keys() == ["no_horizon"]
+    core.on_episode({"event": "start", "episode": 0, "horizon": 5, "max_step": 2.0})
+    core.on_rss(rss_data(0, 0, [float("nan")] + [-80.0] * 14))
+    assert log.keys()[-1] == "rss_nonfinite"
+    core.on_rss(rss_data(0, 0, [-80.0] * 15))
+    core.on_move(1.0, 0.0)
+    core.on_reward(0.02)
+    core.on_rss(rss_data(0, 1, [-80.0] * 9))              # K changed mid-episode
+    assert log.keys()[-1] == "transition_drop" and core.transitions == 0
+    core.on_rss([0.0, 0.0], 2)
+    assert log.keys()[-1] == "rss_length"
+
+
+def test_learns_checkpoints_and_resumes(tmp_path):
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=10)
+    cfg = _cfg(learning_starts=8, batch_size=8, updates_per_step=2.0, num_envs=1)
+    core = TrainerCore(cfg, tmp_path, resume=False)
+    assert core.updates_per_transition == 2.0
+    _fly(SimCore(scn, 0, 2), core, _moves(20))
+    assert core.transitions == 20 and core.agent.updates == 2 * (20 - 8 + 1)
+    path = core.checkpoint()
+    assert path == (tmp_path / "policy.safetensors").resolve() and core.unsaved == 0
+    agent, progress = load_agent(path)
+    assert progress["transitions"] == 20 and progress["episodes"] == 2
+    assert progress["updates"] == core.agent.updates
+    again = TrainerCore(cfg, tmp_path, resume=True)
+    assert again.resumed and again.agent.updates == core.agent.updates
+    assert again.trainer.episodes == 2
+    with pytest.raises(CheckpointError, match="hidden"):
+        TrainerCore(_cfg(hidden=[8]), tmp_path, resume=True)

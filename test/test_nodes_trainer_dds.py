@@ -1,0 +1,127 @@
+"""trainer_node live: it learns from the topics of a flying sim_node/policy_node pair,
+writes checkpoints that policy_node hot-reloads, and resumes from them."""
+from __future__ import annotations
+
+import re
+import time
+
+import pytest
+import yaml
+
+from uav_rl_ros.learner.agent import load_agent
+
+from test_nodes_helpers import NodeProc, make_checkpoint, node_env
+
+
+@pytest.mark.slow
+def test_trainer_learns_live_announces_and_resumes(tmp_path):
+    env = node_env()
+    config = tmp_path / "train.yaml"
+    config.write_text(yaml.safe_dump(dict(
+        name="live", hidden=[32, 32], learning_starts=64, batch_size=32, buffer_size=10000,
+        num_envs=1, updates_per_step=1.0, critic_warmup=0, train_scenarios=["heterogeneous"],
+        val_episodes=2)))
+    out = tmp_path / "run"
+    trainer_args = ["--ros-args", "-p", f"config:={config}", "-p", f"out_dir:={out}",
+                    "-p", "checkpoint_every_s:=0.5"]
+    procs = []
+    try:
+        trainer = NodeProc("trainer_node", trainer_args, env)
+        policy = NodeProc("policy_node", ["--ros-args", "-p",
+                                          f"checkpoint:={make_checkpoint(tmp_path / 'a.st')}"],
+                          env)
+        procs += [trainer, policy]
+        trainer.wait_line("training config")
+        policy.wait_line("answering")
+        sim = NodeProc("sim_node", ["--ros-args", "-p", "episodes:=3", "-p", "slot_rate:=0.0",
+                                    "-p", "exit_when_done:=true"], env)
+        procs.append(sim)
+        assert sim.wait(60) == 0, sim.stderr
+        policy.wait_line(rf"loaded checkpoint {out.resolve()}/policy.safetensors", 30)
+        # The trainer may lag behind the lockstep loop (an update per slot here); wait
+        # until its checkpoints stop growing.
+        counts = []
+        while len(counts) < 3 or counts[-1] != counts[-3]:
+            time.sleep(0.5)
+            counts.append(len(re.findall("checkpoint: ", trainer.stderr)))
+        assert trainer.stop() == 0, trainer.stderr
+        assert policy.stop() == 0, policy.stderr
+        _, progress = load_agent(out / "policy.safetensors")
+        # Every whole episode heard is 75 transitions (the first may start before the
+        # trainer's subscription matched, and is then skipped).
+        assert progress["transitions"] in (150, 225) and progress["source"] == "trainer_node"
+        assert progress["episodes"] == progress["transitions"] // 75
+        assert progress["updates"] == progress["transitions"] - 64 + 1
+        assert (out / "checkpoint.safetensors").is_file()
+        for p in (trainer, policy, sim):
+            assert "Traceback" not in p.stderr, p.stderr
+        again = NodeProc("trainer_node", trainer_args, env)
+        procs.append(again)
+        again.wait_line(rf"resumed from .*checkpoint.safetensors at episode "
+                        rf"{progress['episodes']} \({progress['updates']} updates\)")
+        assert again.stop() == 0, again.stderr
+    finally:
+        for p in procs:
+            p.kill()
+
+
+def test_trainer_node_assembles_the_wire_stream_and_announces(tmp_path, monkeypatch):
+    """The test itself plays sim_node and policy_node on the wire (one short episode, then
+    a poisoned one): trainer_node stores the whole episode, drops the poisoned one's rest, and
+    announces its checkpoint on /trainer/checkpoint."""
+    import json
+
+    from uav_rl_ros.nodes.sim_core import SimCore
+    from uav_rl_ros.scenarios import load_scenario
+    from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
+
+    from test_nodes_helpers import Wire, matched, take, wait_for
+
+    env = node_env()
+    monkeypatch.setenv("CYCLONEDDS_URI", LOOPBACK_CYCLONEDDS_URI)
+    w = Wire(int(env["ROS_DOMAIN_ID"]))
+    config = tmp_path / "train.yaml"
+    config.write_text(yaml.safe_dump(dict(hidden=[16], learning_starts=2, batch_size=2,
+                                          buffer_size=100, num_envs=1, updates_per_step=1.0,
+                                          train_scenarios=["heterogeneous"], val_episodes=2)))
+    announced = w.reader("rt/trainer/checkpoint", "String", latched=True)
+    writers = {"episode": w.writer("rt/uav/episode", "String", latched=True),
+               "rss": w.writer("rt/uav/rss", "F64Array"),
+               "reward": w.writer("rt/uav/reward", "Float64"),
+               "cmd": w.writer("rt/uav/cmd_move", "Twist")}
+    trainer = NodeProc("trainer_node", ["--ros-args", "-p", f"config:={config}",
+                                        "-p", f"out_dir:={tmp_path / 'run'}",
+                                        "-p", "checkpoint_every_s:=0.3"], env)
+    try:
+        trainer.wait_line("training config")
+        wait_for(lambda: all(matched(x) for x in [announced, *writers.values()]),
+                 what="trainer_node endpoints")
+        scn = load_scenario("heterogeneous")
+        core = SimCore(scn.__class__(**{**scn.__dict__, "horizon": 5}), 0, 2)
+
+        def publish(events, poison_slot=None):
+            for e in events:
+                if e.kind == "episode":
+                    writers["episode"].write(w.t["String"](data=json.dumps(e.payload)))
+                elif e.kind == "slot":
+                    s = e.payload
+                    r = float("nan") if s.slot == poison_slot else s.reward
+                    writers["reward"].write(w.t["Float64"](data=r))
+                    writers["rss"].write(w.rss(s.episode, s.slot, s.rss_dbw))
+            time.sleep(0.02)
+
+        publish(core.begin_episode())
+        for t in range(10):
+            writers["cmd"].write(w.twist(1.5, 0.4))
+            publish(core.step(1.5, 0.4), poison_slot=2 if t >= 5 else None)
+        got = wait_for(lambda: take(announced, 10), what="an announcement")
+        path = got[-1].data
+        assert path == str((tmp_path / "run" / "policy.safetensors").resolve())
+        trainer.wait_line("non-finite /uav/reward nan")
+        assert trainer.stop() == 0 and "Traceback" not in trainer.stderr
+        _, progress = load_agent(path)
+        # Episode 0 whole (5), episode 1 up to the poisoned reward of slot 2 (1).
+        assert progress["transitions"] == 5 + 1 and progress["episodes"] == 1
+    finally:
+        trainer.kill()
+        w.close()

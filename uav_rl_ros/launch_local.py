@@ -1,0 +1,188 @@
+# Copyright 2025 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""``uav-rl launch``: the ROS-free equivalent of ``ros2 launch uav_rl_ros tracking.launch.py``.
+
+Starts sim_node and policy_node (and trainer_node with ``--with-trainer``) as separate
+OS processes, each with its params file from the package's ``config/`` directory, the
+same files the launch file passes. ``-p node:name:=value`` overrides one parameter of one
+node. SIGINT and SIGTERM are forwarded to every node; when sim_node exits (for instance
+after ``-p sim_node:episodes:=5 -p sim_node:exit_when_done:=true``) the others are
+stopped and the launcher exits with sim_node's exit code. A node that fails (non-zero
+exit) stops the whole launch.
+"""
+
+import argparse
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import yaml
+
+from .cli import CliError, register
+from .scenarios import config_dir
+
+NODES = ('sim_node', 'policy_node', 'trainer_node')
+STOP_TIMEOUT_S = 10.0
+"""How long a node gets to exit after SIGINT before it is killed."""
+
+
+def parse_override(text: str, nodes) -> tuple:
+    """'node:name:=value' -> (node, 'name:=value'); raise CliError naming the bad text."""
+    node, sep, rest = text.partition(':')
+    if not sep or ':=' not in rest or not rest.split(':=', 1)[0]:
+        raise CliError(f'-p {text!r}: expected NODE:NAME:=VALUE, e.g. sim_node:episodes:=5')
+    if node not in nodes:
+        raise CliError(f'-p {text!r}: node {node!r} is not launched (launched: '
+                       f'{", ".join(nodes)})')
+    return node, rest
+
+
+def _params_file(node: str, namespace: str, overrides, params_dir: Path, tmp: Path) -> str:
+    """Write the node's params file: its package file plus the overrides, under its full name.
+
+    One file per node, written here, because a node-specific params-file entry would win
+    over a plain ``-p name:=value`` (rcl's precedence), and under a namespace the package
+    file's ``/sim_node:`` key would not match ``/ns/sim_node`` at all.
+    """
+    path = params_dir / f'{node}.yaml'
+    if not path.is_file():
+        raise CliError(f'params file {str(path)!r}: not found')
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise CliError(f'params file {str(path)!r}: cannot be parsed: '
+                       f"{' '.join(str(exc).split())}") from None
+    block = data.get(f'/{node}', data.get(node)) or {}
+    params = dict(block.get('ros__parameters') or {})
+    for target, assignment in overrides:
+        if target == node:
+            name, _, text = assignment.partition(':=')
+            try:
+                value = yaml.safe_load(text)   # rcl types -p values as YAML scalars
+            except yaml.YAMLError:
+                value = text
+            params[name] = '' if value is None else value
+    fqn = f'{namespace.rstrip("/")}/{node}'
+    out = tmp / f'{node}.yaml'
+    out.write_text(yaml.safe_dump({fqn: {'ros__parameters': params}}))
+    return str(out)
+
+
+def node_commands(nodes, overrides, namespace: str, params_dir, tmp: Path) -> dict:
+    """{node: argv} for each node: ``python -m uav_rl_ros.nodes.<node> --ros-args ...``."""
+    params_dir = Path(params_dir) if params_dir else config_dir()
+    if namespace and not namespace.startswith('/'):
+        namespace = '/' + namespace
+    cmds = {}
+    for node in nodes:
+        argv = [sys.executable, '-m', f'uav_rl_ros.nodes.{node}', '--ros-args',
+                '--params-file', _params_file(node, namespace, overrides, params_dir, tmp)]
+        if namespace:
+            argv += ['-r', f'__ns:={namespace}']
+        cmds[node] = argv
+    return cmds
+
+
+def _stop(procs: dict, sig=signal.SIGINT):
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(sig)
+    deadline = time.monotonic() + STOP_TIMEOUT_S
+    for proc in procs.values():
+        try:
+            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def launch(cmds: dict) -> int:
+    """Run the nodes until sim_node exits or a node fails; return the exit code."""
+    procs = {}
+
+    def forward(signum, frame):
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signum)
+
+    previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        for node, argv in cmds.items():
+            # Own session: a Ctrl-C reaches each node once, through forward().
+            procs[node] = subprocess.Popen(argv, start_new_session=True)
+            print(f'uav-rl launch: started {node} (pid {procs[node].pid})', file=sys.stderr)
+        while True:
+            sim_rc = procs['sim_node'].poll()
+            if sim_rc is not None:
+                others = {n: p for n, p in procs.items() if n != 'sim_node'}
+                _stop(others)
+                return sim_rc
+            for node, proc in procs.items():
+                rc = proc.poll()
+                if rc is not None and rc != 0:
+                    print(f'uav-rl launch: {node} exited with code {rc}; stopping the others',
+                          file=sys.stderr)
+                    _stop({n: p for n, p in procs.items() if n != node})
+                    return rc
+            time.sleep(0.1)
+    finally:
+        _stop(procs)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--with-trainer', action='store_true',
+                   help='also start trainer_node (learns online, policy_node reloads its '
+                        'checkpoints)')
+    p.add_argument('-p', '--param', action='append', default=[], metavar='NODE:NAME:=VALUE',
+                   help='override one parameter of one node, e.g. sim_node:episodes:=5 '
+                        '(repeatable)')
+    p.add_argument('--namespace', default='', metavar='NS',
+                   help='run every node in namespace NS (as -r __ns:=NS), e.g. /uav2')
+    p.add_argument('--params-dir', default=None, metavar='DIR',
+                   help='directory of sim_node.yaml, policy_node.yaml, trainer_node.yaml '
+                        "(default: the package's config/)")
+
+
+def _run(args: argparse.Namespace) -> int:
+    nodes = NODES if args.with_trainer else NODES[:2]
+    overrides = [parse_override(text, nodes) for text in args.param]
+    with tempfile.TemporaryDirectory(prefix='uav_rl_launch_') as tmp:
+        cmds = node_commands(nodes, overrides, args.namespace, args.params_dir, Path(tmp))
+        env_note = os.environ.get('ROS_DOMAIN_ID', '0')
+        print(f'uav-rl launch: {", ".join(nodes)} on ROS_DOMAIN_ID {env_note}',
+              file=sys.stderr)
+        return launch(cmds)
+
+
+register(
+    'launch',
+    help='start sim_node and policy_node (and trainer_node) as separate processes',
+    description='The ROS-free equivalent of `ros2 launch uav_rl_ros tracking.launch.py`: '
+                'start the nodes\nas separate OS processes with the params files of the '
+                "package's config/ directory,\nforward Ctrl-C to them and exit when "
+                'sim_node exits (with its exit code).',
+    example='uav-rl launch\n'
+            'uav-rl launch -p policy_node:policy:=es -p sim_node:slot_rate:=20.0\n'
+            'uav-rl launch --with-trainer -p trainer_node:out_dir:=runs/live\n'
+            'uav-rl launch -p sim_node:episodes:=3 -p sim_node:exit_when_done:=true',
+    add_arguments=_arguments,
+    run=_run,
+)

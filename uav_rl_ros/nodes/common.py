@@ -1,0 +1,127 @@
+# Copyright 2025 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Plain helpers the node cores and wrappers share: the /uav/rss layout, episode events.
+
+Nothing here touches a middleware: the functions take and return lists, floats and
+dicts, so the cores that use them are tested with plain pytest.
+"""
+
+from dataclasses import dataclass
+import functools
+import json
+import math
+
+import numpy as np
+
+__all__ = [
+    'RSS_OFFSET', 'THROTTLE_S', 'BadMessage', 'RssSample', 'parse_rss', 'rss_data',
+    'parse_event', 'guarded',
+]
+
+RSS_OFFSET = 2
+"""``layout.data_offset`` of /uav/rss: ``data = [episode, slot, rss_1 .. rss_K]``."""
+THROTTLE_S = 5.0
+"""A warning about one kind of bad input is logged at most once per this many seconds."""
+
+
+class BadMessage(ValueError):
+    """A message that breaks its topic contract; the text says how, in one line.
+
+    ``key`` names the kind of breach ('layout', 'length', 'stamp', 'json', 'event'), so
+    that throttled warnings of different kinds do not hide each other.
+    """
+
+    def __init__(self, text: str, key: str = 'bad'):
+        super().__init__(text)
+        self.key = key
+
+
+@dataclass(frozen=True)
+class RssSample:
+    """One /uav/rss message, checked: its slot stamp and the K per-user values in dBW."""
+
+    episode: int
+    slot: int
+    rss_dbw: np.ndarray
+    """(K,) float64; may hold NaN or inf (``finite`` says whether it does)."""
+
+    @property
+    def key(self) -> tuple:
+        return (self.episode, self.slot)
+
+    @property
+    def num_users(self) -> int:
+        return int(self.rss_dbw.shape[0])
+
+    @property
+    def finite(self) -> bool:
+        return bool(np.isfinite(self.rss_dbw).all())
+
+
+def _stamp(value, name: str) -> int:
+    if not math.isfinite(value) or value < 0 or value != int(value) or value > 2**53:
+        raise BadMessage(f'/uav/rss {name} stamp {value!r} is not a whole number >= 0',
+                         'stamp')
+    return int(value)
+
+
+def parse_rss(data, data_offset: int = RSS_OFFSET) -> RssSample:
+    """Check a /uav/rss ``data`` array and its ``layout.data_offset``; raise BadMessage."""
+    if data_offset != RSS_OFFSET:
+        raise BadMessage(f'/uav/rss layout.data_offset is {data_offset}, the contract '
+                         f'says {RSS_OFFSET} ([episode, slot] first)', 'layout')
+    values = np.asarray(data, dtype=float)
+    if values.ndim != 1 or values.shape[0] < RSS_OFFSET + 1:
+        raise BadMessage(f'/uav/rss carries {values.size} values, needs the 2 stamp values '
+                         'and at least one user', 'length')
+    return RssSample(_stamp(values[0], 'episode'), _stamp(values[1], 'slot'),
+                     values[RSS_OFFSET:].copy())
+
+
+def rss_data(episode: int, slot: int, rss_dbw) -> list:
+    """Build the ``data`` field of a /uav/rss message, as plain floats."""
+    return [float(episode), float(slot)] + [float(v) for v in rss_dbw]
+
+
+def parse_event(text: str) -> dict:
+    """Decode a /uav/episode JSON event; raise BadMessage unless it is a start or end."""
+    try:
+        event = json.loads(text)
+    except ValueError:
+        raise BadMessage(f'/uav/episode message is not JSON: {text[:60]!r}', 'json') from None
+    if not isinstance(event, dict) or event.get('event') not in ('start', 'end'):
+        raise BadMessage(f'/uav/episode message is not a start or end event: {text[:60]!r}',
+                         'event')
+    return event
+
+
+def guarded(key: str):
+    """Wrap a node callback so that an exception becomes a throttled warning.
+
+    A bad message must never take a node down. The wrapped method's object needs a
+    ``logger`` with ``warn_throttled`` (the transport's loggers have it).
+    """
+    def wrap(method):
+        @functools.wraps(method)
+        def callback(self, *args):
+            try:
+                return method(self, *args)
+            except Exception as exc:  # noqa: B902 -- reported, the node keeps running
+                self.logger.warn_throttled(
+                    f'{key}:{type(exc).__name__}', THROTTLE_S,
+                    f'{key}: {type(exc).__name__}: {exc} (ignored)')
+                return None
+        return callback
+    return wrap

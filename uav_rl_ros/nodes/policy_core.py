@@ -1,0 +1,380 @@
+# Copyright 2025 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""policy_node's logic: from /uav/rss to one move per slot, without middleware.
+
+The UAV knows only what it measures and what it commanded. :class:`PolicyCore` turns
+each /uav/rss sample into a ``sim.Observation`` with N = 1 -- slot, RSS, the last move it
+commanded (z clipped to [0, V], as the simulator reports it) and the running sum of its
+moves -- and asks a ``baselines.Policy`` (the learned DPG policy or a baseline) for the
+next move. The policy keeps the L-step difference window itself; the core decides, from
+the ``[episode, slot]`` stamps, when that window is continued and when it starts over:
+
+- slot 0, or an episode id never seen: a new episode (window reset, running sum 0);
+- slot = previous + 1 in the same episode: the normal step;
+- a later slot of the same episode (slots dropped): window reset, keep flying;
+- episode id back to 0 (a restarted sim_node): as a new episode;
+- the same (episode, slot) again: a retransmission, see :meth:`PolicyCore.on_rss`;
+- anything older: ignored.
+
+NaN or inf in the RSS, or a changed number of users K, never reach the policy: the
+first is answered with a hover and breaks the window, the second starts over as a new
+episode. No move leaves the core unless both numbers are finite and 0 <= z <= V.
+"""
+
+from dataclasses import dataclass, replace
+import math
+
+import numpy as np
+
+from .common import BadMessage, parse_rss, RssSample
+from ..scenarios import Scenario
+from ..sim import Observation, polar_to_xy, sanitize_move
+
+__all__ = ['POLICIES', 'Move', 'PolicyFactory', 'PolicyCore', 'PolicyError']
+
+POLICIES = ('dpg', 'es', 'hover', 'random')
+"""What policy_node can fly; 'oracle' and 'optimal' need the hidden truth."""
+
+
+class PolicyError(ValueError):
+    """A policy that cannot be built or loaded; one line naming the file or value."""
+
+
+@dataclass(frozen=True)
+class Move:
+    """One /uav/cmd_move: step z in metres (0..V) and heading theta in radians."""
+
+    z: float
+    theta: float
+    episode: int
+    slot: int
+    repeat: bool = False
+    """True when this republishes the cached move of a retransmitted slot."""
+
+
+class PolicyFactory:
+    """Builds the policy for what the UAV knows: K, T, V, its start point and area."""
+
+    def __init__(self, name: str = 'dpg', checkpoint: str = '', seed: int = 0,
+                 noise_std: float = 0.0, start=(10.0, 10.0),
+                 area=((0.0, 100.0), (0.0, 100.0))):
+        if name not in POLICIES:
+            why = ' (it needs the hidden truth)' if name in ('oracle', 'optimal') else ''
+            raise PolicyError(f'policy {name!r} cannot fly from /uav/rss{why}: use one of '
+                              f'{", ".join(POLICIES)}')
+        self.name = name
+        self.seed = int(seed)
+        self.noise_std = float(noise_std)
+        self.start = (float(start[0]), float(start[1]))
+        self.area = tuple(tuple(float(v) for v in axis) for axis in area)
+        self.agent = None
+        self.checkpoint = None
+        self.progress: dict = {}
+        if name == 'dpg':
+            self.load(checkpoint)
+        self._noise_rng = np.random.default_rng([self.seed, 7])
+
+    @property
+    def needs_reward(self) -> bool:
+        """Extremum seeking climbs the observed sum rate, so it needs /uav/reward."""
+        return self.name == 'es'
+
+    def load(self, checkpoint: str = ''):
+        """Load a DPG checkpoint ('' = the shipped default); raise PolicyError."""
+        from ..learner.agent import load_agent, shipped_policy_path
+        from ..learner.checkpoint import CheckpointError
+
+        path = checkpoint or str(shipped_policy_path())
+        if not checkpoint and not shipped_policy_path().is_file():
+            raise PolicyError(f'the shipped dpg policy {path!r} is not installed; pass '
+                              'checkpoint:=PATH (a policy.safetensors from uav-rl train)')
+        try:
+            agent, progress = load_agent(path)
+        except CheckpointError as exc:
+            raise PolicyError(' '.join(str(exc).split())) from None
+        except OSError as exc:
+            raise PolicyError(f'checkpoint {path!r}: cannot be read: '
+                              f'{exc.strerror or exc}') from None
+        self.agent, self.checkpoint, self.progress = agent, path, progress
+
+    def scenario(self, num_users: int, horizon: int, max_step: float) -> Scenario:
+        """Build a Scenario of only what the UAV knows (the policy constructors take one)."""
+        return replace(Scenario(), name='uav', num_users=int(num_users), horizon=int(horizon),
+                       max_step=float(max_step), start=self.start, area=self.area)
+
+    def build(self, num_users: int, horizon: int, max_step: float):
+        """Build a fresh Policy for K users, T slots and steps up to V; raise PolicyError."""
+        from ..cli import make_policy, policy_seed
+
+        scn = self.scenario(num_users, horizon, max_step)
+        if self.name != 'dpg':
+            return make_policy(self.name, scn, self.seed)
+        import torch
+
+        from ..features import state_dim
+        from ..learner.agent import DpgPolicy
+
+        cfg = self.agent.cfg
+        need = state_dim(cfg.state, cfg.window, num_users)
+        if need != self.agent.state_dim:
+            raise PolicyError(f'checkpoint {self.checkpoint!r}: trained for state size '
+                              f'{self.agent.state_dim}, K = {num_users} users give {need}')
+        torch.set_num_threads(max(1, cfg.torch_threads))
+        seed = policy_seed(self.seed) if self.noise_std > 0 else None
+        return DpgPolicy(self.agent, int(horizon), float(max_step), seed, self.noise_std)
+
+    def add_noise(self, z: float, theta: float, max_step: float):
+        """Gaussian exploration noise in the normalised 'disc' action space (baselines)."""
+        if self.noise_std <= 0 or self.name == 'dpg':  # DpgPolicy adds its own
+            return z, theta
+        from ..learner.logs import move_to_action
+        from ..learner.networks import to_move
+
+        u = move_to_action(np.array([z]), np.array([theta]), 0.0, 'disc', max_step)
+        u = np.clip(u + self._noise_rng.normal(0.0, self.noise_std, u.shape), -1.0, 1.0)
+        z2, th2 = to_move(u, 'disc', max_step)
+        return float(z2[0]), float(th2[0])
+
+
+def _ignore(*_args):
+    return None
+
+
+class PolicyCore:
+    """Gap-aware driver of one Policy for the stream of /uav/rss samples."""
+
+    def __init__(self, factory: PolicyFactory, horizon: int = 75, max_step: float = 2.0,
+                 warn=None, info=None):
+        """Make the core; ``warn(key, text)`` and ``info(text)`` report what happens."""
+        self.factory = factory
+        self.horizon = int(horizon)
+        self.max_step = float(max_step)
+        self.warn = warn or _ignore
+        self.info = info or _ignore
+        self.policy = None
+        self._built_for = None         # (K, T, V) of self.policy
+        self.num_users = None
+        self.last_key = None           # (episode, slot) of the newest sample taken
+        self._window_ok = False        # the policy's window holds the previous slot
+        self._base = 0                 # slot at which the window last started over
+        self._last_move = np.zeros(2)  # (dx, dy) last commanded, metres
+        self._position = np.zeros(2)   # running sum of commanded moves this episode
+        self._cache = None             # [Move, reached_a_subscriber, duplicates seen]
+        self._reward = None            # newest /uav/reward not yet paired with an rss
+        self._pending = None           # an rss waiting for its reward (policy 'es')
+        self.moves = 0
+
+    # -- inputs ---------------------------------------------------------------------------
+
+    def on_episode(self, event: dict):
+        """Take T (and V) of the episode to come from a /uav/episode start event."""
+        if event.get('event') != 'start':
+            return
+        horizon, max_step = event.get('horizon'), event.get('max_step')
+        if isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1:
+            self.horizon = horizon
+        else:
+            self.warn('episode_event', f'/uav/episode start without a valid horizon '
+                      f'({horizon!r}); keeping T = {self.horizon}')
+        if max_step is not None:
+            if isinstance(max_step, (int, float)) and math.isfinite(max_step) and max_step > 0:
+                if float(max_step) != self.max_step:
+                    self.info(f'max_step V = {max_step:g} m from the episode start event')
+                self.max_step = float(max_step)
+            else:
+                self.warn('episode_event', f'/uav/episode start with a bad max_step '
+                          f'{max_step!r}; keeping V = {self.max_step:g}')
+
+    def on_reward(self, reward: float):
+        """Take a /uav/reward R_t: it belongs to the next /uav/rss (or to one waiting)."""
+        value = float(reward)
+        if not math.isfinite(value):
+            self.warn('reward_nonfinite', f'non-finite /uav/reward {value!r}')
+        if self._pending is not None:
+            sample, self._pending = self._pending, None
+            return self._act(sample, 'next', value)
+        self._reward = value
+        return None
+
+    def note_published(self, reached_subscriber: bool):
+        """Whether the last move went out with a matched subscriber (see on_rss)."""
+        if self._cache is not None:
+            self._cache[1] = bool(reached_subscriber)
+
+    def on_rss(self, data, data_offset: int = 2):
+        """Take one /uav/rss ``data`` array; return the Move to publish, or None.
+
+        A retransmitted sample (same episode and slot) is answered with the cached move
+        of that slot, the window untouched -- except for the first copy after a move that
+        did reach a subscriber: that copy crossed the move in flight, and answering it
+        would hand sim_node two moves for one slot. A second copy is always answered.
+        """
+        try:
+            sample = parse_rss(data, data_offset)
+        except BadMessage as exc:
+            self.warn(f'rss_{exc.key}', str(exc))
+            return None
+        if sample.key == self.last_key:
+            return self._duplicate(sample)
+        kind = self._classify(sample)
+        if kind == 'older':
+            self.warn('rss_older', f'/uav/rss {sample.key} is older than {self.last_key}: '
+                      'ignored')
+            return None
+        if kind in ('gap', 'restart'):
+            self.warn(f'rss_{kind}', f'/uav/rss jumped from {self.last_key} to {sample.key} '
+                      f'({"slots dropped" if kind == "gap" else "sim_node restarted"}): '
+                      'difference window restarted')
+        if self.num_users is not None and sample.num_users != self.num_users:
+            self.warn('rss_users', f'/uav/rss now has {sample.num_users} users, had '
+                      f'{self.num_users}: treated as a new episode')
+            kind = 'start'
+        self.last_key = sample.key
+        self._pending = None
+        reward, self._reward = self._reward, None
+        if sample.slot >= self.horizon:
+            self._window_ok = False    # the episode is over: nothing to answer
+            return None
+        if not sample.finite:
+            self.warn('rss_nonfinite', f'/uav/rss {sample.key} holds NaN or inf: hovering')
+            self._window_ok = False
+            return self._emit(sample, 0.0, 0.0)
+        if kind == 'next' and not self._window_ok:
+            kind = 'resume'            # after a hover for bad input: start the window over
+        if kind == 'next' and self.factory.needs_reward and reward is None:
+            self._pending = sample     # its /uav/reward is still on the way
+            return None
+        return self._act(sample, kind, reward)
+
+    def reload(self, path: str) -> bool:
+        """Switch to the DPG checkpoint at ``path``; on failure warn and keep the old one."""
+        if self.factory.name != 'dpg':
+            self.info(f'checkpoint {path!r} announced; policy {self.factory.name!r} does not '
+                      'load checkpoints')
+            return False
+        old_agent, old_path = self.factory.agent, self.factory.checkpoint
+        old_progress = self.factory.progress
+        try:
+            self.factory.load(path)
+            policy = None
+            if self._built_for is not None:
+                policy = self.factory.build(*self._built_for)
+        except PolicyError as exc:
+            self.factory.agent, self.factory.checkpoint = old_agent, old_path
+            self.factory.progress = old_progress
+            self.warn('reload', f'checkpoint reload failed, keeping {old_path!r}: {exc}')
+            return False
+        if policy is not None:
+            old = self.policy
+            same = (old is not None and hasattr(old, 'window') and old.cfg.window ==
+                    policy.cfg.window and old.cfg.state == policy.cfg.state)
+            if same and self._window_ok:
+                policy.window = old.window   # carry the window on: no restart mid-episode
+                policy.horizon = old.horizon
+            else:
+                self._window_ok = False
+            self.policy = policy
+        p = self.factory.progress
+        self.info(f'loaded checkpoint {path} ({p.get("episodes", "?")} episodes, '
+                  f'{p.get("updates", "?")} updates)')
+        return True
+
+    # -- internals ------------------------------------------------------------------------
+
+    def _classify(self, s: RssSample) -> str:
+        if self.last_key is None:
+            return 'start' if s.slot == 0 else 'join'
+        episode, slot = self.last_key
+        if s.slot == 0:
+            return 'start'
+        if s.episode == episode:
+            if s.slot == slot + 1:
+                return 'next'
+            return 'gap' if s.slot > slot else 'older'
+        if s.episode > episode:
+            return 'join'           # an episode whose first slots we missed
+        return 'restart' if s.episode == 0 else 'older'
+
+    def _duplicate(self, s: RssSample):
+        cache = self._cache
+        if cache is None or (cache[0].episode, cache[0].slot) != s.key:
+            return None             # not answered (over, or waiting for its reward)
+        cache[2] += 1
+        if cache[1] and cache[2] == 1:
+            return None
+        m = cache[0]
+        return Move(m.z, m.theta, m.episode, m.slot, repeat=True)
+
+    def _ensure_policy(self, k: int):
+        """(policy, rebuilt): the policy for K users and the current T and V."""
+        want = (k, self.horizon, self.max_step)
+        if self._built_for == want and self.policy is not None:
+            return self.policy, False
+        self._built_for = None
+        self.policy = self.factory.build(*want)
+        self._built_for = want
+        self.num_users = k
+        return self.policy, True
+
+    def _act(self, s: RssSample, kind: str, reward):
+        if kind in ('start', 'join', 'restart'):
+            self._position = np.zeros(2)
+            self._last_move = np.zeros(2)
+        try:
+            policy, rebuilt = self._ensure_policy(s.num_users)
+            fresh = kind != 'next' or rebuilt
+        except PolicyError as exc:
+            self.num_users = s.num_users
+            self.warn('policy_build', f'{exc}: hovering')
+            self._window_ok = False
+            return self._emit(s, 0.0, 0.0)
+        if fresh:
+            self._base = s.slot
+            policy.reset(1)
+            if hasattr(policy, 'horizon'):
+                # After a gap the window starts over; its time-left feature then counts
+                # down the slots that remain, reaching 0 at the episode's true end.
+                policy.horizon = max(1, self.horizon - s.slot)
+        if reward is not None and not math.isfinite(reward):
+            reward = None
+        obs = Observation(s.slot - self._base, s.rss_dbw[None, :].copy(),
+                          np.array([0.0 if reward is None else reward]),
+                          self._last_move[None, :].copy(), self._position[None, :].copy())
+        if kind == 'next' and self.factory.needs_reward and reward is None:
+            self.warn('reward_missing', f'no finite /uav/reward for {s.key}: window restarted')
+            self._base = s.slot
+            policy.reset(1)
+            obs = replace(obs, slot=0)
+        with np.errstate(all='ignore'):   # extreme inputs: the result is checked below
+            z, theta = policy.act(obs)
+        z, theta = float(np.asarray(z).reshape(-1)[0]), float(np.asarray(theta).reshape(-1)[0])
+        z, theta = self.factory.add_noise(z, theta, self.max_step)
+        self._window_ok = True
+        return self._emit(s, z, theta)
+
+    def _emit(self, s: RssSample, z: float, theta: float) -> Move:
+        if not (math.isfinite(z) and math.isfinite(theta)):
+            self.warn('policy_nonfinite', f'policy gave a non-finite move (z={z!r}, '
+                      f'theta={theta!r}) for {s.key}: hovering')
+            self._window_ok = False
+        zs, ths = sanitize_move(np.array([z]), np.array([theta]), self.max_step)
+        z, theta = float(zs[0]), float(ths[0])
+        assert math.isfinite(z) and math.isfinite(theta) and 0.0 <= z <= self.max_step
+        self._last_move = polar_to_xy(np.array(z), np.array(theta))
+        self._position = self._position + self._last_move
+        move = Move(z, theta, s.episode, s.slot)
+        self._cache = [move, False, 0]
+        self.moves += 1
+        return move

@@ -1,0 +1,304 @@
+# Copyright 2025 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""sim_node: the simulated world -- users, channel and UAV -- on ROS 2 topics.
+
+It owns the hidden truth (:class:`~uav_rl_ros.nodes.sim_core.SimCore`), flies each
+/uav/cmd_move and publishes per slot /uav/reward, /uav/pose, /uav/path and /uav/rss (in
+that order; rss last, it triggers policy_node), the episode events on /uav/episode, the
+users as /users/markers for RViz and the whole truth of an episode on /sim/truth for
+recorders and analysis (no agent subscribes to those two).
+
+Clocks: ``lockstep`` advances a slot when its move arrives (deterministic: the run
+reproduces ``uav-rl eval``), at most ``slot_rate`` slots per second (0 = no cap), and
+re-publishes the waiting /uav/rss after ``retransmit_s`` without a move, so a
+policy_node that starts late or restarts does not leave it stuck. ``realtime`` ticks at
+``slot_rate`` Hz and flies the newest move heard since the last tick, else hovers.
+
+    sim_node --ros-args -p scenario:=two-stage -p episodes:=5 -p slot_rate:=0
+"""
+
+import json
+import math
+import sys
+import time
+
+from .common import guarded, rss_data, THROTTLE_S
+from .sim_core import SimCore
+from .. import transport
+from ..scenarios import load_scenario, ScenarioError
+
+__all__ = ['DEFAULTS', 'SimNode', 'check_parameters', 'main']
+
+DEFAULTS = {
+    'scenario': 'heterogeneous',
+    'seed': 0,
+    'episodes': 0,
+    'clock': 'lockstep',
+    'slot_rate': 10.0,
+    'retransmit_s': 0.5,
+    'frame_id': 'map',
+    'exit_when_done': False,
+}
+CLOCKS = ('lockstep', 'realtime')
+NOMINAL_SLOT_S = 0.1
+"""Stamp spacing of lockstep slots when slot_rate is 0 (no real duration exists)."""
+SERVICE_S = 0.05
+"""Period of the lockstep housekeeping timer (start gate, retransmissions)."""
+EXIT_DELAY_S = 0.5
+"""exit_when_done waits this long so the last samples reach their readers."""
+
+
+def check_parameters(v: dict):
+    """One line naming the first bad parameter value, or None."""
+    if v['clock'] not in CLOCKS:
+        return f"parameter 'clock' = {v['clock']!r}: use lockstep or realtime"
+    rate = v['slot_rate']
+    if not math.isfinite(rate) or rate < 0:
+        return (f"parameter 'slot_rate' = {rate!r}: must be >= 0 Hz "
+                '(0 = as fast as the policy answers, lockstep only)')
+    if v['clock'] == 'realtime' and rate == 0:
+        return "parameter 'slot_rate' = 0.0: realtime needs a rate > 0 Hz"
+    if not math.isfinite(v['retransmit_s']) or v['retransmit_s'] < 0:
+        return (f"parameter 'retransmit_s' = {v['retransmit_s']!r}: must be >= 0 s "
+                '(0 = never re-publish)')
+    if v['episodes'] < 0:
+        return f"parameter 'episodes' = {v['episodes']}: must be >= 0 (0 = run forever)"
+    if v['seed'] < 0:
+        return f"parameter 'seed' = {v['seed']}: must be >= 0"
+    if not v['frame_id'].strip():
+        return "parameter 'frame_id' = '': must name a frame"
+    try:
+        load_scenario(v['scenario'])
+    except ScenarioError as exc:
+        return f"parameter 'scenario' = {v['scenario']!r}: {exc}"
+    return None
+
+
+class SimNode:
+    """The sim_node: parameters, endpoints and callbacks around a SimCore."""
+
+    def __init__(self, args=None):
+        self.node = transport.create_node('sim_node', args)
+        self.logger = self.node.logger
+        p = self.node.declare_parameters(DEFAULTS, validate=check_parameters)
+        self.params = p
+        scn = load_scenario(p['scenario'])
+        self.scenario = scn
+        self.core = SimCore(scn, p['seed'], p['episodes'])
+        self.lockstep = p['clock'] == 'lockstep'
+        self.rate = p['slot_rate']
+        self.retransmit_s = p['retransmit_s']
+        self.frame_id = p['frame_id']
+        self.exit_when_done = p['exit_when_done']
+        period = 1.0 / self.rate if self.rate > 0 else NOMINAL_SLOT_S
+        self.period_ns = int(round(period * 1e9))
+        self.t0_ns = self.node.now_ns()
+        self.m = {name: transport.msg(name) for name in (
+            'std_msgs/msg/Float64', 'std_msgs/msg/String', 'std_msgs/msg/Header',
+            'std_msgs/msg/Float64MultiArray', 'std_msgs/msg/MultiArrayLayout',
+            'std_msgs/msg/MultiArrayDimension', 'std_msgs/msg/ColorRGBA',
+            'geometry_msgs/msg/PointStamped', 'geometry_msgs/msg/Point',
+            'geometry_msgs/msg/Pose', 'geometry_msgs/msg/PoseStamped',
+            'geometry_msgs/msg/Vector3', 'nav_msgs/msg/Path',
+            'visualization_msgs/msg/Marker', 'visualization_msgs/msg/MarkerArray')}
+        n = self.node
+        # Per-slot data and commands: reliable, volatile, depth 10 (rclpy's default).
+        self.pub_reward = n.create_publisher('std_msgs/msg/Float64', 'uav/reward',
+                                             transport.RELIABLE)
+        self.pub_pose = n.create_publisher('geometry_msgs/msg/PointStamped', 'uav/pose',
+                                           transport.RELIABLE)
+        self.pub_rss = n.create_publisher('std_msgs/msg/Float64MultiArray', 'uav/rss',
+                                          transport.RELIABLE)
+        # State that late joiners need: latched (transient local, depth 1).
+        self.pub_path = n.create_publisher('nav_msgs/msg/Path', 'uav/path', transport.LATCHED)
+        self.pub_episode = n.create_publisher('std_msgs/msg/String', 'uav/episode',
+                                              transport.LATCHED)
+        self.pub_markers = n.create_publisher('visualization_msgs/msg/MarkerArray',
+                                              'users/markers', transport.LATCHED)
+        self.pub_truth = n.create_publisher('std_msgs/msg/String', 'sim/truth',
+                                            transport.LATCHED)
+        n.create_subscription('geometry_msgs/msg/Twist', 'uav/cmd_move', self.on_move,
+                              transport.RELIABLE)
+        self._poses = []
+        self._latest = None          # realtime: newest move since the last tick
+        self._pending = None         # lockstep with a rate cap: the move for the next tick
+        self._started = False
+        self._waiting_logged = False
+        self._last_publish = time.monotonic()
+        self.retransmits = 0
+        if not self.lockstep or self.rate > 0:
+            n.create_timer(1.0 / self.rate, self.on_tick)
+        if self.lockstep:
+            n.create_timer(SERVICE_S, self.on_service)
+        cap = (f'at most {self.rate:g} slots/s' if self.rate > 0 else 'as fast as moves come')
+        clock = (f'lockstep ({cap})' if self.lockstep else f'realtime at {self.rate:g} Hz')
+        total = p['episodes'] or 'endless'
+        self.logger.info(f'scenario {scn.name}: K = {scn.num_users} users, T = {scn.horizon} '
+                         f'slots, V = {scn.max_step:g} m; {clock}; seed {p["seed"]}, '
+                         f'{total} episodes; moves on {n.resolve_topic("uav/cmd_move")}')
+
+    # -- callbacks ------------------------------------------------------------------------
+
+    @guarded('/uav/cmd_move')
+    def on_move(self, msg):
+        others = (msg.linear.y, msg.linear.z, msg.angular.x, msg.angular.y)
+        if any(v != 0.0 for v in others):
+            self.logger.warn_throttled('move_fields', THROTTLE_S,
+                                       '/uav/cmd_move: only linear.x (step z) and angular.z '
+                                       '(heading) are used; the other fields are ignored')
+        z, th, problem = self.core.check_move(float(msg.linear.x), float(msg.angular.z))
+        if problem:
+            key = 'move_nonfinite' if problem.startswith('non-finite') else 'move_clipped'
+            self.logger.warn_throttled(key, THROTTLE_S, f'/uav/cmd_move: {problem}')
+        if not self.lockstep:
+            self._latest = (z, th)
+            return
+        if not self.core.in_episode:
+            self.logger.warn_throttled('move_idle', THROTTLE_S,
+                                       '/uav/cmd_move with no slot waiting for a move: ignored')
+            return
+        if self.rate > 0:
+            if self._pending is not None:
+                self.logger.warn_throttled('move_extra', THROTTLE_S,
+                                           'a second /uav/cmd_move for one slot: ignored')
+                return
+            self._pending = (z, th)
+            return
+        self._advance(z, th)
+
+    def on_tick(self):
+        """Rate timer: lockstep flies the waiting move; realtime flies the newest or hovers."""
+        if self.lockstep:
+            if self._pending is not None and self.core.in_episode:
+                z, th = self._pending
+                self._pending = None
+                self._advance(z, th)
+            return
+        if not self.core.in_episode:
+            if not self._started and not self.core.finished:
+                self._started = True
+                self._publish(self.core.begin_episode())
+            return
+        z, th = self._latest if self._latest is not None else (0.0, 0.0)
+        self._latest = None
+        self._advance(z, th)
+
+    def on_service(self):
+        """Lockstep housekeeping: start once /uav/rss has a reader; retransmit when stuck."""
+        if not self._started:
+            if self.pub_rss.get_subscription_count() < 1:
+                if not self._waiting_logged:
+                    self._waiting_logged = True
+                    self.logger.info(f'waiting for a subscriber on '
+                                     f'{self.node.resolve_topic("uav/rss")}')
+                return
+            self._started = True
+            self._publish(self.core.begin_episode())
+            return
+        if (self.core.in_episode and self.retransmit_s > 0 and self._pending is None
+                and time.monotonic() - self._last_publish >= self.retransmit_s):
+            slot = self.core.current
+            self._publish_rss(slot)
+            self._last_publish = time.monotonic()
+            self.retransmits += 1
+            self.logger.warn_throttled(
+                'retransmit', THROTTLE_S,
+                f'no move for slot {slot.slot} of episode {slot.episode} after '
+                f'{self.retransmit_s:g} s: /uav/rss re-published')
+
+    # -- publishing -----------------------------------------------------------------------
+
+    def _advance(self, z: float, th: float):
+        self._publish(self.core.step(z, th))
+
+    def _stamp(self, slot):
+        if self.lockstep:
+            return transport.stamp(self.t0_ns + slot.index * self.period_ns)
+        return transport.stamp(self.node.now_ns())
+
+    def _publish(self, events):
+        m = self.m
+        for event in events:
+            if event.kind == 'slot':
+                self._publish_slot(event.payload)
+            elif event.kind == 'episode':
+                self.pub_episode.publish(m['std_msgs/msg/String'](data=json.dumps(event.payload)))
+                if event.payload['event'] == 'end':
+                    self._episode_done(event.payload)
+            elif event.kind == 'truth':
+                self.pub_truth.publish(m['std_msgs/msg/String'](data=event.payload))
+            elif event.kind == 'markers':
+                self.pub_markers.publish(self._markers(event.payload))
+
+    def _publish_slot(self, s):
+        m = self.m
+        header = m['std_msgs/msg/Header'](stamp=self._stamp(s), frame_id=self.frame_id)
+        point = m['geometry_msgs/msg/Point'](x=s.position[0], y=s.position[1],
+                                             z=float(self.scenario.channel.altitude))
+        self.pub_reward.publish(m['std_msgs/msg/Float64'](data=s.reward))
+        self.pub_pose.publish(m['geometry_msgs/msg/PointStamped'](header=header, point=point))
+        if s.slot == 0:
+            self._poses = []
+        self._poses.append(m['geometry_msgs/msg/PoseStamped'](
+            header=header, pose=m['geometry_msgs/msg/Pose'](position=point)))
+        self.pub_path.publish(m['nav_msgs/msg/Path'](header=header, poses=list(self._poses)))
+        self._publish_rss(s)
+        self._last_publish = time.monotonic()
+
+    def _publish_rss(self, s):
+        m = self.m
+        k = len(s.rss_dbw)
+        layout = m['std_msgs/msg/MultiArrayLayout'](
+            dim=[m['std_msgs/msg/MultiArrayDimension'](label='users', size=k, stride=k)],
+            data_offset=2)
+        self.pub_rss.publish(m['std_msgs/msg/Float64MultiArray'](
+            layout=layout, data=rss_data(s.episode, s.slot, s.rss_dbw)))
+
+    def _markers(self, users):
+        m = self.m
+        slot = self.core.current
+        stamp = self._stamp(slot) if slot is not None else transport.stamp(self.t0_ns)
+        marker = m['visualization_msgs/msg/Marker'](
+            header=m['std_msgs/msg/Header'](stamp=stamp, frame_id=self.frame_id),
+            ns='users', id=0, type=m['visualization_msgs/msg/Marker'].SPHERE_LIST,
+            action=m['visualization_msgs/msg/Marker'].ADD,
+            scale=m['geometry_msgs/msg/Vector3'](x=2.0, y=2.0, z=2.0),
+            color=m['std_msgs/msg/ColorRGBA'](r=1.0, g=0.55, b=0.0, a=1.0),
+            points=[m['geometry_msgs/msg/Point'](x=float(x), y=float(y), z=0.0)
+                    for x, y in users])
+        return m['visualization_msgs/msg/MarkerArray'](markers=[marker])
+
+    def _episode_done(self, end: dict):
+        scn = self.scenario
+        self.logger.info(f'episode {end["episode"]}: J = {end["return"]:.6f} bit/s/Hz over '
+                         f'{end["slot"]} slots')
+        if self.core.finished:
+            self.logger.info(f'all {self.core.episodes} episodes done (mean J = '
+                             f'{sum(self.core.returns) / len(self.core.returns):.6f}, '
+                             f'scenario {scn.name})')
+            if self.exit_when_done:
+                self.node.create_timer(EXIT_DELAY_S, _exit)
+
+
+def _exit():
+    raise SystemExit(0)
+
+
+def main(args=None):
+    return transport.run_node(SimNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,264 @@
+# Copyright 2025 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""trainer_node's logic: live transitions into replay, DPG updates, checkpoints.
+
+Transitions (S_t, A_t, R_{t+1}, S_{t+1}, terminal) are assembled from four topics with
+the learner's own state builder (``learner.agent.build_state`` over a
+``features.DifferenceWindow``): /uav/rss of slot t gives S_t (and the egocentric frame
+angle), the /uav/cmd_move that answers it gives A_t (the Twist inverted into the
+normalised action, relative to that frame, by ``learner.logs.move_to_action``), and the
+/uav/reward and /uav/rss of slot t+1 give R_{t+1} (stored as the learner stores it,
+``learner.dpg.learning_reward``) and S_{t+1}. terminal is t+1 = T.
+
+The stream is trusted only while it is whole: a dropped slot, a second episode id, NaN
+or inf anywhere, or a move that never came drops the rest of that episode (a warning
+says why) and assembly resumes at the next slot 0. In lockstep the transitions are
+exactly those the offline trainer stores for the same moves; in realtime the core
+assumes that the last move heard before the next /uav/rss is the one sim_node flew.
+"""
+
+import math
+from pathlib import Path
+import time
+
+import numpy as np
+
+from .common import BadMessage, parse_rss, RssSample
+from ..features import DifferenceWindow
+from ..learner.agent import build_state
+from ..learner.checkpoint import save_checkpoint
+from ..learner.dpg import learning_reward
+from ..learner.logs import move_to_action
+from ..learner.train import CHECKPOINT, POLICY, Trainer
+from ..sim import polar_to_xy, sanitize_move
+
+__all__ = ['TrainerCore']
+
+
+def _ignore(*_args):
+    return None
+
+
+class TrainerCore:
+    """A learner.train.Trainer fed from the topics instead of its own rollouts."""
+
+    def __init__(self, cfg, out_dir, log=None, warn=None, resume: bool = True):
+        """Build the Trainer for ``cfg`` (a TrainConfig) writing to ``out_dir``.
+
+        ``resume``: continue from ``out_dir/checkpoint.safetensors`` when it exists
+        (a CheckpointError says why one does not fit ``cfg``).
+        """
+        self.log = log or _ignore
+        self.warn = warn or _ignore
+        self.trainer = Trainer(cfg, out_dir, log=self.log, show_progress=False)
+        self.cfg = self.trainer.cfg
+        self.out = Path(out_dir)
+        self.resumed = self.trainer.try_resume() if resume else False
+        self.horizon = None
+        self.max_step = 2.0
+        self.window = DifferenceWindow(self.cfg.window)
+        self._cur = None        # (episode, slot, padded state, frame angle) of the last rss
+        self._action = None     # (u, (dx, dy)) answering self._cur
+        self._open = None       # (S_t, A_t, S_{t+1}, terminal) waiting for R_{t+1}
+        self._need_reward = False   # the reward of self._cur's slot not heard yet
+        self._prev_reward = 0.0     # R of the slot before, for shaped rewards
+        self._fresh = None      # a /uav/reward heard before the /uav/rss it belongs to
+        self._return = 0.0
+        self.transitions = 0
+        self.saved_at = self.transitions
+        self._updates_due = 0.0
+        # The offline trainer makes updates_per_step updates per num_envs transitions.
+        self.updates_per_transition = self.cfg.updates_per_step / self.cfg.num_envs
+        self._t0 = time.monotonic()
+        self._wall0 = self.trainer.wall_s
+
+    @property
+    def agent(self):
+        return self.trainer.agent
+
+    @property
+    def buffer(self):
+        return self.trainer.buffer
+
+    # -- inputs ---------------------------------------------------------------------------
+
+    def on_episode(self, event: dict):
+        if event.get('event') != 'start':
+            return
+        horizon, max_step = event.get('horizon'), event.get('max_step')
+        if isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1:
+            self.horizon = horizon
+        if isinstance(max_step, (int, float)) and math.isfinite(max_step) and max_step > 0:
+            self.max_step = float(max_step)
+
+    def on_rss(self, data, data_offset: int = 2):
+        try:
+            s = parse_rss(data, data_offset)
+        except BadMessage as exc:
+            self.warn(f'rss_{exc.key}', str(exc))
+            return
+        if self._cur is not None and s.key == self._cur[:2]:
+            return                                  # a retransmission
+        if s.slot == 0:
+            self._start(s)
+            return
+        if self._cur is None:
+            self._fresh = None
+            return                                  # waiting for a slot 0
+        episode, slot = self._cur[:2]
+        if s.episode != episode or s.slot != slot + 1:
+            self._drop(f'/uav/rss jumped from {(episode, slot)} to {s.key}')
+        elif self._need_reward:
+            self._drop(f'no /uav/reward heard for slot {slot} of episode {episode}')
+        elif self._action is None:
+            self._drop(f'no /uav/cmd_move answered /uav/rss {(episode, slot)}')
+        elif not s.finite:
+            self._drop(f'/uav/rss {s.key} holds NaN or inf')
+        elif s.num_users != self.window.num_users:
+            self._drop(f'/uav/rss {s.key} has {s.num_users} users, not '
+                       f'{self.window.num_users}')
+        else:
+            self._next(s)
+            return
+        self._fresh = None
+
+    def on_move(self, step: float, heading: float):
+        """Take the /uav/cmd_move answering the last /uav/rss (the first one counts)."""
+        if self._cur is None or self._action is not None or self._cur[1] >= self.horizon:
+            return
+        z, th = sanitize_move(np.array([step], float), np.array([heading], float),
+                              self.max_step)
+        u = move_to_action(z, th, np.array([self._cur[3]]), self.cfg.action, self.max_step)
+        self._action = (u[0], polar_to_xy(z, th)[0])
+
+    def on_reward(self, reward: float):
+        """Take a /uav/reward R_t: it belongs to slot t, whose /uav/rss comes next (or came)."""
+        r = float(reward)
+        if not math.isfinite(r):
+            self._drop(f'non-finite /uav/reward {r!r}')
+            self._fresh = None
+            return
+        if self._cur is not None and self._need_reward:
+            self._assign(r)
+        else:
+            self._fresh = r
+
+    # -- assembly -------------------------------------------------------------------------
+
+    def _state(self):
+        s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step)
+        s = np.asarray(s, np.float32)
+        dim = self.trainer.state_dim
+        if s.shape[1] > dim:
+            return None, None
+        if s.shape[1] < dim:   # the paper state of a smaller K, padded as in training
+            s = np.pad(s, ((0, 0), (0, dim - s.shape[1])))
+        return s[0], float(frame[0])
+
+    def _take_reward(self):
+        fresh, self._fresh = self._fresh, None
+        self._need_reward = True
+        if fresh is not None:
+            self._assign(fresh)
+
+    def _start(self, s: RssSample):
+        self._cur = self._action = self._open = None
+        self._need_reward = False
+        if not s.finite:
+            self.warn('rss_nonfinite', f'/uav/rss {s.key} holds NaN or inf: episode skipped')
+            self._fresh = None
+            return
+        if self.horizon is None:
+            self.warn('no_horizon', 'no /uav/episode start event heard yet (T unknown): '
+                      f'episode {s.episode} skipped')
+            self._fresh = None
+            return
+        self.window.reset(s.rss_dbw[None, :])
+        state, frame = self._state()
+        if state is None:
+            self.warn('rss_users', f'{s.num_users} users do not fit a network built for '
+                      f'state size {self.trainer.state_dim}: episode skipped')
+            self._fresh = None
+            return
+        self._cur = (s.episode, s.slot, state, frame)
+        self._return = 0.0
+        self._prev_reward = 0.0
+        self._take_reward()     # R_0, measured at q_0: the base of shaped rewards
+
+    def _drop(self, why: str):
+        if self._cur is not None:
+            self.warn('transition_drop', f'{why}: rest of episode {self._cur[0]} not used')
+        self._cur = self._action = self._open = None
+        self._need_reward = False
+
+    def _next(self, s: RssSample):
+        u, move_xy = self._action
+        self.window.push(s.rss_dbw[None, :], move_xy[None, :])
+        state2, frame2 = self._state()
+        terminal = float(s.slot >= self.horizon)
+        self._open = (self._cur[2], u, state2, terminal)
+        self._cur = (s.episode, s.slot, state2, frame2)
+        self._action = None
+        self._take_reward()
+
+    def _assign(self, r: float):
+        """R of the current slot: the base at slot 0, else completes the open transition."""
+        self._need_reward = False
+        if self._open is None:
+            self._prev_reward = r
+            return
+        state, u, state2, terminal = self._open
+        self._open = None
+        stored = learning_reward(self.cfg, np.array([r]), np.array([self._prev_reward]))
+        self.buffer.add(state[None], u[None], stored, state2[None], np.array([terminal]))
+        self.transitions += 1
+        self._return += r
+        self._prev_reward = r
+        if terminal:
+            self.trainer.episodes += 1
+            self._cur = None
+        self._learn()
+
+    def _learn(self):
+        cfg = self.cfg
+        if len(self.buffer) < cfg.learning_starts:
+            return
+        self._updates_due += self.updates_per_transition
+        while self._updates_due >= 1.0:
+            self.agent.update(self.buffer.sample(cfg.batch_size))
+            self._updates_due -= 1.0
+
+    # -- checkpoints ----------------------------------------------------------------------
+
+    @property
+    def unsaved(self) -> int:
+        """Transitions taken since the last checkpoint."""
+        return self.transitions - self.saved_at
+
+    def checkpoint(self) -> Path:
+        """Write checkpoint.safetensors (full) and policy.safetensors atomically.
+
+        Returns the absolute path of the policy file, which is what policy_node loads.
+        """
+        tr = self.trainer
+        tr.wall_s = self._wall0 + time.monotonic() - self._t0
+        progress = {'episodes': tr.episodes, 'updates': self.agent.updates,
+                    'wall_s': tr.wall_s, 'batches': tr.batches,
+                    'transitions': self.transitions, 'source': 'trainer_node'}
+        self.out.mkdir(parents=True, exist_ok=True)
+        save_checkpoint(self.out / CHECKPOINT, self.agent, progress, full=True)
+        save_checkpoint(self.out / POLICY, self.agent, progress, full=False)
+        self.saved_at = self.transitions
+        return (self.out / POLICY).resolve()

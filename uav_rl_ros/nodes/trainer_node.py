@@ -1,0 +1,179 @@
+# Copyright 2025 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""trainer_node: learns the DPG policy from the live topics, and from recorded runs.
+
+It assembles transitions from /uav/rss, /uav/cmd_move, /uav/reward and /uav/episode
+(:class:`~uav_rl_ros.nodes.trainer_core.TrainerCore`), updates the agent as it goes,
+writes ``checkpoint.safetensors`` (to resume) and ``policy.safetensors`` (to fly) to
+``out_dir`` every ``checkpoint_every_s`` seconds and at exit, and announces each policy
+file on /trainer/checkpoint, where policy_node picks it up. ``logs_dir`` pre-fills the
+replay buffer from MCAP tracking runs.
+
+    trainer_node --ros-args -p out_dir:=runs/live -p checkpoint_every_s:=30.0
+"""
+
+import math
+import os
+import sys
+
+from .common import guarded, parse_event, THROTTLE_S
+from .. import transport
+from ..scenarios import config_dir
+
+__all__ = ['DEFAULTS', 'TrainerNode', 'check_parameters', 'main']
+
+DEFAULTS = {
+    'config': '',
+    'out_dir': 'runs/trainer_node',
+    'checkpoint_every_s': 60.0,
+    'logs_dir': '',
+    'resume': True,
+}
+
+
+QUEUE_DEPTH = 1000
+"""History depth of the per-slot subscriptions: how far the trainer may fall behind."""
+
+
+def default_config() -> str:
+    return str(config_dir() / 'train_default.yaml')
+
+
+def check_parameters(v: dict):
+    """One line naming the first bad parameter value, or None."""
+    every = v['checkpoint_every_s']
+    if not math.isfinite(every) or every <= 0:
+        return f"parameter 'checkpoint_every_s' = {every!r}: must be > 0 s"
+    if not v['out_dir'].strip():
+        return "parameter 'out_dir' = '': must name a directory"
+    if v['config'] and not os.path.isfile(v['config']):
+        return f"parameter 'config' = {v['config']!r}: no such file"
+    if v['logs_dir'] and not os.path.exists(v['logs_dir']):
+        return f"parameter 'logs_dir' = {v['logs_dir']!r}: no such file or directory"
+    return None
+
+
+class TrainerNode:
+    """The trainer_node; ``spin``/``shutdown`` so that run_node saves at exit."""
+
+    def __init__(self, args=None):
+        from ..learner.checkpoint import CheckpointError
+        from ..learner.config import ConfigError, TrainConfig
+        from .trainer_core import TrainerCore
+
+        self.node = transport.create_node('trainer_node', args)
+        self.logger = self.node.logger
+        p = self.node.declare_parameters(DEFAULTS, validate=check_parameters)
+        config = p['config'] or default_config()
+        try:
+            cfg = TrainConfig.from_yaml(config)
+        except ConfigError as exc:
+            raise transport.ParameterError(f"parameter 'config' = {config!r}: {exc}") from None
+        try:
+            self.core = TrainerCore(cfg, p['out_dir'], log=self.logger.info, warn=self._warn,
+                                    resume=p['resume'])
+        except CheckpointError as exc:
+            raise transport.ParameterError(f"parameter 'out_dir' = {p['out_dir']!r}: "
+                                           f'{exc}') from None
+        if p['logs_dir']:
+            self._fill_from_logs(p['logs_dir'])
+        n = self.node
+        self.String = transport.msg('std_msgs/msg/String')
+        self.pub = n.create_publisher('std_msgs/msg/String', 'trainer/checkpoint',
+                                      transport.LATCHED)
+        # Reliable like the publishers, but a deep queue: gradient updates run between
+        # messages, and a lockstep sim does not wait for the trainer.
+        deep = transport.RELIABLE.with_depth(QUEUE_DEPTH)
+        n.create_subscription('std_msgs/msg/Float64MultiArray', 'uav/rss', self.on_rss, deep)
+        n.create_subscription('geometry_msgs/msg/Twist', 'uav/cmd_move', self.on_move, deep)
+        n.create_subscription('std_msgs/msg/Float64', 'uav/reward', self.on_reward, deep)
+        n.create_subscription('std_msgs/msg/String', 'uav/episode', self.on_episode,
+                              transport.LATCHED)
+        n.create_timer(p['checkpoint_every_s'], self.on_timer)
+        policy = self.core.out / 'policy.safetensors'
+        if self.core.resumed and policy.is_file():
+            self._announce(policy.resolve())
+        self.logger.info(f'training config {config} into {self.core.out} (checkpoint every '
+                         f'{p["checkpoint_every_s"]:g} s); replay {len(self.core.buffer)} '
+                         'transitions')
+
+    def _fill_from_logs(self, path: str):
+        try:
+            from ..learner.logs import fill_buffer_from_logs
+        except ImportError as exc:
+            raise transport.ParameterError(f"parameter 'logs_dir' = {path!r}: reading MCAP "
+                                           f'logs is not available in this build ({exc})'
+                                           ) from None
+        try:
+            added = fill_buffer_from_logs(self.core.trainer, path)
+        except (OSError, ValueError) as exc:
+            raise transport.ParameterError(f"parameter 'logs_dir' = {path!r}: "
+                                           f"{' '.join(str(exc).split())}") from None
+        self.logger.info(f'replay buffer: {added} transitions from {path}')
+
+    def _warn(self, key: str, text: str):
+        self.logger.warn_throttled(key, THROTTLE_S, text)
+
+    def _announce(self, path):
+        self.pub.publish(self.String(data=str(path)))
+
+    def save(self, announce: bool = True):
+        core = self.core
+        path = core.checkpoint()
+        self.logger.info(f'checkpoint: {core.transitions} live transitions, '
+                         f'{core.trainer.episodes} episodes, {core.agent.updates} updates -> '
+                         f'{path}')
+        if announce:
+            self._announce(path)
+        return path
+
+    def on_timer(self):
+        if self.core.unsaved > 0:
+            self.save()
+
+    @guarded('/uav/rss')
+    def on_rss(self, msg):
+        self.core.on_rss(msg.data, int(msg.layout.data_offset))
+
+    @guarded('/uav/cmd_move')
+    def on_move(self, msg):
+        self.core.on_move(float(msg.linear.x), float(msg.angular.z))
+
+    @guarded('/uav/reward')
+    def on_reward(self, msg):
+        self.core.on_reward(float(msg.data))
+
+    @guarded('/uav/episode')
+    def on_episode(self, msg):
+        self.core.on_episode(parse_event(msg.data))
+
+    # run_node drives these: spin until shutdown, then save what is unsaved.
+    def spin(self):
+        self.node.spin()
+
+    def shutdown(self):
+        try:
+            if self.core.unsaved > 0:
+                self.save(announce=False)
+        finally:
+            self.node.shutdown()
+
+
+def main(args=None):
+    return transport.run_node(TrainerNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
