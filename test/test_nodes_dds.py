@@ -214,6 +214,9 @@ def test_hostile_moves_are_clipped_or_hover_in_sim_node(wire, tmp_path):
     assert sim.wait() == 0, sim.stderr
     xy = np.array([(p.point.x, p.point.y) for p in poses])
     assert len(xy) == 9 and np.isfinite(xy).all()
+    # Lockstep stamps count slots: 0.1 s apart when slot_rate is 0.
+    ns = [p.header.stamp.sec * 10**9 + p.header.stamp.nanosec for p in poses]
+    assert set(np.diff(ns)) == {100_000_000} and {p.header.frame_id for p in poses} == {"map"}
     steps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
     np.testing.assert_allclose(steps, [h[2] for h in hostile], atol=1e-9)
     assert "non-finite move" in sim.stderr and "outside [0, 2]" in sim.stderr
@@ -300,3 +303,23 @@ def test_params_file_sets_the_run(wire, tmp_path):
     ref = rollout(make_policy("es", scn, 2), scn, eval_users(scn, 1, 2), 2).returns
     np.testing.assert_allclose([e["return"] for e in _ends(got["episode"])], ref, rtol=1e-6)
     assert "scenario two-stage" in sim.stderr
+
+
+def test_realtime_hovers_without_moves_and_flies_with_them(wire):
+    """realtime: slots tick on sim_node's timer whether or not a move came; with no
+    policy_node the UAV hovers at q_0, once one runs it flies. Stamps are wall-clock."""
+    w, env, procs = wire
+    pose = w.reader("rt/uav/pose", "PointStamped")
+    sim = NodeProc("sim_node", ["--ros-args", "-p", "clock:=realtime", "-p", "slot_rate:=40.0"],
+                   env)
+    procs.append(sim)
+    alone = []
+    wait_for(lambda: alone.extend(take(pose, 100)) or len(alone) >= 8, what="hover slots")
+    assert {(p.point.x, p.point.y) for p in alone} == {(10.0, 10.0)}
+    stamps = [p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in alone]
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert abs(stamps[-1] - time.time()) < 60
+    procs.append(NodeProc("policy_node", ["--ros-args", "-p", "policy:=es"], env))
+    wait_for(lambda: any((p.point.x, p.point.y) != (10.0, 10.0) for p in take(pose, 100)),
+             what="the UAV to leave q_0")
+    assert sim.stop() == 0 and "Traceback" not in sim.stderr

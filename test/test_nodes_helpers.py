@@ -69,6 +69,45 @@ def fly(sim_core, policy_core, max_slots: int = 100_000):
     return returns, moves
 
 
+def write_tracking_bag(path, scenario, seed: int, episodes: int, moves) -> Path:
+    """A rosbag2 MCAP of a lockstep run as sim_node and policy_node put it on the topics:
+    SimCore's slots with ``moves`` (z, theta) flown in order."""
+    import json
+
+    from uav_rl_ros.bag import writer as bag
+    from uav_rl_ros.nodes.sim_core import SimCore
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sim = SimCore(scenario, seed, episodes)
+    clock = [0]
+    with bag.BagWriter(path) as w:
+        for name, ros_type, q in (('/uav/rss', 'std_msgs/msg/Float64MultiArray', 'reliable'),
+                                  ('/uav/reward', 'std_msgs/msg/Float64', 'reliable'),
+                                  ('/uav/cmd_move', 'geometry_msgs/msg/Twist', 'reliable'),
+                                  ('/uav/episode', 'std_msgs/msg/String', 'latched')):
+            w.add_topic(name, ros_type, q)
+
+        def put(topic, data):
+            clock[0] += 1000
+            w.write(topic, data, clock[0], clock[0])
+
+        def record(events):
+            for e in events:
+                if e.kind == 'episode':
+                    put('/uav/episode', bag.encode_string(json.dumps(e.payload)))
+                elif e.kind == 'slot':
+                    s = e.payload
+                    put('/uav/reward', bag.encode_float64(s.reward))
+                    put('/uav/rss', bag.encode_rss(s.episode, s.slot, np.array(s.rss_dbw)))
+
+        record(sim.begin_episode())
+        for z, th in moves:
+            put('/uav/cmd_move', bag.encode_twist(z, th))
+            record(sim.step(z, th))
+    return path
+
+
 def node_env(domain: int | None = None) -> dict:
     """Environment for a node process: loopback Cyclone, own domain, this repo first."""
     from uav_rl_ros.transport.testing import loopback_env
@@ -224,8 +263,9 @@ def _wire_types():
         gid: Gid = field(default_factory=Gid)
         node_entities_info_seq: t.sequence[NodeInfo] = field(default_factory=list)
 
-    return {c.__name__: c for c in (Vector3, Twist, String, Float64, Dim, Layout, F64Array,
-                                      Time, Header, Point, PointStamped, ParticipantInfo)}
+    classes = (Vector3, Twist, String, Float64, Dim, Layout, F64Array, Time, Header, Point,
+               PointStamped, ParticipantInfo)
+    return {c.__name__: c for c in classes}
 
 
 _TYPES = None
@@ -281,11 +321,10 @@ class Wire:
     def rss(self, episode, slot, values, data_offset: int = 2):
         t = self.t
         values = [float(v) for v in values]
-        k = max(0, len(values))
-        return t['F64Array'](layout=t['Layout'](dim=[t['Dim'](label='users', size=k,
-                                                                   stride=k)],
-                                                  data_offset=data_offset),
-                             data=[float(episode), float(slot)] + values)
+        k = len(values)
+        layout = t['Layout'](dim=[t['Dim'](label='users', size=k, stride=k)],
+                             data_offset=data_offset)
+        return t['F64Array'](layout=layout, data=[float(episode), float(slot)] + values)
 
     def twist(self, z, theta):
         t = self.t

@@ -40,6 +40,7 @@ def test_params_file_mirrors_the_declared_defaults(node):
     ("policy_node", ["-p", "policy:=es", "-p", "checkpoint:=x.safetensors"], ["only policy dpg"]),
     ("trainer_node", ["-p", "checkpoint_every_s:=0.0"], ["'checkpoint_every_s'"]),
     ("trainer_node", ["-p", "config:=/nonexistent.yaml"], ["'config'", "/nonexistent.yaml"]),
+    ("trainer_node", ["-p", "logs_dir:=/nonexistent/logs"], ["'logs_dir'", "/nonexistent/logs"]),
 ])
 def test_bad_parameter_exits_2_with_one_line(node, args, fragments):
     proc = subprocess.run([sys.executable, "-m", f"uav_rl_ros.nodes.{node}", "--ros-args"] + args,

@@ -18,6 +18,8 @@ from uav_rl_ros.nodes.sim_core import SimCore
 from uav_rl_ros.nodes.trainer_core import TrainerCore
 from uav_rl_ros.scenarios import load_scenario
 
+from test_nodes_helpers import write_tracking_bag
+
 
 def _cfg(**kw):
     base = dict(hidden=[16, 16], num_envs=1, buffer_size=2000, learning_starts=10**9,
@@ -185,3 +187,27 @@ def test_learns_checkpoints_and_resumes(tmp_path):
     assert again.trainer.episodes == 2
     with pytest.raises(CheckpointError, match="hidden"):
         TrainerCore(_cfg(hidden=[8]), tmp_path, resume=True)
+
+
+def test_live_assembly_agrees_with_the_learner_reading_a_recorded_run(tmp_path):
+    """The same stream, once live through TrainerCore and once recorded as a rosbag2 MCAP
+    and read back by learner.logs.fill_buffer_from_logs (what trainer_node's logs_dir
+    does), gives the same transitions. (Linear rewards: the bag's tracking view does not
+    pass R_0 on, so a log_diff first reward from a log is 0, live it is log R_1 - log R_0
+    as in the offline trainer.)"""
+    transform = "linear"
+    pytest.importorskip("uav_rl_ros.bag.writer")
+    from uav_rl_ros.learner.logs import fill_buffer_from_logs
+
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    moves = _moves(12, seed=3)
+    live = TrainerCore(_cfg(reward_transform=transform), tmp_path / "live", resume=False)
+    _fly(SimCore(scn, 4, 2), live, moves)
+    path = write_tracking_bag(tmp_path / "logs" / "run.mcap", scn, 4, 2, moves)
+    logged = TrainerCore(_cfg(reward_transform=transform), tmp_path / "logged", resume=False)
+    assert fill_buffer_from_logs(logged.trainer, path.parent) == 12
+    a, b = _buffer(live.buffer), _buffer(logged.buffer)
+    order = np.lexsort(a[0].T[::-1])   # the reader may group episodes differently
+    order_b = np.lexsort(b[0].T[::-1])
+    for i in range(5):              # S, A, R, S', terminal
+        np.testing.assert_allclose(a[i][order], b[i][order_b], rtol=1e-6, atol=1e-6)

@@ -125,3 +125,31 @@ def test_trainer_node_assembles_the_wire_stream_and_announces(tmp_path, monkeypa
     finally:
         trainer.kill()
         w.close()
+
+
+def test_trainer_node_prefills_replay_from_recorded_runs(tmp_path):
+    import dataclasses
+
+    import numpy as np
+
+    from uav_rl_ros.scenarios import load_scenario
+
+    from test_nodes_helpers import write_tracking_bag
+
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    rng = np.random.default_rng(0)
+    moves = list(zip(rng.uniform(0, 2, 18).tolist(), rng.uniform(0, 6, 18).tolist()))
+    write_tracking_bag(tmp_path / "logs" / "a.mcap", scn, 1, 3, moves)
+    (tmp_path / "logs" / "notes.mcap").write_bytes(b"not a bag")
+    config = tmp_path / "train.yaml"
+    config.write_text(yaml.safe_dump(dict(hidden=[16], buffer_size=100, val_episodes=2,
+                                          train_scenarios=["heterogeneous"])))
+    trainer = NodeProc("trainer_node", ["--ros-args", "-p", f"config:={config}",
+                                        "-p", f"out_dir:={tmp_path / 'run'}",
+                                        "-p", f"logs_dir:={tmp_path / 'logs'}"], node_env())
+    try:
+        trainer.wait_line(rf"replay buffer: 18 transitions from {tmp_path / 'logs'}")
+        trainer.wait_line("replay 18 transitions")
+        assert trainer.stop() == 0 and "Traceback" not in trainer.stderr
+    finally:
+        trainer.kill()

@@ -98,6 +98,7 @@ def test_truncated_run_shows_its_complete_episodes(run_cli, run_bag, tmp_path):
         assert row["return"] == pytest.approx(got["returns"][i], rel=1e-12)
         assert row["ratio"] <= 1 + 1e-6
     assert rows[-1]["ratio"] is None and rows[-1]["slots"] < scn.horizon
+    assert r.stderr == ""   # reported once, on stdout, not also as a logged warning
     text = run_cli("replay", cut)
     assert text.returncode == 0 and "truncated" in text.stdout and "partial" in text.stdout
 

@@ -77,6 +77,8 @@ class Episode:
     end_event: dict = field(default=None, repr=False)
     truth_record: dict = field(default=None, repr=False)
     """The raw ``uav_rl_ros.episode.<id>`` metadata (JSON strings), or None."""
+    reward0: float = float('nan')
+    """R_0, the sum rate measured at the start point (slot 0; not part of J), NaN if absent."""
     _truth: dict = field(default=None, repr=False, init=False)
 
     @property
@@ -267,6 +269,12 @@ def _episodes(path, datas, truth):
     slots = slots[sort].astype(np.int64)
     values = values[sort] if isinstance(values, np.ndarray) else [values[i] for i in sort]
     rss_log = rss_td.log_time[sort]
+    # A repeated (episode, slot) is sim_node re-sending a slot nobody answered yet
+    # (lockstep retransmit, kept by e.g. `ros2 bag record`): keep the first copy only.
+    keep = np.r_[True, (eps[1:] != eps[:-1]) | (slots[1:] != slots[:-1])]
+    if not keep.all():
+        eps, slots, rss_rank, rss_log = eps[keep], slots[keep], rss_rank[keep], rss_log[keep]
+        values = values[keep] if isinstance(values, np.ndarray) else [v for v, k in zip(values, keep) if k]
     n = len(rss_rank)
 
     reward_row = np.full(n, np.nan)
@@ -331,6 +339,7 @@ def _episodes(path, datas, truth):
         ret = end_event.get('return') if end_event else None
         episodes.append(Episode(
             episode=ep, rss_db=rows.copy(), slot=slot, reward=reward_row[a + 1:b].copy(),
+            reward0=float(reward_row[a]) if slot[0] == 0 else float('nan'),
             moves=move_row[a:b - 1].copy(), pose=pose_row[a:b].copy(),
             log_time_ns=rss_log[a:b].copy(), horizon=horizon,
             num_users=int(rows.shape[1]), ret=float(ret) if _is_number(ret) else None,

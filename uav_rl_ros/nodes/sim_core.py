@@ -190,7 +190,7 @@ class SimCore:
         return events
 
     def _truth_json(self, episode: int, tracks: np.ndarray, powers: np.ndarray) -> str:
-        """The /sim/truth JSON text of an episode: users (T+1, K, 2), powers, scenario.
+        """Encode the /sim/truth JSON of an episode: users (T+1, K, 2), powers, scenario.
 
         Exactly ``json.dumps`` of the dict, but each distinct slot of the track is encoded
         once: static users repeat one slot T+1 times, and at K = 500 encoding every slot

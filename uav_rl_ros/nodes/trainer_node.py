@@ -141,7 +141,10 @@ class TrainerNode:
 
     def on_timer(self):
         if self.core.unsaved > 0:
-            self.save()
+            try:
+                self.save()
+            except OSError as exc:   # a full disk must not end the training
+                self._warn('save', f'checkpoint to {self.core.out} failed: {exc}')
 
     @guarded('/uav/rss')
     def on_rss(self, msg):
