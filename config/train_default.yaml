@@ -1,11 +1,11 @@
 # Our default: the paper's DPG with the departures listed in the README, each measured.
 name: default
-train_scenarios: [anywhere]          # 20 m clusters anywhere in the area; never the evaluation regions' seeds
+train_scenarios: [anywhere, spread]  # 20 m clusters anywhere, and users all over the area
 num_users_range: [15, 15]
-relocate_prob: 0.25                  # a quarter of the batches see the users jump mid-episode
+relocate_prob: 0.3                   # 30% of the batches see the users jump mid-episode
 val_scenario: heterogeneous
 val_episodes: 32
-val_every_s: 40
+val_every_episodes: 1024             # model selection: policy.safetensors is the best validation
 state: pooled                        # K-invariant egocentric state of RSS differences (dB) + own moves
 window: 4
 action: disc                         # point in the unit disc, no 0/2pi seam
@@ -20,7 +20,7 @@ policy_delay: 2
 target_update: soft
 tau: 0.005
 critic_warmup: 10000
-gamma: 0.97
+gamma: 0.6
 actor_lr: 1.0e-4
 critic_lr: 1.0e-3
 batch_size: 256
@@ -28,12 +28,13 @@ buffer_size: 1000000
 learning_starts: 5000
 updates_per_step: 4
 num_envs: 32
-exploration_noise: 0.2
-exploration_noise_final: 0.05
-noise_decay_episodes: 8000
-reward_scale: 30.0
+exploration_noise: 0.15
+exploration_noise_final: 0.03
+noise_decay_episodes: 12000
+reward_transform: log_diff            # learn on log R_{t+1} - log R_t (potential-based shaping)
+reward_scale: 10.0
 grad_clip: 10.0
-episodes: 30000
+episodes: 16000
 time_budget_min: 0
 seed: 0
 torch_threads: 1

@@ -115,3 +115,18 @@ def test_launch_file_builds_under_ros():
         entity.visit(context)
     nodes = desc.entities[-1].execute(context)
     assert [n.node_executable for n in nodes] == ["sim_node", "policy_node"]
+
+
+def test_launch_with_trainer_starts_and_stops_all_three(tmp_path):
+    config = tmp_path / "train.yaml"
+    config.write_text("hidden: [16]\nbuffer_size: 1000\nval_episodes: 2\n"
+                      "train_scenarios: [heterogeneous]\n")
+    proc = _launch("--with-trainer", "-p", "sim_node:episodes:=2", "-p", "sim_node:slot_rate:=40.0",
+                   "-p", "sim_node:exit_when_done:=true", "-p", "policy_node:policy:=es",
+                   "-p", f"trainer_node:config:={config}",
+                   "-p", f"trainer_node:out_dir:={tmp_path / 'run'}")
+    out, err = proc.communicate(timeout=90)
+    assert proc.returncode == 0, err
+    pids = _pids(err)
+    assert len(pids) == 3 and all(_gone(p) for p in pids)
+    assert "trainer_node]: training config" in err and "Traceback" not in err

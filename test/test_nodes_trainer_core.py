@@ -39,8 +39,11 @@ class Log:
         return [k for k, _ in self.warnings]
 
 
-def _stream(sim, trainer, events, reward_first=True, drop=()):
-    """Deliver SimCore events to the trainer as the topics would carry them."""
+def _stream(sim, trainer, events, reward_first=True, drop=(), late_moves=None):
+    """Deliver SimCore events to the trainer as the topics would carry them.
+
+    ``late_moves``: a list; a move is then delivered only after the next slot's rss.
+    """
     for e in events:
         if e.kind == "episode":
             trainer.on_episode(e.payload)
@@ -54,14 +57,20 @@ def _stream(sim, trainer, events, reward_first=True, drop=()):
             trainer.on_rss(msg)
             if not reward_first:
                 trainer.on_reward(s.reward)
+            if late_moves:
+                trainer.on_move(*late_moves.pop())
 
 
-def _fly(sim, trainer, moves, **kw):
+def _fly(sim, trainer, moves, late=False, **kw):
     """Feed the moves (z, theta) for consecutive slots, episode after episode."""
-    _stream(sim, trainer, sim.begin_episode(), **kw)
+    pending = [] if late else None
+    _stream(sim, trainer, sim.begin_episode(), late_moves=pending, **kw)
     for z, th in moves:
-        trainer.on_move(z, th)
-        _stream(sim, trainer, sim.step(z, th), **kw)
+        if late:
+            pending.append((z, th))
+        else:
+            trainer.on_move(z, th)
+        _stream(sim, trainer, sim.step(z, th), late_moves=pending, **kw)
 
 
 def _buffer(b):
@@ -104,16 +113,21 @@ def _moves(n, seed=0):
     return list(zip(rng.uniform(0, 2, n).tolist(), rng.uniform(0, 6.28, n).tolist()))
 
 
-def test_reward_after_rss_gives_the_same_buffer(tmp_path):
+@pytest.mark.parametrize("order", [dict(reward_first=False), dict(late=True),
+                                   dict(late=True, reward_first=False)])
+def test_reward_or_move_after_the_rss_gives_the_same_buffer(tmp_path, order):
+    """Across publishers the order is not guaranteed: the reward of slot t may come after
+    its rss, the move answering slot t after the rss of slot t+1."""
     scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    log = Log()
     a = TrainerCore(_cfg(), tmp_path / "a", resume=False)
-    b = TrainerCore(_cfg(), tmp_path / "b", resume=False)
+    b = TrainerCore(_cfg(), tmp_path / "b", resume=False, warn=log.warn)
     moves = _moves(12)
-    _fly(SimCore(scn, 1, 2), a, moves, reward_first=True)
-    _fly(SimCore(scn, 1, 2), b, moves, reward_first=False)
+    _fly(SimCore(scn, 1, 2), a, moves)
+    _fly(SimCore(scn, 1, 2), b, moves, **order)
     for x, y in zip(_buffer(a.buffer), _buffer(b.buffer)):
         np.testing.assert_array_equal(x, y)
-    assert a.transitions == 12 and a.trainer.episodes == 2
+    assert b.transitions == 12 and b.trainer.episodes == 2 and log.warnings == []
 
 
 def test_dropped_slot_drops_the_rest_of_the_episode_only(tmp_path):
@@ -133,10 +147,14 @@ def test_missing_move_nonfinite_and_duplicates(tmp_path):
     sim = SimCore(scn, 2, 3)
     _stream(sim, core, sim.begin_episode())
     core.on_rss(rss_data(0, 0, sim.current.rss_dbw))      # a retransmission: ignored
-    _stream(sim, core, sim.step(1.0, 0.2))                # no move heard: dropped
-    assert core.transitions == 0 and log.keys() == ["transition_drop"]
-    for _ in range(3):
-        _stream(sim, core, sim.step(1.0, 0.2))
+    _stream(sim, core, sim.step(1.0, 0.2))                # no move heard: slot 1 waits
+    core.on_rss(rss_data(0, 1, sim.current.rss_dbw))      # its retransmission: ignored
+    assert core.transitions == 0 and log.warnings == []
+    _stream(sim, core, sim.step(1.0, 0.2))                # slots 2 and 3 are held ...
+    _stream(sim, core, sim.step(1.0, 0.2))
+    assert log.warnings == []
+    _stream(sim, core, sim.step(1.0, 0.2))                # ... slot 4: it is not coming
+    assert log.keys() == ["transition_drop"] and "cmd_move" in log.warnings[0][1]
     # Episode 1: a non-finite reward drops it.
     core.on_move(1.0, 0.2)
     core.on_reward(float("nan"))
@@ -189,13 +207,12 @@ def test_learns_checkpoints_and_resumes(tmp_path):
         TrainerCore(_cfg(hidden=[8]), tmp_path, resume=True)
 
 
-def test_live_assembly_agrees_with_the_learner_reading_a_recorded_run(tmp_path):
+@pytest.mark.parametrize("transform", ["linear", "log_diff"])
+def test_live_assembly_agrees_with_the_learner_reading_a_recorded_run(tmp_path, transform):
     """The same stream, once live through TrainerCore and once recorded as a rosbag2 MCAP
     and read back by learner.logs.fill_buffer_from_logs (what trainer_node's logs_dir
-    does), gives the same transitions. (Linear rewards: the bag's tracking view does not
-    pass R_0 on, so a log_diff first reward from a log is 0, live it is log R_1 - log R_0
-    as in the offline trainer.)"""
-    transform = "linear"
+    does), gives the same transitions -- shaped rewards too, whose first one needs the
+    R_0 that sim_node publishes at slot 0."""
     pytest.importorskip("uav_rl_ros.bag.writer")
     from uav_rl_ros.learner.logs import fill_buffer_from_logs
 
@@ -211,3 +228,67 @@ def test_live_assembly_agrees_with_the_learner_reading_a_recorded_run(tmp_path):
     order_b = np.lexsort(b[0].T[::-1])
     for i in range(5):              # S, A, R, S', terminal
         np.testing.assert_allclose(a[i][order], b[i][order_b], rtol=1e-6, atol=1e-6)
+
+
+def _messages(sim, moves):
+    """The topic stream of a lockstep run in publish order: (kind, payload) tuples."""
+    out = []
+
+    def slots(events):
+        for e in events:
+            if e.kind == "episode":
+                out.append(("episode", e.payload))
+            elif e.kind == "slot":
+                s = e.payload
+                out.append(("reward", s.reward))
+                out.append(("rss", rss_data(s.episode, s.slot, s.rss_dbw)))
+
+    slots(sim.begin_episode())
+    for z, th in moves:
+        out.append(("move", (z, th)))
+        slots(sim.step(z, th))
+    return out
+
+
+def _deliver(core, messages):
+    for kind, payload in messages:
+        {"episode": core.on_episode, "reward": core.on_reward, "rss": core.on_rss,
+         "move": lambda m: core.on_move(*m)}[kind](payload)
+
+
+def _delay_moves(messages, delays):
+    """Deliver each move after `delays[i]` more messages (moves keep their own order)."""
+    out, held = [], []
+    delays = iter(delays)
+    for kind, payload in messages:
+        if kind == "move":
+            held.append([next(delays), (kind, payload)])
+        else:
+            out.append((kind, payload))
+            for h in held:
+                h[0] -= 1
+        while held and held[0][0] <= 0:
+            out.append(held.pop(0)[1])
+    return out + [h[1] for h in held]
+
+
+def test_late_moves_even_across_an_episode_boundary_give_the_same_buffer(tmp_path):
+    """Under load a move from policy_node can reach the trainer after sim_node's next rss,
+    even after the next episode's first rss: the transitions still pair correctly."""
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=4)
+    moves = _moves(12, seed=5)
+    ref = TrainerCore(_cfg(), tmp_path / "ref", resume=False)
+    _deliver(ref, _messages(SimCore(scn, 2, 3), moves))
+    rng = np.random.default_rng(1)
+    for trial in range(6):
+        log = Log()
+        core = TrainerCore(_cfg(), tmp_path / f"t{trial}", resume=False, warn=log.warn)
+        delays = rng.integers(0, 4, len(moves))
+        delays[3] = 6        # the last move of episode 0: past episode 1's first rss
+        stream = _delay_moves(_messages(SimCore(scn, 2, 3), moves), delays)
+        kinds = [(k, p[:2] if k == "rss" else p) for k, p in stream]
+        assert kinds.index(("move", moves[3])) > kinds.index(("rss", [1.0, 0.0]))
+        _deliver(core, stream)
+        assert log.warnings == [] and core.transitions == 12
+        for x, y in zip(_buffer(ref.buffer), _buffer(core.buffer)):
+            np.testing.assert_array_equal(x, y)

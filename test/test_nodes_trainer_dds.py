@@ -49,7 +49,8 @@ def test_trainer_learns_live_announces_and_resumes(tmp_path):
         _, progress = load_agent(out / "policy.safetensors")
         # Every whole episode heard is 75 transitions (the first may start before the
         # trainer's subscription matched, and is then skipped).
-        assert progress["transitions"] in (150, 225) and progress["source"] == "trainer_node"
+        assert progress["transitions"] in (150, 225), trainer.stderr
+        assert progress["source"] == "trainer_node"
         assert progress["episodes"] == progress["transitions"] // 75
         assert progress["updates"] == progress["transitions"] - 64 + 1
         assert (out / "checkpoint.safetensors").is_file()

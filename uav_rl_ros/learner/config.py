@@ -29,8 +29,11 @@ class TrainConfig:
     """Scenario of the fixed validation set reported during training."""
     val_episodes: int = 32
     """Episodes in the validation set (their optimal returns are solved once)."""
-    val_every_s: float = 30.0
-    """Validate (and checkpoint) at most this often, seconds of training."""
+    val_every_episodes: int = 1024
+    """Validate and checkpoint every this many training episodes (0 = by time only). Episode-based,
+    so the same seed selects the same best policy on any machine."""
+    val_every_s: float = 0.0
+    """Also validate after this many seconds of training since the last validation (0 = off)."""
     # -- state and action
     state: str = "pooled"
     """'paper' (per-user RSS differences over L slots only) or 'pooled' (see features.py)."""
@@ -148,7 +151,7 @@ class TrainConfig:
         if self.state == "paper" and r[0] != r[1]:
             bad("num_users_range", "the paper state has a fixed K")
         for name in ("exploration_noise", "target_noise", "target_noise_clip", "grad_clip", "time_budget_min",
-                     "learning_starts", "updates_per_step", "val_every_s", "input_scale",
+                     "learning_starts", "updates_per_step", "val_every_s", "val_every_episodes", "input_scale",
                      "exploration_noise_final", "noise_decay_episodes", "critic_warmup"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):

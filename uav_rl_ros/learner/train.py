@@ -31,7 +31,7 @@ POLICY = "policy.safetensors"
 VAL_SEED = 900_001          # validation users; evaluation seeds are small integers, training draws its own
 CURVE_FIELDS = ["wall_s", "episodes", "updates", "train_return", "val_mean_ratio", "val_p05_ratio"]
 # Fields that may differ between a checkpoint and the command that resumes it.
-BUDGET_FIELDS = {"episodes", "time_budget_min", "val_every_s", "torch_threads"}
+BUDGET_FIELDS = {"episodes", "time_budget_min", "val_every_s", "val_every_episodes", "torch_threads"}
 
 
 def _relocate(users: UserDraw, scn: Scenario, rng: np.random.Generator) -> UserDraw:
@@ -221,7 +221,7 @@ class Trainer:
         (self.out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
         budget_s = cfg.time_budget_min * 60.0 if cfg.time_budget_min > 0 else float("inf")
         start_wall = self.wall_s
-        last_val = -float("inf")
+        last_val, last_val_ep = -float("inf"), -float("inf")
         ret = float("nan")
         bar = progress(cfg.episodes, desc="train", enabled=self.show_progress, unit="ep")
         bar(min(self.episodes, cfg.episodes))
@@ -232,9 +232,11 @@ class Trainer:
             # The training clock counts rollouts and updates only, not validation or checkpoints.
             self.wall_s += time.monotonic() - t0
             bar(cfg.num_envs)
-            if self.wall_s - last_val >= cfg.val_every_s:
+            due_ep = cfg.val_every_episodes > 0 and self.episodes - last_val_ep >= cfg.val_every_episodes
+            due_s = cfg.val_every_s > 0 and self.wall_s - last_val >= cfg.val_every_s
+            if due_ep or due_s or row is None:
                 row = self.checkpoint(ret)
-                last_val = self.wall_s
+                last_val, last_val_ep = self.wall_s, self.episodes
                 self.log(f"episode {self.episodes:6d}  updates {self.agent.updates:7d}  "
                          f"return {ret:.4f}  val ratio {row['val_mean_ratio']:.4f} (p05 {row['val_p05_ratio']:.4f})"
                          f"  {self.wall_s:.0f} s")

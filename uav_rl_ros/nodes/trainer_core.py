@@ -29,6 +29,7 @@ exactly those the offline trainer stores for the same moves; in realtime the cor
 assumes that the last move heard before the next /uav/rss is the one sim_node flew.
 """
 
+from collections import deque
 import math
 from pathlib import Path
 import time
@@ -45,6 +46,9 @@ from ..learner.train import CHECKPOINT, POLICY, Trainer
 from ..sim import polar_to_xy, sanitize_move
 
 __all__ = ['TrainerCore']
+
+MAX_DEFERRED = 2
+"""rss samples held while one waits for the move or reward of the slot before it."""
 
 
 def _ignore(*_args):
@@ -72,9 +76,12 @@ class TrainerCore:
         self._cur = None        # (episode, slot, padded state, frame angle) of the last rss
         self._action = None     # (u, (dx, dy)) answering self._cur
         self._open = None       # (S_t, A_t, S_{t+1}, terminal) waiting for R_{t+1}
-        self._need_reward = False   # the reward of self._cur's slot not heard yet
+        self._need_reward = False   # the reward of self._cur's slot not taken yet
         self._prev_reward = 0.0     # R of the slot before, for shaped rewards
-        self._fresh = None      # a /uav/reward heard before the /uav/rss it belongs to
+        self._rewards = deque()     # (arrival number, R) heard and not yet taken
+        self._heard = 0             # rewards heard so far
+        self._waiting = None    # (rss, rewards heard) of slot t+1, before slot t's move
+        self._deferred = deque()    # later (rss, rewards heard), while one is waiting
         self._return = 0.0
         self.transitions = 0
         self.saved_at = self.transitions
@@ -109,30 +116,37 @@ class TrainerCore:
         except BadMessage as exc:
             self.warn(f'rss_{exc.key}', str(exc))
             return
+        if self._waiting is not None:
+            if s.key == self._waiting[0].key:
+                return                              # a retransmission
+            if len(self._deferred) < MAX_DEFERRED:
+                self._deferred.append((s, self._heard))
+                return
+            episode, slot = self._cur[:2]
+            what = 'reward' if self._need_reward else 'cmd_move'
+            self._drop(f'no /uav/{what} heard for slot {slot} of episode {episode}')
+        self._take(s, self._heard)
+
+    def _take(self, s: RssSample, heard: int):
+        """Consume one /uav/rss; ``heard``: how many rewards had come before it did."""
         if self._cur is not None and s.key == self._cur[:2]:
             return                                  # a retransmission
         if s.slot == 0:
-            self._start(s)
+            self._start(s, heard)
             return
-        if self._cur is None:
-            self._fresh = None
-            return                                  # waiting for a slot 0
-        episode, slot = self._cur[:2]
-        if s.episode != episode or s.slot != slot + 1:
-            self._drop(f'/uav/rss jumped from {(episode, slot)} to {s.key}')
-        elif self._need_reward:
-            self._drop(f'no /uav/reward heard for slot {slot} of episode {episode}')
-        elif self._action is None:
-            self._drop(f'no /uav/cmd_move answered /uav/rss {(episode, slot)}')
-        elif not s.finite:
-            self._drop(f'/uav/rss {s.key} holds NaN or inf')
-        elif s.num_users != self.window.num_users:
-            self._drop(f'/uav/rss {s.key} has {s.num_users} users, not '
-                       f'{self.window.num_users}')
-        else:
-            self._next(s)
-            return
-        self._fresh = None
+        if self._cur is not None:
+            episode, slot = self._cur[:2]
+            if s.episode != episode or s.slot != slot + 1:
+                self._drop(f'/uav/rss jumped from {(episode, slot)} to {s.key}')
+            elif self._need_reward or self._action is None:
+                # The move (from policy_node) or the reward of slot t may come after the
+                # rss of slot t+1 (another publisher, or a retransmission): wait for them.
+                self._waiting = (s, heard)
+                return
+            else:
+                self._next(s)
+                return
+        self._forget(heard)                         # its reward is of no use
 
     def on_move(self, step: float, heading: float):
         """Take the /uav/cmd_move answering the last /uav/rss (the first one counts)."""
@@ -142,18 +156,24 @@ class TrainerCore:
                               self.max_step)
         u = move_to_action(z, th, np.array([self._cur[3]]), self.cfg.action, self.max_step)
         self._action = (u[0], polar_to_xy(z, th)[0])
+        self._resume()
 
     def on_reward(self, reward: float):
-        """Take a /uav/reward R_t: it belongs to slot t, whose /uav/rss comes next (or came)."""
+        """Take a /uav/reward R_t: it belongs to slot t, whose /uav/rss comes next (or came).
+
+        Rewards come from one writer, in order: they are paired with the rss samples in
+        order, and at each slot 0 the pairing starts over from the newest reward heard
+        before that rss (R_0), so one lost or extra reward never shifts a whole run.
+        """
         r = float(reward)
+        self._heard += 1
         if not math.isfinite(r):
             self._drop(f'non-finite /uav/reward {r!r}')
-            self._fresh = None
             return
+        self._rewards.append((self._heard - 1, r))
         if self._cur is not None and self._need_reward:
-            self._assign(r)
-        else:
-            self._fresh = r
+            self._assign(self._rewards.popleft()[1])
+            self._resume()
 
     # -- assembly -------------------------------------------------------------------------
 
@@ -168,29 +188,48 @@ class TrainerCore:
         return s[0], float(frame[0])
 
     def _take_reward(self):
-        fresh, self._fresh = self._fresh, None
         self._need_reward = True
-        if fresh is not None:
-            self._assign(fresh)
+        if self._rewards:
+            self._assign(self._rewards.popleft()[1])
 
-    def _start(self, s: RssSample):
+    def _forget(self, heard: int):
+        """Drop the rewards that came before the ``heard``-th one."""
+        while self._rewards and self._rewards[0][0] < heard:
+            self._rewards.popleft()
+
+    def _resume(self):
+        """Take the waiting rss once the move and reward of the slot before are in."""
+        if self._waiting is None or self._need_reward or self._action is None:
+            return
+        (s, _), self._waiting = self._waiting, None
+        self._next(s)
+        self._replay()
+
+    def _replay(self):
+        """Take the deferred rss samples, in order, until one has to wait again."""
+        while self._deferred and self._waiting is None:
+            self._take(*self._deferred.popleft())
+
+    def _start(self, s: RssSample, heard: int):
         self._cur = self._action = self._open = None
         self._need_reward = False
+        # R_0 is the newest reward heard before this rss; older ones are leftovers.
+        before = [item for item in self._rewards if item[0] < heard]
+        self._forget(heard)
+        if before:
+            self._rewards.appendleft(before[-1])
         if not s.finite:
             self.warn('rss_nonfinite', f'/uav/rss {s.key} holds NaN or inf: episode skipped')
-            self._fresh = None
             return
         if self.horizon is None:
             self.warn('no_horizon', 'no /uav/episode start event heard yet (T unknown): '
                       f'episode {s.episode} skipped')
-            self._fresh = None
             return
         self.window.reset(s.rss_dbw[None, :])
         state, frame = self._state()
         if state is None:
             self.warn('rss_users', f'{s.num_users} users do not fit a network built for '
                       f'state size {self.trainer.state_dim}: episode skipped')
-            self._fresh = None
             return
         self._cur = (s.episode, s.slot, state, frame)
         self._return = 0.0
@@ -200,10 +239,18 @@ class TrainerCore:
     def _drop(self, why: str):
         if self._cur is not None:
             self.warn('transition_drop', f'{why}: rest of episode {self._cur[0]} not used')
-        self._cur = self._action = self._open = None
+        self._cur = self._action = self._open = self._waiting = None
         self._need_reward = False
+        self._replay()             # what came after the gap: the next episode, perhaps
 
     def _next(self, s: RssSample):
+        if not s.finite:
+            self._drop(f'/uav/rss {s.key} holds NaN or inf')
+            return
+        if s.num_users != self.window.num_users:
+            self._drop(f'/uav/rss {s.key} has {s.num_users} users, not '
+                       f'{self.window.num_users}')
+            return
         u, move_xy = self._action
         self.window.push(s.rss_dbw[None, :], move_xy[None, :])
         state2, frame2 = self._state()

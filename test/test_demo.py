@@ -1,0 +1,76 @@
+"""`uav-rl demo` through the real CLI: nodes over DDS, MCAP, PNGs, table == JSON."""
+import json
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+matplotlib = pytest.importorskip("matplotlib")
+
+
+def _png_pixels(path):
+    import matplotlib.image as mpimg
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+    return mpimg.imread(str(path))
+
+
+def _run_demo(tmp_path, *extra):
+    out = tmp_path / "demo"
+    r = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "demo", "--out", str(out), *extra],
+                       capture_output=True, text=True, timeout=400,
+                       env={**os.environ, "UAV_RL_CACHE": str(tmp_path / "cache")})
+    assert r.returncode == 0, r.stdout + r.stderr
+    return out, r.stdout
+
+
+def _check(out, stdout, scenarios):
+    summary = json.loads((out / "summary.json").read_text())
+    assert [r["scenario"] for r in summary["results"]] == scenarios
+    # The printed table is the JSON, value by value.
+    table = {}
+    for line in stdout.splitlines():
+        m = re.match(r"^(\S+)\s+(dpg|es|optimal)\s+([\d.]+)\s+([\d.]+)$", line)
+        if m:
+            table[(m[1], m[2])] = (float(m[3]), float(m[4]))
+    for r in summary["results"]:
+        assert r["users_match_eval_seed"], "sim_node drew other users than uav-rl eval --seed"
+        assert r["slots"] == 75
+        for pol, v in r["policies"].items():
+            j, ratio = table[(r["scenario"], pol)]
+            assert j == pytest.approx(v["return"], abs=5e-5) and ratio == pytest.approx(v["ratio"], abs=5e-5)
+        assert r["policies"]["optimal"]["ratio"] == pytest.approx(1.0)
+        assert 0.5 < r["policies"]["dpg"]["ratio"] <= 1.0 + 1e-6
+        # J read from the bag equals the return sim_node announced at the episode's end.
+        assert r["policies"]["dpg"]["return"] == pytest.approx(r["end_event_return"], rel=1e-9)
+        assert (out / f"{r['scenario']}.mcap").stat().st_size > 1000
+        for fig in r["figures"]:
+            img = _png_pixels(out / os.path.basename(fig))
+            h, w = img.shape[:2]
+            assert w >= 500 and h >= 300
+            rgb = img[..., :3]
+            # Not blank: many non-white pixels, and the trajectory colours are present.
+            assert (rgb.min(axis=-1) < 0.9).mean() > 0.01
+            blue = (np.abs(rgb - np.array([0.12, 0.47, 0.71])).max(axis=-1) < 0.08).sum()
+            orange = (np.abs(rgb - np.array([1.0, 0.5, 0.05])).max(axis=-1) < 0.08).sum()
+            assert blue > 50 and orange > 50, f"{fig}: dpg (blue) or es (orange) line missing"
+
+
+def test_demo_heterogeneous(tmp_path):
+    out, stdout = _run_demo(tmp_path, "--scenario", "heterogeneous")
+    _check(out, stdout, ["heterogeneous"])
+
+
+@pytest.mark.slow
+def test_demo_default_two_scenarios(tmp_path):
+    out, stdout = _run_demo(tmp_path)
+    _check(out, stdout, ["heterogeneous", "two-stage"])
+
+
+def test_demo_bad_policy_is_one_line(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "demo", "--policy", "dpg:/no/such.safetensors",
+                        "--out", str(tmp_path / "d")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "/no/such.safetensors" in r.stderr and "Traceback" not in r.stderr

@@ -1,0 +1,176 @@
+"""`uav-rl demo`: the main job, end to end, in under two minutes.
+
+For each scenario it starts recorder_node, policy_node (the shipped DPG policy) and
+sim_node as separate processes talking DDS (loopback only, a private domain id),
+flies one lockstep episode, then reads the MCAP recording back like any analysis
+would: the trajectory and J come from the bag, the SCA optimum is recomputed from the
+recorded truth, and the extremum-seeking baseline is flown in-process on the same
+users. It writes the bags, PNGs (trajectory vs optimal with the users; per-slot sum
+rate of dpg, es and optimal) and summary.json under --out, and prints a table.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from .cli import CliError, register
+
+DEMO_SCENARIOS = ("heterogeneous", "two-stage")
+
+
+def _node(module: str, *ros_args: str) -> list[str]:
+    return [sys.executable, "-m", f"uav_rl_ros.nodes.{module}", "--ros-args", *ros_args]
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def fly_recorded_episode(out: Path, scenario: str, seed: int, checkpoint: str, env: dict,
+                         timeout: float) -> Path:
+    """Run recorder, policy and sim nodes for one episode; returns the MCAP path."""
+    bag = out / f"{scenario}.mcap"
+    logs = {name: open(out / f"{scenario}.{name}.log", "w") for name in ("recorder", "policy", "sim")}
+    procs = {}
+    try:
+        procs["recorder"] = subprocess.Popen(
+            _node("recorder_node", "-p", f"output:={bag}", "-p", "overwrite:=true"),
+            env=env, stdout=logs["recorder"], stderr=subprocess.STDOUT)
+        pol_args = ["-p", "policy:=dpg"] + (["-p", f"checkpoint:={checkpoint}"] if checkpoint else [])
+        procs["policy"] = subprocess.Popen(_node("policy_node", *pol_args), env=env,
+                                           stdout=logs["policy"], stderr=subprocess.STDOUT)
+        # Give the recorder and the policy time to be discovered before the first slot.
+        deadline = time.monotonic() + 10.0
+        while not bag.exists() and time.monotonic() < deadline:
+            if procs["recorder"].poll() is not None:
+                break
+            time.sleep(0.05)
+        time.sleep(0.5)
+        procs["sim"] = subprocess.Popen(
+            _node("sim_node", "-p", f"scenario:={scenario}", "-p", f"seed:={seed}", "-p", "episodes:=1",
+                  "-p", "slot_rate:=0.0", "-p", "exit_when_done:=true"),
+            env=env, stdout=logs["sim"], stderr=subprocess.STDOUT)
+        try:
+            rc = procs["sim"].wait(timeout)
+        except subprocess.TimeoutExpired:
+            raise CliError(f"demo: the {scenario} episode did not finish within {timeout:g} s "
+                           f"(logs in {out})", code=1) from None
+        for name in ("policy", "recorder"):
+            if procs[name].poll() is not None:
+                raise CliError(f"demo: {name}_node exited early (see {out / f'{scenario}.{name}.log'})", code=1)
+        if rc != 0:
+            raise CliError(f"demo: sim_node failed with exit code {rc} (see {out / f'{scenario}.sim.log'})", code=1)
+    finally:
+        for p in procs.values():
+            _stop(p)
+        for f in logs.values():
+            f.close()
+    return bag
+
+
+def analyse_bag(bag: Path, scenario: str, seed: int, out: Path) -> dict:
+    """J, trajectory and per-slot rates from the bag; optimal and es on the recorded truth."""
+    from .bag.tracking import read_tracking_run
+    from .baselines import make_baseline
+    from .evaluate import OptimalReplay, eval_users, optimal_episode, rollout
+    from .plots import rate_figure, trajectory_figure
+    from .scenarios import UserDraw, load_scenario
+
+    episodes = [e for e in read_tracking_run(bag) if e.complete]
+    if not episodes:
+        raise CliError(f"demo: {bag} holds no complete episode", code=1)
+    ep = episodes[0]
+    truth = ep.truth
+    scn = load_scenario(scenario)
+    tracks, powers = np.asarray(truth["users"], float), np.asarray(truth["powers"], float)
+    users = UserDraw(tracks[None], powers[None])
+    expected = eval_users(scn, 1, seed)
+    same_users = bool(np.allclose(expected.tracks, users.tracks) and np.allclose(expected.powers, users.powers))
+    j_opt, q_opt = optimal_episode(scn, tracks, powers)
+    opt = rollout(OptimalReplay(q_opt[None], scn.max_step), scn, users, seed)
+    es = rollout(make_baseline("es", scn, seed), scn, users, seed)
+    pose = np.vstack([np.asarray(scn.start, float), ep.pose[1:]])
+    rewards = {"dpg": ep.reward, "es": es.rewards[0], "optimal": opt.rewards[0]}
+    j = {"dpg": float(np.sum(ep.reward)), "es": float(es.returns[0]), "optimal": float(j_opt)}
+    title = {"heterogeneous": "Fig. 4: heterogeneous users", "two-stage": "Fig. 5: two-stage mobile users",
+             "homogeneous": "Fig. 3: homogeneous users"}.get(scenario, scenario)
+    switch = scn.mobility.switch_slot if scn.mobility.model == "two_stage" else None
+    traj_png = trajectory_figure(out / f"{scenario}.png", f"{title}, flown over DDS (seed {seed})",
+                                 {"optimal": q_opt, "dpg": pose, "es": es.trajectories[0]}, tracks,
+                                 scn.start, scn.area, j, switch)
+    rate_png = rate_figure(out / f"{scenario}_rate.png", f"{title}: per-slot sum rate", rewards)
+    return {"scenario": scenario, "seed": seed, "bag": str(bag), "slots": int(len(ep.slot) - 1),
+            "users_match_eval_seed": same_users, "end_event_return": ep.ret,
+            "policies": {name: {"return": j[name], "ratio": j[name] / j["optimal"]} for name in j},
+            "figures": [str(traj_png), str(rate_png)]}
+
+
+def _add(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", help="output folder (default: a new demo-<time> folder in the current directory)")
+    p.add_argument("--policy", default="dpg", help="dpg (the shipped policy) or dpg:PATH (any checkpoint)")
+    p.add_argument("--seed", type=int, default=1, help="episode seed (users drawn as by uav-rl eval --seed)")
+    p.add_argument("--scenario", action="append", help=f"scenario(s) to fly (default: {', '.join(DEMO_SCENARIOS)})")
+    p.add_argument("--timeout", type=float, default=90.0, help="seconds allowed per episode")
+
+
+def _run(args) -> int:
+    from .scenarios import load_scenario
+    from .transport.testing import claim_domain_id, loopback_env
+
+    name, _, path = args.policy.partition(":")
+    if name != "dpg":
+        raise CliError(f"--policy: expected dpg or dpg:PATH, got {args.policy!r}")
+    if path and not Path(path).is_file():
+        raise CliError(f"--policy: checkpoint {path!r} not found")
+    if args.seed < 0:
+        raise CliError(f"--seed: must be >= 0, got {args.seed}")
+    scenarios = args.scenario or list(DEMO_SCENARIOS)
+    for s in scenarios:
+        load_scenario(s)          # a bad name is a one-line error before anything starts
+    out = Path(args.out or f"demo-{datetime.now():%Y%m%d-%H%M%S}")
+    out.mkdir(parents=True, exist_ok=True)
+    env = loopback_env(claim_domain_id(150, 230))
+    env.setdefault("UAV_RL_PROGRESS", "0")
+    results = []
+    t0 = time.monotonic()
+    for s in scenarios:
+        print(f"flying {s} (sim_node + policy_node + recorder_node over DDS) ...", file=sys.stderr, flush=True)
+        bag = fly_recorded_episode(out, s, args.seed, os.path.abspath(path) if path else "", env, args.timeout)
+        results.append(analyse_bag(bag, s, args.seed, out))
+    summary = {"seed": args.seed, "policy": args.policy, "wall_s": round(time.monotonic() - t0, 1),
+               "results": results}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print(f"{'scenario':14s} {'policy':8s} {'J':>8s} {'J/J_opt':>8s}")
+    for r in results:
+        for pol, v in r["policies"].items():
+            print(f"{r['scenario']:14s} {pol:8s} {v['return']:8.4f} {v['ratio']:8.4f}")
+    print(f"\nrecordings (MCAP, ros2 bag compatible): {', '.join(r['bag'] for r in results)}")
+    print(f"figures: {', '.join(f for r in results for f in r['figures'])}")
+    print(f"summary: {out / 'summary.json'}  ({summary['wall_s']:.0f} s)")
+    return 0
+
+
+register(
+    "demo",
+    help="fly the shipped policy over DDS, record MCAP, draw the paper's figures",
+    description=__doc__.split("\n\n", 1)[1].replace("\n", " "),
+    example="uav-rl demo\nuav-rl demo --out demo --scenario heterogeneous --seed 3\n"
+            "uav-rl demo --policy dpg:runs/default/policy.safetensors",
+    add_arguments=_add,
+    run=_run,
+)
