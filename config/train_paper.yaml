@@ -28,4 +28,4 @@ reward_scale: 1.0
 grad_clip: 0.0
 episodes: 10000
 num_envs: 16
-updates_per_step: 16               # one update per transition, as in Algorithm 1
+updates_per_step: 16                # one update per transition, as in Algorithm 1

@@ -217,3 +217,16 @@ def test_train_cli_bad_config_is_one_line(tmp_path):
                         str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "gamma" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_batched_eval_equals_one_episode_at_a_time():
+    """policy_node flies one episode at a time; eval batches them: J must not depend on that."""
+    from uav_rl_ros.evaluate import eval_users, rollout
+    from uav_rl_ros.scenarios import UserDraw
+    scn = load_scenario("heterogeneous")
+    users = eval_users(scn, 6, 1)
+    batched = rollout(load_dpg_policy(None, scn), scn, users, 1).returns
+    for i in range(6):
+        one = UserDraw(users.tracks[i:i + 1], users.powers[i:i + 1])
+        j = rollout(load_dpg_policy(None, scn), scn, one, 1).returns[0]
+        assert j == pytest.approx(batched[i], rel=1e-6)

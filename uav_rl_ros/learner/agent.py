@@ -1,6 +1,7 @@
 """The learned policy as a `Policy`: window -> state -> mu(F(S)) -> polar move."""
 from __future__ import annotations
 
+import copy
 from importlib import resources
 from pathlib import Path
 
@@ -33,6 +34,10 @@ class DpgPolicy(Policy):
                  noise_std: float = 0.0, label: str = "dpg"):
         super().__init__(max_step, seed)
         self.agent, self.cfg = agent, agent.cfg
+        # Inference in float64 on a copy: float32 rounding differs with the batch size and the
+        # closed loop amplifies it, so a batched eval and a one-episode node would drift apart.
+        self._feature = copy.deepcopy(agent.feature).double().eval()
+        self._actor = copy.deepcopy(agent.actor).double().eval()
         self.horizon = horizon
         self.noise_std = noise_std
         self.window = DifferenceWindow(self.cfg.window)
@@ -48,7 +53,11 @@ class DpgPolicy(Policy):
             # Footnote 2: the first L moves are random, so the window is full of real differences.
             return self.rng.uniform(0, self.max_step, n), self.rng.uniform(0, 2 * np.pi, n)
         s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step)
-        u = self.agent.act(s, self.noise_std, self.rng)
+        with torch.no_grad():
+            u = self._actor(self._feature(torch.as_tensor(s, dtype=torch.float64))).numpy()
+        if self.noise_std > 0:
+            u = u + self.rng.normal(0.0, self.noise_std, u.shape)
+        u = np.clip(u, self.agent.lo, self.agent.hi)
         z, th = to_move(u, self.cfg.action, self.max_step)
         return np.asarray(z, float), np.mod(np.asarray(th, float) + frame, 2 * np.pi)
 

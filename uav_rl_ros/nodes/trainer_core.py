@@ -22,9 +22,13 @@ normalised action, relative to that frame, by ``learner.logs.move_to_action``), 
 /uav/reward and /uav/rss of slot t+1 give R_{t+1} (stored as the learner stores it,
 ``learner.dpg.learning_reward``) and S_{t+1}. terminal is t+1 = T.
 
-The stream is trusted only while it is whole: a dropped slot, a second episode id, NaN
-or inf anywhere, or a move that never came drops the rest of that episode (a warning
-says why) and assembly resumes at the next slot 0. In lockstep the transitions are
+Messages of different publishers need not arrive in publish order: a move or reward
+that comes after the next /uav/rss is waited for (while up to MAX_DEFERRED later
+samples are held), and rewards, which come from one writer in order, are paired with
+the rss samples in order and re-synchronised at every slot 0. Beyond that the stream is
+trusted only while it is whole: a dropped slot, a second episode id, NaN or inf
+anywhere, or a move that never came drops the rest of that episode (a warning says why)
+and assembly resumes at the next slot 0. In lockstep the transitions are
 exactly those the offline trainer stores for the same moves; in realtime the core
 assumes that the last move heard before the next /uav/rss is the one sim_node flew.
 """
