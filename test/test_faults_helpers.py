@@ -157,6 +157,10 @@ class Relay:
             if not drop:
                 self.writer.write(s)
 
+    def close(self):
+        """Detach the listener first: a callback must not run into a deleted reader."""
+        self.reader.set_listener(None)
+
     def set_loss(self, p: float):
         with self._lock:
             self.p = float(p)

@@ -7,6 +7,7 @@ The recorder's kill -9 is test_record_nodes.py::test_kill_9_keeps_all_but_the_la
 """
 from __future__ import annotations
 
+import json
 import re
 import signal
 import threading
@@ -19,7 +20,7 @@ import yaml
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
 
 from test_faults_helpers import Observer, check_twists, reference_returns, rss_key, short_scenario
-from test_nodes_helpers import NodeProc, Wire, make_checkpoint, matched, node_env, wait_for
+from test_nodes_helpers import NodeProc, Wire, make_checkpoint, node_env, wait_for
 
 HORIZON = 40
 
@@ -50,8 +51,9 @@ def test_kill_9_sim_mid_episode_then_restart(domain, tmp_path):
     env, obs, procs = domain
     scenario = short_scenario(tmp_path, HORIZON)
     ckpt = make_checkpoint(tmp_path / "p.safetensors", seed=3)
-    cmd = obs.add("cmd", "rt/uav/cmd_move", "Twist")
+    obs.add("cmd", "rt/uav/cmd_move", "Twist")
     obs.add("rss", "rt/uav/rss", "F64Array")
+    obs.add("episode", "rt/uav/episode", "String", latched=True)
     obs.start()
     policy = NodeProc("policy_node", ["--ros-args", "-p", f"checkpoint:={ckpt}"], env)
     procs.append(policy)
@@ -71,17 +73,17 @@ def test_kill_9_sim_mid_episode_then_restart(domain, tmp_path):
     procs.append(again)
     assert again.wait(60) == 0, again.stderr
     time.sleep(0.3)
-    got = _returns(again.stderr)
+    ends = [json.loads(s.data) for s in obs.samples("episode", since=t_restart)]
+    got = [e["return"] for e in ends if e["event"] == "end"]
     ref = reference_returns(scenario, 2, 2, ckpt)
     print(f"\nsim killed at (episode, slot) {killed_at}; restarted sim J {got}, reference {ref}")
-    assert len(got) == 2
-    np.testing.assert_allclose(got, ref, rtol=1e-6)
+    assert len(got) == 2 and len(_returns(again.stderr)) == 2
+    np.testing.assert_allclose(got, ref, rtol=1e-9)
     after = [rss_key(s) for s in obs.samples("rss", since=t_restart)]
     assert after[0] == (0, 0) and (1, HORIZON) in after
     assert check_twists(obs.samples("cmd")) >= HORIZON + 10 + 2 * HORIZON
     assert policy.proc.poll() is None, policy.stderr
     assert policy.stop() == 0 and "Traceback" not in policy.stderr
-    assert matched(cmd)
 
 
 def _poses(obs, since=-np.inf):
@@ -94,7 +96,7 @@ def test_kill_9_policy_realtime_sim_hovers_until_commands_return(domain, tmp_pat
     env, obs, procs = domain
     scenario = short_scenario(tmp_path, 1000, name="long")   # no episode end in the test
     ckpt = make_checkpoint(tmp_path / "p.safetensors", seed=3)
-    cmd = obs.add("cmd", "rt/uav/cmd_move", "Twist")
+    obs.add("cmd", "rt/uav/cmd_move", "Twist")
     obs.add("pose", "rt/uav/pose", "PointStamped")
     obs.add("rss", "rt/uav/rss", "F64Array")
     obs.start()
@@ -132,7 +134,6 @@ def test_kill_9_policy_realtime_sim_hovers_until_commands_return(domain, tmp_pat
     check_twists(obs.samples("cmd"))
     assert again.stop() == 0 and "Traceback" not in again.stderr
     assert sim.stop() == 0 and "Traceback" not in sim.stderr
-    assert matched(cmd)
 
 
 def _trainer_config(tmp_path):
@@ -228,7 +229,7 @@ def test_kill_9_trainer_resumes_from_the_last_checkpoint(domain, tmp_path):
     procs.append(again)
     again.wait_line(rf"resumed from .*checkpoint.safetensors at episode {on_disk['episodes']} "
                     rf"\({on_disk['updates']} updates\)")
-    line = again.wait_line(rf"checkpoint: .* (\d+) updates", timeout=60)
+    line = again.wait_line(r"checkpoint: .* \d+ updates", timeout=60)
     wait_for(lambda: load_agent(out / "checkpoint.safetensors")[1]["updates"] > on_disk["updates"],
              timeout=60, what="updates beyond the resumed count")
     assert again.stop() == 0 and "Traceback" not in again.stderr
@@ -239,3 +240,45 @@ def test_kill_9_trainer_resumes_from_the_last_checkpoint(domain, tmp_path):
           f"final episodes {final['episodes']}, updates {final['updates']}")
     assert final["episodes"] >= on_disk["episodes"] and final["updates"] > on_disk["updates"]
     assert sim.stop() == 0 and policy.stop() == 0
+
+
+@pytest.mark.xfail(strict=True, reason="bug: TrainerCore starts `transitions` at 0 on resume "
+                   "(uav_rl_ros/nodes/trainer_core.py, __init__), so a resumed checkpoint's "
+                   "progress mixes cumulative episodes/updates with per-process transitions")
+def test_resumed_trainer_counts_transitions_on(tmp_path):
+    """What a restarted trainer_node writes: every progress counter goes on from the
+    checkpoint it resumed (no DDS: the trainer core fed one short episode per process)."""
+    import dataclasses
+
+    from uav_rl_ros.learner.agent import load_agent
+    from uav_rl_ros.learner.config import TrainConfig
+    from uav_rl_ros.nodes.common import rss_data
+    from uav_rl_ros.nodes.sim_core import SimCore
+    from uav_rl_ros.nodes.trainer_core import TrainerCore
+    from uav_rl_ros.scenarios import load_scenario
+
+    cfg = TrainConfig(hidden=[16], num_envs=1, buffer_size=1000, learning_starts=4, batch_size=4,
+                      train_scenarios=["heterogeneous"], val_episodes=2)
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+
+    def one_episode(core, seed):
+        sim = SimCore(scn, seed, 1)
+        events = sim.begin_episode()
+        while events:
+            for e in events:
+                if e.kind == "episode":
+                    core.on_episode(e.payload)
+                elif e.kind == "slot":
+                    core.on_reward(e.payload.reward)
+                    core.on_rss(rss_data(e.payload.episode, e.payload.slot, e.payload.rss_dbw))
+            if not sim.in_episode:
+                break
+            core.on_move(1.5, 0.3)
+            events = sim.step(1.5, 0.3)
+        return load_agent(core.checkpoint())[1]
+
+    first = one_episode(TrainerCore(cfg, tmp_path / "run"), 0)
+    second = one_episode(TrainerCore(cfg, tmp_path / "run", resume=True), 1)
+    assert first["transitions"] == scn.horizon and first["episodes"] == 1
+    assert second["episodes"] == 2 and second["updates"] > first["updates"]
+    assert second["transitions"] == 2 * scn.horizon

@@ -1,0 +1,60 @@
+"""The README's results table: every policy on every scenario, one run, seeded.
+
+    python bench/bench_results.py --episodes 200 --seed 1 [--policy dpg:PATH] [--out results.json]
+
+For each built-in scenario it draws the users of `uav-rl eval --episodes N --seed S`,
+solves the SCA optimum of each episode once, and flies hover, random, oracle, es and the
+learned policy on exactly those users; it prints mean / p05 ratios (J / J optimal) as a
+markdown table and writes everything to JSON. Same numbers as `uav-rl eval --json`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from uav_rl_ros.cli import make_policy
+from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
+from uav_rl_ros.scenarios import BUILTIN, load_scenario
+
+POLICIES = ("hover", "random", "oracle", "es", "dpg")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--policy", default="dpg", help="the learned policy: dpg (shipped) or dpg:PATH")
+    ap.add_argument("--scenarios", nargs="*", default=list(BUILTIN))
+    ap.add_argument("--out", default="results.json")
+    a = ap.parse_args(argv)
+    report = {"episodes": a.episodes, "seed": a.seed, "policy": a.policy, "scenarios": {}}
+    for name in a.scenarios:
+        scn = load_scenario(name)
+        users = eval_users(scn, a.episodes, a.seed)
+        t0 = time.perf_counter()
+        opt, _ = optimal_returns(scn, users)
+        solve_s = time.perf_counter() - t0
+        row = {"optimal_mean_return": float(opt.mean()), "solve_s_per_episode": solve_s / a.episodes}
+        for pol in POLICIES:
+            spec = a.policy if pol == "dpg" else pol
+            r = rollout(make_policy(spec, scn, a.seed), scn, users, a.seed).returns / opt
+            row[pol] = {"mean_ratio": float(r.mean()), "median_ratio": float(np.median(r)),
+                        "p05_ratio": float(np.percentile(r, 5)), "min_ratio": float(r.min())}
+        report["scenarios"][name] = row
+        print(f"{name}: " + "  ".join(f"{p} {row[p]['mean_ratio']:.4f}" for p in POLICIES), flush=True)
+    print(f"\nJ / J optimal, mean (p05), {a.episodes} episodes, seed {a.seed}:\n")
+    print("| scenario | " + " | ".join(POLICIES) + " |")
+    print("|---" * (len(POLICIES) + 1) + "|")
+    for name, row in report["scenarios"].items():
+        print(f"| {name} | " + " | ".join(f"{row[p]['mean_ratio']:.3f} ({row[p]['p05_ratio']:.3f})"
+                                          for p in POLICIES) + " |")
+    with open(a.out, "w") as f:
+        json.dump(report, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
