@@ -161,8 +161,11 @@ def test_observation_contents_and_slot_counting():
     scn = load_scenario("heterogeneous")
     sim = BatchedSim(scn, 3, seed=0)
     obs = sim.reset()
-    assert obs.slot == 0 and sim.t == 0 and np.all(obs.reward == 0) and np.all(obs.position == 0)
+    assert obs.slot == 0 and sim.t == 0 and np.all(obs.position == 0)
     np.testing.assert_array_equal(sim.q, np.tile(scn.start, (3, 1)))
+    # R_0 at q_0 is observed (the UAV measures it before moving) but is not part of J.
+    np.testing.assert_allclose(obs.reward, channel.sum_rate(sim.q, sim.user_positions(), sim.users.powers,
+                                                            scn.channel))
     obs = sim.step(np.array([2.0, 1.0, 0.0]), np.array([0.0, np.pi / 2, 1.0]))
     np.testing.assert_allclose(obs.last_move, [[2, 0], [0, 1], [0, 0]], atol=1e-12)
     np.testing.assert_allclose(obs.position, obs.last_move)
