@@ -45,15 +45,17 @@ def _real_rows(n=12, seed=0):
 
 ROWS = _real_rows()
 
+ROW = st.integers(0, len(ROWS) - 1).map(lambda i: list(ROWS[i]))
 VALUES = st.one_of(
-    st.sampled_from(ROWS),
-    st.tuples(st.sampled_from(ROWS), st.lists(st.tuples(st.integers(0, K - 1), ANY_FLOAT),
-                                              min_size=1, max_size=4)).map(
+    ROW,
+    st.tuples(ROW, st.lists(st.tuples(st.integers(0, K - 1), ANY_FLOAT), min_size=1,
+                            max_size=4)).map(
         lambda t: [v if i not in dict(t[1]) else dict(t[1])[i] for i, v in enumerate(t[0])]),
-    st.tuples(st.sampled_from(ROWS), st.integers(1, K)).map(lambda t: t[0][:t[1]]),
+    st.tuples(ROW, st.integers(1, K)).map(lambda t: t[0][:t[1]]),
     st.lists(ANY_FLOAT, max_size=20),
 )
-STAMP = st.one_of(st.integers(0, 4).map(float), ANY_FLOAT, NASTY_INTS.map(float))
+STAMP = st.one_of(st.integers(0, 4).map(float), ANY_FLOAT,
+                  NASTY_INTS.filter(lambda v: abs(v) < 1e300).map(float))
 EVENT = st.one_of(
     st.text(max_size=40),
     JSONISH.map(json.dumps),
@@ -71,7 +73,7 @@ OP = st.one_of(
     st.tuples(st.just("reward"), ANY_FLOAT), st.tuples(st.just("episode"), EVENT),
     st.tuples(st.just("note"), st.booleans()), st.tuples(st.just("reload"), st.integers(0, 2)),
 )
-OPS = st.lists(OP, min_size=1, max_size=60)
+OPS = st.lists(OP, min_size=8, max_size=80)
 
 
 class Stream:

@@ -42,6 +42,11 @@ Log time and publish time of a message are both its receive time, made strictly
 increasing in callback order, which is the order the tracking reader matches slots by.
 SIGINT/SIGTERM close the bag cleanly (summary, ``rosbag2`` metadata record, and
 ``metadata.yaml`` for a bag directory).
+
+Example:
+
+    recorder_node --ros-args -p output:=run.mcap
+    recorder_node --ros-args -p output:=run_bag -p bag_dir:=true -r __ns:=/uav2
 """
 
 from datetime import datetime

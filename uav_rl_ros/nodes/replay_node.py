@@ -32,6 +32,11 @@ Parameters:
 
 Topics whose type the transport cannot publish are skipped with a warning. The node
 exits when the bag is done (code 0); a bad bag or parameter exits with code 2.
+
+Example:
+
+    replay_node --ros-args -p bag:=run.mcap -p rate:=2.0
+    replay_node --ros-args -p bag:=run.mcap -p rate:=0 -r __ns:=/replay
 """
 
 import time

@@ -133,6 +133,20 @@ def remove_ros_args(argv: list[str]) -> list[str]:
     return parse_ros_args(argv).non_ros_args
 
 
+def _node_help(prog: str, main_fn) -> str:
+    """``<node> --help``: the node module's docstring and its parameters with defaults."""
+    mod = sys.modules.get(getattr(main_fn, '__module__', ''), None)
+    doc = (getattr(mod, '__doc__', None) or '').strip()
+    lines = [f'usage: {prog} [--ros-args [-p name:=value ...] [--params-file FILE] '
+             f'[-r from:=to ...]]', '', doc]
+    defaults = getattr(mod, 'DEFAULTS', None)
+    if isinstance(defaults, dict):
+        lines += ['', 'parameters (name: default):']
+        lines += [f'  {k}: {v!r}' for k, v in defaults.items()]
+    lines += ['', 'All parameters and topics: msg_docs/nodes.md and msg_docs/topics.md.']
+    return '\n'.join(lines)
+
+
 def run_node(main_fn, args: list[str] | None = None) -> int:
     """Run a node's main the Jazzy-safe way and return the process exit code.
 
@@ -141,6 +155,11 @@ def run_node(main_fn, args: list[str] | None = None) -> int:
     (RosArgsError, ParameterError, TransportError) prints one line and returns 2.
     """
     prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else 'node'
+    argv = sys.argv[1:] if args is None else list(args)
+    plain = argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
+    if '-h' in plain or '--help' in plain:
+        print(_node_help(prog, main_fn))
+        return 0
     restore = install_signal_handlers()
     node = None
     exit_exceptions = (KeyboardInterrupt,)
