@@ -1,3 +1,17 @@
+# Copyright 2026 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Timing of the SCA optimiser (uav_rl_ros.optimal) on the paper's setup and on a large one.
 
 Paper setup (Section IV): start (10, 10), K = 15 users uniform in [80, 100]^2, T = 75, V = 2 m,
