@@ -242,9 +242,6 @@ def test_kill_9_trainer_resumes_from_the_last_checkpoint(domain, tmp_path):
     assert sim.stop() == 0 and policy.stop() == 0
 
 
-@pytest.mark.xfail(strict=True, reason="bug: TrainerCore starts `transitions` at 0 on resume "
-                   "(uav_rl_ros/nodes/trainer_core.py, __init__), so a resumed checkpoint's "
-                   "progress mixes cumulative episodes/updates with per-process transitions")
 def test_resumed_trainer_counts_transitions_on(tmp_path):
     """What a restarted trainer_node writes: every progress counter goes on from the
     checkpoint it resumed (no DDS: the trainer core fed one short episode per process)."""

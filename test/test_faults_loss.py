@@ -100,12 +100,16 @@ def loop(tmp_path, monkeypatch):
 def test_lockstep_with_retransmit_loses_no_slot(loop, tmp_path):
     """20 % of rss and of moves dropped: retransmissions fill every hole, J is exact."""
     scenario = short_scenario(tmp_path, 30)
-    lossy = loop(0.2)
-    run = lossy.fly(scenario, 2, "-p", "slot_rate:=0.0", "-p", "retransmit_s:=0.1")
+    lossy = loop(0.0)
+    args = ("-p", "slot_rate:=0.0", "-p", "retransmit_s:=0.1")
+    clean = lossy.fly(scenario, 2, *args)
+    lossy.set_loss(0.2)
+    run = lossy.fly(scenario, 2, *args)
     ref = reference_returns(scenario, SEED, 2, lossy.ckpt)
     print(f"\nlockstep, p = 0.2: {run['rss_dropped']} rss and {run['cmd_dropped']} moves dropped, "
-          f"{run['repeats']} rss re-published, {run['seconds']:.1f} s; J {run['returns']} "
-          f"(reference {ref})")
+          f"{run['repeats']} rss re-published, {run['seconds']:.1f} s (lossless "
+          f"{clean['seconds']:.1f} s); J {run['returns']} (reference {ref})")
+    np.testing.assert_allclose(clean["returns"], ref, rtol=1e-9)
     assert run["rss_dropped"] > 0 and run["cmd_dropped"] > 0 and run["repeats"] > 0
     np.testing.assert_allclose(run["returns"], ref, rtol=1e-9)
     check_twists(lossy.obs.samples("cmd"))

@@ -6,9 +6,8 @@ CheckpointError (policy_node's factory a PolicyError) -- never another exception
 a hang (a per-example deadline). The inputs are random text and bytes, and real files
 (the built-in scenarios, a recorded run, a trained checkpoint) with random damage.
 
-Known bugs, each pinned by a strict xfail test below, are tolerated by the property
-tests through ``KNOWN`` until fixed; a fix makes its xfail test pass (XPASS, a failure)
-as a reminder to delete both.
+Bugs this suite found are fixed and kept as regression tests (test_fixed_bug_*); any
+new known bug would be listed in ``KNOWN`` and tolerated by the property tests until fixed.
 """
 from __future__ import annotations
 
@@ -35,35 +34,9 @@ from test_nodes_helpers import make_checkpoint, write_tracking_bag
 
 pytestmark = pytest.mark.timeout(240)
 
-# (exception type, message pattern) of bugs reported to the lead, see the xfail tests.
-KNOWN = {
-    "scenario": [
-        # scenarios._num: int(v) before math.isfinite(v): NaN/inf in an integer field.
-        (ValueError, r"cannot convert float NaN to integer"),
-        (OverflowError, r"cannot convert float infinity to integer"),
-        # scenarios._num: math.isfinite of an int beyond the double range.
-        (OverflowError, r"int too large to convert to float"),
-        # load_scenario: parser errors outside (YAMLError, JSONDecodeError).
-        (RecursionError, r"maximum recursion depth"),
-        (ValueError, r"Exceeds the limit \(\d+ digits\) for integer string conversion"),
-    ],
-    "bag": [
-        # bag/reader.py _resolve_dir: metadata.yaml whose rosbag2_bagfile_information is not
-        # a mapping, or whose relative_file_paths is not a list of names.
-        (AttributeError, r"object has no attribute 'get'"),
-        (TypeError, r"object is not iterable|unsupported operand type\(s\) for /"),
-        # bag/reader.py Bag._topics: topics_with_message_count entries that are not mappings.
-        (TypeError, r"argument of type '\w+' is not iterable|unhashable type"),
-        # bag/reader.py Bag.__init__: relative_file_paths: [] -> self._files[0].
-        (IndexError, r"list index out of range"),
-        (RecursionError, r"maximum recursion depth"),
-    ],
-    "checkpoint": [
-        # learner/checkpoint.py checkpoint_config: state_dim is not checked to be >= 1;
-        # load_agent builds the networks from it before any tensor shape is compared.
-        (RuntimeError, r"negative dimension"),
-    ],
-}
+# (exception type, message pattern) of known, unfixed bugs that the property tests tolerate.
+# All bugs this suite found are fixed; their regression tests are below (test_fixed_bug_*).
+KNOWN: dict = {}
 
 
 class Blobs(list):
@@ -175,36 +148,28 @@ def test_scenario_files_load_or_raise_scenario_error(tmp_path_factory, case):
     _load_scenario(str(path))
 
 
-@pytest.mark.xfail(strict=True, reason="bug (scenarios._num): NaN/inf in an integer field "
-                   "reaches int() before the finiteness check -> ValueError/OverflowError")
 @pytest.mark.parametrize("doc", [{"horizon": float("nan")}, {"users": {"count": float("inf")}},
                                  {"mobility": {"pause": float("nan")}}])
-def test_known_bug_nonfinite_integer_field(doc):
+def test_fixed_bug_nonfinite_integer_field(doc):
     with pytest.raises(ScenarioError):
         load_scenario(doc)
 
 
-@pytest.mark.xfail(strict=True, reason="bug (scenarios._num): math.isfinite of an int beyond "
-                   "the double range -> OverflowError")
-def test_known_bug_huge_integer():
+def test_fixed_bug_huge_integer():
     with pytest.raises(ScenarioError):
         load_scenario({"max_step": 10**400})
 
 
-@pytest.mark.xfail(strict=True, reason="bug (scenarios.load_scenario): RecursionError and "
-                   "ValueError of the YAML/JSON parsers are not turned into ScenarioError")
 @pytest.mark.parametrize("suffix, text", [(".yaml", "[" * 100_000), (".json", "[" * 100_000),
                                           (".json", '{"horizon": 1' + "0" * 5000 + "}")])
-def test_known_bug_parser_errors(tmp_path, suffix, text):
+def test_fixed_bug_parser_errors(tmp_path, suffix, text):
     path = tmp_path / f"s{suffix}"
     path.write_text(text)
     with pytest.raises(ScenarioError):
         load_scenario(str(path))
 
 
-@pytest.mark.xfail(strict=True, reason="bug (scenarios._num, as above): sim_node prints a "
-                   "traceback for a scenario file with horizon: .nan instead of one line, exit 2")
-def test_known_bug_reaches_sim_node_as_a_traceback(tmp_path):
+def test_fixed_bug_reaches_sim_node_as_a_traceback(tmp_path):
     from test_nodes_helpers import node_env
 
     bad = tmp_path / "bad.yaml"
@@ -352,31 +317,27 @@ def test_bag_directory_with_damaged_metadata(real_bag_dir, tmp_path_factory, dat
     _read_all(d)
 
 
-@pytest.mark.xfail(strict=True, reason="bug (bag/reader.py _resolve_dir, Bag.__init__): a "
-                   "metadata.yaml of the wrong shape raises AttributeError/TypeError/IndexError, "
-                   "not BagError")
 @pytest.mark.parametrize("info", ["", "[1]", "{storage_identifier: mcap, relative_file_paths: 5}",
                                   "{storage_identifier: mcap, relative_file_paths: [5]}",
                                   "{storage_identifier: mcap, relative_file_paths: []}"])
-def test_known_bug_bag_metadata_shapes(tmp_path, info):
+def test_fixed_bug_bag_metadata_shapes(tmp_path, info):
     (tmp_path / "metadata.yaml").write_text(f"rosbag2_bagfile_information: {info}\n")
     with pytest.raises(BagError):
         open_bag(tmp_path)
 
 
-@pytest.mark.xfail(strict=True, reason="bug (bag/reader.py Bag._topics): an entry of "
-                   "topics_with_message_count that is not a mapping raises TypeError/AttributeError")
 @pytest.mark.parametrize("entry", ["[true]", "[{topic_metadata: true}]", "[[1]]",
                                    "[{topic_metadata: {name: [1]}}]", "7"])
-def test_known_bug_bag_metadata_topics(real_bag_dir, tmp_path, entry):
+def test_fixed_bug_bag_metadata_topics(real_bag_dir, tmp_path, entry):
     meta, name, mcap = real_bag_dir
     info = dict(meta["rosbag2_bagfile_information"])
     info["topics_with_message_count"] = yaml.safe_load(entry)
     (tmp_path / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}))
     (tmp_path / name).write_bytes(mcap)
-    with pytest.raises(BagError):
-        with open_bag(tmp_path) as b:
-            assert b.topics
+    # metadata.yaml only adds type hashes to what the MCAP file itself says, so malformed
+    # topic entries are skipped: the bag opens with the topics of its .mcap file.
+    with open_bag(tmp_path) as b:
+        assert b.topics and all(isinstance(t.type_hash, str) for t in b.topics.values())
 
 
 # --- checkpoints -------------------------------------------------------------------------
@@ -494,11 +455,7 @@ except BaseException as exc:
 """
 
 
-@pytest.mark.xfail(strict=True, reason="bug (learner/agent.py load_agent): the network is built "
-                   "from the metadata's config before any tensor shape is checked, so a "
-                   "checkpoint claiming hidden=[100000, 100000] allocates 40 GB (RuntimeError "
-                   "under a memory limit; without one, the process may be OOM-killed)")
-def test_known_bug_checkpoint_metadata_sizes_are_checked_before_allocating(real_ckpts, tmp_path):
+def test_fixed_bug_checkpoint_metadata_sizes_are_checked_before_allocating(real_ckpts, tmp_path):
     """(Run in a child process under a 6 GB address-space limit: it must never take the
     machine's memory.)"""
     src = tmp_path / "real.safetensors"
@@ -510,9 +467,7 @@ def test_known_bug_checkpoint_metadata_sizes_are_checked_before_allocating(real_
     assert r.stdout.startswith("CheckpointError"), r.stdout
 
 
-@pytest.mark.xfail(strict=True, reason="bug (learner/checkpoint.py checkpoint_config): a negative "
-                   "state_dim in the metadata reaches torch (RuntimeError), not CheckpointError")
-def test_known_bug_negative_state_dim(real_ckpts, tmp_path):
+def test_fixed_bug_negative_state_dim(real_ckpts, tmp_path):
     from safetensors.torch import load, save
 
     data = real_ckpts[0]

@@ -125,7 +125,7 @@ def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
     try:
         text = path.read_text()
         data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as e:
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, ValueError, RecursionError) as e:
         raise ScenarioError(f"scenario file {str(path)!r}: cannot be parsed: {_parse_problem(e)}") from None
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario file {str(path)!r}: top level must be a mapping")
@@ -158,15 +158,19 @@ _MOBILITY_KEYS = {"model", "switch_slot", "region", "speed", "pause", "alpha"}
 def _num(v, name, lo=None, hi=None, lo_open=False, integer=False):
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ScenarioError(f"scenario field {name!r}: expected a number, got {v!r}")
+    try:
+        f = float(v)
+    except OverflowError:
+        raise ScenarioError(f"scenario field {name!r}: number too large") from None
+    if not math.isfinite(f):
+        raise ScenarioError(f"scenario field {name!r}: must be finite, got {v!r}")
     if integer and int(v) != v:
         raise ScenarioError(f"scenario field {name!r}: expected an integer, got {v!r}")
-    if not math.isfinite(v):
-        raise ScenarioError(f"scenario field {name!r}: must be finite, got {v!r}")
-    if lo is not None and (v <= lo if lo_open else v < lo):
+    if lo is not None and (f <= lo if lo_open else f < lo):
         raise ScenarioError(f"scenario field {name!r}: must be {'>' if lo_open else '>='} {lo}, got {v!r}")
-    if hi is not None and v > hi:
+    if hi is not None and f > hi:
         raise ScenarioError(f"scenario field {name!r}: must be <= {hi}, got {v!r}")
-    return int(v) if integer else float(v)
+    return int(v) if integer else f
 
 
 def _point(v, name):

@@ -562,9 +562,16 @@ def _resolve_dir(path: Path):
         info = loaded['rosbag2_bagfile_information']
         storage = info.get('storage_identifier', '')
         names = info['relative_file_paths']
-    except (OSError, yaml.YAMLError, KeyError, TypeError, UnicodeDecodeError) as err:
+        if not isinstance(info, dict):
+            raise TypeError('rosbag2_bagfile_information is not a mapping')
+        if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
+            raise TypeError('relative_file_paths is not a list of file names')
+        if not isinstance(storage, str):
+            raise TypeError('storage_identifier is not a string')
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, IndexError, ValueError,
+            UnicodeDecodeError, RecursionError) as err:
         raise BagError(f'{meta_path}: unreadable bag metadata ({type(err).__name__}: '
-                       f'{err})') from None
+                       f'{str(err).splitlines()[0] if str(err) else ""})') from None
     if storage != 'mcap':
         raise BagError(f'{path}: storage {storage!r} is not MCAP')
     if info.get('compression_mode', '') not in ('', None):
@@ -633,9 +640,12 @@ class Bag:
 
     def _topics(self):
         yaml_topics = {}
-        for item in (self.bag_metadata or {}).get('topics_with_message_count') or []:
-            meta = (item or {}).get('topic_metadata') or {}
-            if 'name' in meta:
+        meta_info = self.bag_metadata if isinstance(self.bag_metadata, dict) else {}
+        items = meta_info.get('topics_with_message_count') or []
+        # metadata.yaml is advisory (only type hashes come from it): skip malformed entries.
+        for item in items if isinstance(items, list) else []:
+            meta = item.get('topic_metadata') if isinstance(item, dict) else None
+            if isinstance(meta, dict) and isinstance(meta.get('name'), str):
                 yaml_topics[meta['name']] = meta
         topics = {}
         for f in self._files:
@@ -651,6 +661,7 @@ class Bag:
                 type_hash = ch.metadata.get('topic_type_hash', '')
                 if not type_hash:
                     type_hash = yaml_topics.get(ch.topic, {}).get('type_description_hash', '')
+                    type_hash = type_hash if isinstance(type_hash, str) else ''
                 topics[ch.topic] = TopicInfo(
                     ch.topic, schema.name if schema else '', count, qos, type_hash or '',
                     schema.data.decode('utf-8', 'replace') if schema else '',

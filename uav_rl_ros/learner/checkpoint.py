@@ -119,7 +119,11 @@ def checkpoint_config(meta: dict, path) -> tuple[TrainConfig, int, dict]:
         cfg = TrainConfig.from_dict(json.loads(meta["config"]))
         state_dim = int(meta["state_dim"])
         progress = json.loads(meta.get("progress", "{}"))
-    except (KeyError, ValueError, TypeError, ConfigError) as e:
+        if not 1 <= state_dim <= 1_000_000:
+            raise ValueError(f"state_dim {state_dim} out of range")
+        if not isinstance(progress, dict):
+            raise ValueError("progress is not a mapping")
+    except (KeyError, ValueError, TypeError, ConfigError, RecursionError) as e:
         raise CheckpointError(f"checkpoint {str(path)!r}: damaged metadata ({e})") from None
     return cfg, state_dim, progress
 

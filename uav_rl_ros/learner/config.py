@@ -22,6 +22,10 @@ from pathlib import Path
 import yaml
 
 
+MAX_WIDTH = 4096
+"""Widest layer a configuration may ask for."""
+
+
 class ConfigError(ValueError):
     """A training configuration that cannot be used; one line naming the field."""
 
@@ -156,9 +160,15 @@ class TrainConfig:
                 bad(name, f"must be one of {allowed}")
         if not self.train_scenarios:
             bad("train_scenarios", "must list at least one scenario")
-        if (not isinstance(self.hidden, list) or not self.hidden
-                or not all(isinstance(h, int) and h > 0 for h in self.hidden)):
-            bad("hidden", "must be a list of positive integers")
+        if (not isinstance(self.hidden, list) or not self.hidden or len(self.hidden) > 16
+                or not all(isinstance(h, int) and not isinstance(h, bool) and 0 < h <= MAX_WIDTH
+                           for h in self.hidden)):
+            bad("hidden", f"must be a list of at most 16 integers in [1, {MAX_WIDTH}]")
+        # Sizes are bounded so that a hostile checkpoint cannot make us allocate gigabytes.
+        if self.feature_dim > MAX_WIDTH:
+            bad("feature_dim", f"must be <= {MAX_WIDTH}")
+        if self.window > 1000:
+            bad("window", "must be <= 1000")
         r = self.num_users_range
         if not (isinstance(r, list) and len(r) == 2 and all(isinstance(x, int) and x >= 1 for x in r) and r[0] <= r[1]):
             bad("num_users_range", "must be [min, max] with 1 <= min <= max")

@@ -78,6 +78,8 @@ class Trainer:
         self.pending_updates = 0.0
         self.curve: list[dict] = []
         self.best_val = -np.inf
+        self.progress: dict = {}
+        """The progress record of the checkpoint this run resumed from (empty if none)."""
         self.val_scn = load_scenario(cfg.val_scenario)
         self._val_users = None
         self._val_opt = None
@@ -97,6 +99,7 @@ class Trainer:
             raise CheckpointError(f"checkpoint {str(path)!r}: was trained with {k}={theirs.get(k, sdim)!r}, "
                                   f"this run asks for {mine.get(k, self.state_dim)!r}; use another --out")
         load_into(self.agent, tensors, path, full=True)
+        self.progress = progress
         self.agent.updates = int(progress.get("updates", 0))
         self.episodes = int(progress.get("episodes", 0))
         self.wall_s = float(progress.get("wall_s", 0.0))

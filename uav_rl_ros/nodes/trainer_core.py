@@ -87,7 +87,8 @@ class TrainerCore:
         self._waiting = None    # (rss, rewards heard) of slot t+1, before slot t's move
         self._deferred = deque()    # later (rss, rewards heard), while one is waiting
         self._return = 0.0
-        self.transitions = 0
+        # Counters go on from a resumed checkpoint, like its episodes and updates.
+        self.transitions = int(self.trainer.progress.get('transitions', 0)) if self.resumed else 0
         self.saved_at = self.transitions
         self._updates_due = 0.0
         # The offline trainer makes updates_per_step updates per num_envs transitions.
