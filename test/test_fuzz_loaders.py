@@ -372,7 +372,7 @@ def _load_ckpt(path):
                 raise
 
 
-SAFE_INTS = st.integers(-3, 64)   # sizes a loader may build before checking (see xfail below)
+SAFE_INTS = st.integers(-3, 64)   # small sizes, so a fuzzed checkpoint stays cheap to build
 SAFE_JSON = st.recursive(st.one_of(st.none(), st.booleans(), SAFE_INTS, ANY_FLOAT,
                                    st.text(max_size=8)),
                          lambda inner: st.lists(inner, max_size=3), max_leaves=6)

@@ -35,16 +35,9 @@ pytestmark = pytest.mark.timeout(240)
 
 K = 15
 
-# (exception type name, message pattern) of bugs reported to the lead, each pinned by a
-# strict xfail test below; the property tests tolerate them until they are fixed.
-KNOWN = [
-    # features.py:117 (DifferenceWindow gradient fit) and baselines.py:130 (es): the 2x2
-    # normal equations go singular once a hostile V (/uav/episode max_step ~1e12 m or more) makes
-    # the commanded positions huge; np.linalg.solve raises out of PolicyCore.on_rss.
-    ("LinAlgError", r"Singular matrix"),
-    # policy_core.py:192: math.isfinite(max_step) on an int beyond the double range.
-    ("OverflowError", r"int too large to convert to float"),
-]
+# (exception type name, message pattern) of known, unfixed bugs the property tests tolerate.
+# The bugs this suite found are fixed; their regression tests are test_fixed_bug_* below.
+KNOWN: list = []
 
 
 def _known(exc) -> bool:
@@ -119,12 +112,12 @@ class Stream:
 
 
 def _check_move(move, core, v_before=None):
-    """Finite, 0 <= z <= V. A repeat is the cached move of its slot: V is the one it was
-    made under (``v_before``), see the strict xfail test below for a repeat after V shrank."""
+    """Finite, 0 <= z <= V, repeats included (a repeat is clipped to the V now in force;
+    ``v_before`` is accepted for callers that pass it)."""
     if move is None:
         return
     assert math.isfinite(move.z) and math.isfinite(move.theta), move
-    v = max(core.max_step, v_before or 0.0) if move.repeat else core.max_step
+    v = core.max_step
     assert 0.0 <= move.z <= v, (move, core.max_step)
 
 
@@ -371,29 +364,20 @@ def _rows_then_event(core, event, upto=12):
     return moves
 
 
-@pytest.mark.xfail(strict=True, reason="bug (features.py:117, baselines.py:130): with a hostile "
-                   "V from /uav/episode the gradient fit raises LinAlgError out of "
-                   "PolicyCore.on_rss; the slot is never answered, and its retransmissions are "
-                   "taken as duplicates of an unanswered slot, so a lockstep loop stalls")
 @pytest.mark.parametrize("policy, v", [("dpg", 1.1e15), ("es", 1e12)])
-def test_known_bug_huge_max_step_stalls_the_policy(policy, v, ckpts):
+def test_fixed_bug_huge_max_step_stalls_the_policy(policy, v, ckpts):
     core = PolicyCore(PolicyFactory(policy, ckpts[0] if policy == "dpg" else ""))
     moves = _rows_then_event(core, {"event": "start", "horizon": 75, "max_step": v})
     assert all(m is not None for m in moves)
 
 
-@pytest.mark.xfail(strict=True, reason="bug (policy_core.py:192): max_step an int beyond the "
-                   "double range raises OverflowError instead of the bad-max_step warning")
-def test_known_bug_huge_int_max_step(ckpts):
+def test_fixed_bug_huge_int_max_step(ckpts):
     core = PolicyCore(PolicyFactory("hover"))
     core.on_episode({"event": "start", "horizon": 75, "max_step": 10**400})
     assert core.max_step == 2.0
 
 
-@pytest.mark.xfail(strict=True, reason="bug (policy_core.py _duplicate): the cached move of a "
-                   "retransmitted slot is re-sent as it was, even after a start event lowered V, "
-                   "so a published z can exceed the V in force (sim_node clips it)")
-def test_known_bug_repeat_after_v_shrinks(ckpts):
+def test_fixed_bug_repeat_after_v_shrinks(ckpts):
     from uav_rl_ros.nodes.common import rss_data
 
     core = PolicyCore(PolicyFactory("dpg", ckpts[0]))

@@ -125,7 +125,8 @@ class ExtremumSeeking(Policy):
         pc = p - p.mean(axis=1, keepdims=True)
         yc = y - y.mean(axis=1, keepdims=True)
         # Batched 2x2 normal equations with a tiny ridge for collinear histories.
-        a = np.einsum("nmi,nmj->nij", pc, pc) + 1e-6 * np.eye(2)
+        a = np.einsum("nmi,nmj->nij", pc, pc)
+        a = a + (1e-6 + 1e-9 * np.trace(a, axis1=1, axis2=2))[:, None, None] * np.eye(2)
         b = np.einsum("nmi,nm->ni", pc, yc)
         g = np.linalg.solve(a, b[..., None])[..., 0]
         norm = np.linalg.norm(g, axis=-1)

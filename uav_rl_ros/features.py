@@ -114,7 +114,9 @@ class DifferenceWindow:
         pc = (p - (w[..., None] * p).sum(1, keepdims=True) / cnt[..., None]) * w[..., None]
         yc = (y - (w * y).sum(1, keepdims=True) / cnt) * w
         scatter = np.einsum("nmi,nmj->nij", pc, pc)
-        g = np.linalg.solve(scatter + 1e-3 * np.eye(2), np.einsum("nmi,nm->ni", pc, yc)[..., None])[..., 0]
+        # Ridge relative to the scatter's size, so the 2x2 system stays regular at any scale.
+        ridge = (1e-3 + 1e-9 * np.trace(scatter, axis1=1, axis2=2))[:, None, None] * np.eye(2)
+        g = np.linalg.solve(scatter + ridge, np.einsum("nmi,nm->ni", pc, yc)[..., None])[..., 0]
         ev = np.linalg.eigvalsh(scatter)
         collinear = 1.0 - ev[:, 0] / np.maximum(ev[:, 1], 1e-9)
         valid = (self.count >= 3) & (ev[:, 1] > 1e-6)

@@ -152,6 +152,17 @@ def _ignore(*_args):
     return None
 
 
+MAX_STEP_LIMIT = 1e4
+"""Largest V (metres per slot) an episode start event may set; beyond it is a bad value."""
+
+
+def _finite_number(x) -> bool:
+    try:
+        return math.isfinite(x)
+    except OverflowError:      # an int beyond the double range
+        return False
+
+
 class PolicyCore:
     """Gap-aware driver of one Policy for the stream of /uav/rss samples."""
 
@@ -189,7 +200,8 @@ class PolicyCore:
             self.warn('episode_event', f'/uav/episode start without a valid horizon '
                       f'({horizon!r}); keeping T = {self.horizon}')
         if max_step is not None:
-            if isinstance(max_step, (int, float)) and math.isfinite(max_step) and max_step > 0:
+            if (isinstance(max_step, (int, float)) and not isinstance(max_step, bool)
+                    and _finite_number(max_step) and 0 < max_step <= MAX_STEP_LIMIT):
                 if float(max_step) != self.max_step:
                     self.info(f'max_step V = {max_step:g} m from the episode start event')
                 self.max_step = float(max_step)
@@ -315,7 +327,8 @@ class PolicyCore:
         if cache[1] and cache[2] == 1:
             return None
         m = cache[0]
-        return Move(m.z, m.theta, m.episode, m.slot, repeat=True)
+        # V may have been lowered by a start event since the move was cached.
+        return Move(min(m.z, self.max_step), m.theta, m.episode, m.slot, repeat=True)
 
     def _ensure_policy(self, k: int):
         """(policy, rebuilt): the policy for K users and the current T and V."""
