@@ -30,7 +30,7 @@ SEED = 4
 class LossyLoop:
     """policy_node plus the two relays, on one private domain; sim_node runs on demand."""
 
-    def __init__(self, tmp_path, p: float):
+    def __init__(self, tmp_path, p: float, shipped: bool = False):
         self.env = node_env()
         self.wire = Wire(int(self.env["ROS_DOMAIN_ID"]))
         self.obs = Observer(self.wire)
@@ -41,7 +41,14 @@ class LossyLoop:
         self.rss = Relay(self.wire, "rt/sim_out/rss", "rt/uav/rss", "F64Array", p, SEED)
         self.cmd = Relay(self.wire, "rt/policy_out/cmd_move", "rt/uav/cmd_move", "Twist", p,
                          SEED + 1)
-        self.ckpt = make_checkpoint(tmp_path / "p.safetensors", seed=3)
+        if shipped:
+            from uav_rl_ros.learner.agent import shipped_policy_path
+
+            self.ckpt = shipped_policy_path()
+            if not self.ckpt.is_file():
+                pytest.skip("the shipped policy is not installed")
+        else:
+            self.ckpt = make_checkpoint(tmp_path / "p.safetensors", seed=3)
         self.procs = []
         self.policy = self.start("policy_node", "-p", f"checkpoint:={self.ckpt}",
                                  "-r", "uav/cmd_move:=/policy_out/cmd_move")
@@ -88,8 +95,8 @@ def loop(tmp_path, monkeypatch):
     monkeypatch.setenv("CYCLONEDDS_URI", LOOPBACK_CYCLONEDDS_URI)
     made = []
 
-    def make(p):
-        made.append(LossyLoop(tmp_path, p))
+    def make(p, shipped=False):
+        made.append(LossyLoop(tmp_path, p, shipped))
         return made[-1]
 
     yield make
@@ -149,11 +156,12 @@ def test_realtime_loss_completes_and_costs_ratio(loop, tmp_path):
 @pytest.mark.slow
 def test_realtime_loss_sweep(loop, tmp_path):
     """The figures of msg_docs/faults.md: J / J* against the share of samples dropped
-    (both directions), the heterogeneous scenario (T = 75), realtime at 20 Hz."""
+    (both directions), the shipped policy, the heterogeneous scenario (T = 75), realtime
+    at 20 Hz."""
     from uav_rl_ros.scenarios import config_dir
 
     scenario = config_dir() / "scenario_heterogeneous.yaml"
-    lossy = loop(0.0)
+    lossy = loop(0.0, shipped=True)
     rows = []
     for p in (0.0, 0.05, 0.1, 0.2, 0.3, 0.5):
         run, ratio = _realtime_ratios(lossy, scenario, 3, p, 20.0)
