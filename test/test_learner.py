@@ -62,8 +62,6 @@ def test_hard_target_update_copies_and_soft_moves_by_tau():
     p, pt = next(a.actor.parameters()), next(a.actor_targ.parameters())
     assert not torch.allclose(p, pt)
     a.hard_update()
-    for p, pt in zip(a.parameters(), a.actor_targ.parameters()):
-        pass
     for net, targ in ((a.actor, a.actor_targ), (a.critics, a.critics_targ), (a.feature, a.feature_targ)):
         for p, pt in zip(net.parameters(), targ.parameters()):
             assert torch.equal(p, pt)

@@ -107,7 +107,6 @@ class DifferenceWindow:
         Returns (gradient dB/m (N, 2), collinearity in [0, 1] (N,), valid (N,) bool): with
         fewer than 3 points, or points on a line, the fit only knows the along-track part.
         """
-        n = self.num_envs
         w = (np.arange(self.window + 1)[None, :] < self.count[:, None]).astype(float)   # (N, L+1)
         cnt = w.sum(axis=1, keepdims=True)
         p, y = self.pos_hist, self.tot_hist

@@ -35,7 +35,8 @@ from ..scenarios import Scenario, UserDraw, draw_users, load_scenario
 from ..sim import BatchedSim
 from .agent import DpgPolicy, build_state
 from .buffer import ReplayBuffer
-from .checkpoint import CheckpointError, checkpoint_config, load_into, read_checkpoint, save_checkpoint
+from .checkpoint import (CheckpointError, atomic_write, checkpoint_config, load_into, read_checkpoint,
+                         save_checkpoint)
 from .config import TrainConfig
 from .dpg import DPGAgent, learning_reward
 from .networks import to_move
@@ -220,7 +221,6 @@ class Trainer:
         return row
 
     def _write_curve(self) -> None:
-        from .checkpoint import atomic_write
         lines = [",".join(CURVE_FIELDS)] + [",".join(str(r[k]) for k in CURVE_FIELDS) for r in self.curve]
         atomic_write(self.out / "curve.csv", ("\n".join(lines) + "\n").encode())
         atomic_write(self.out / "curve.json", json.dumps({"config": self.cfg.to_dict(), "curve": self.curve},
