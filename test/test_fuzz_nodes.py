@@ -82,7 +82,7 @@ OP = st.one_of(
     st.tuples(st.just("stamp"), STAMP, STAMP, VALUES,
               st.one_of(st.just(2), st.integers(0, 2**32 - 1))),
     st.tuples(st.just("reward"), ANY_FLOAT), st.tuples(st.just("episode"), EVENT),
-    st.tuples(st.just("note"), st.booleans()), st.tuples(st.just("reload"), st.integers(0, 2)),
+    st.tuples(st.just("reload"), st.integers(0, 2)),
 )
 OPS = st.lists(OP, min_size=8, max_size=80)
 
@@ -152,8 +152,6 @@ def _one_op(core, op, stream, ckpts, v_seen):
             except BadMessage:
                 return
             core.on_episode(event)
-        elif kind == "note":
-            core.note_published(op[1])
         elif kind == "reload":
             core.reload(ckpts[op[1]])
         else:
@@ -279,7 +277,7 @@ def test_policy_node_callbacks_publish_only_good_twists(private_domain, ckpts, c
                     node.on_episode(m["std_msgs/msg/String"](data=op[1]))
                 elif kind == "reload":
                     node.on_checkpoint(m["std_msgs/msg/String"](data=ckpts[op[1]]))
-                elif kind != "note":
+                else:
                     got = stream.rss(op)
                     if got is not None:
                         node.on_rss(rss_msg(*got))
@@ -384,7 +382,6 @@ def test_fixed_bug_repeat_after_v_shrinks(ckpts):
     for t in range(3):
         first = core.on_rss(rss_data(0, t, ROWS[t]))
     assert first.z > 1.0
-    core.note_published(False)
     core.on_episode({"event": "start", "horizon": 75, "max_step": 1.0})
     again = core.on_rss(rss_data(0, 2, ROWS[2]))
     assert again.repeat and again.z <= core.max_step

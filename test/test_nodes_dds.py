@@ -168,8 +168,8 @@ def test_hostile_rss_never_gets_a_bad_move_out_of_policy_node(wire, tmp_path):
     script = [
         (0, 0, good, 2, "move"), (0, 1, good, 2, "move"), (0, 2, nan, 2, "hover"),
         (0, 3, inf, 2, "hover"), (0, 4, good[:7], 2, "move"),            # K changed
-        (0, 4, good[:7], 2, None),            # duplicate: crossed a delivered move
-        (0, 4, good[:7], 2, "repeat"),        # asked again: the cached move
+        (0, 4, good[:7], 2, "repeat"),        # a copy: the cached move
+        (0, 4, good[:7], 2, "repeat"),        # and again
         (0, 1, good, 2, None),                # out of order
         (0, 6, good[:7], 2, "move"),          # dropped slot
         (-1, 7, good, 2, None), (0, 7.5, good, 2, None), (0, 7, good, 0, None),
@@ -234,6 +234,46 @@ def test_hostile_moves_are_clipped_or_hover_in_sim_node(wire, tmp_path):
     steps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
     np.testing.assert_allclose(steps, [h[2] for h in hostile], atol=1e-9)
     assert "non-finite move" in sim.stderr and "outside [0, 2]" in sim.stderr
+
+
+def test_late_copies_of_a_move_are_not_flown_as_the_next_slot(wire, tmp_path):
+    """A stand-in policy answers slot 2 only after three copies of its rss, then once per
+    copy (as policy_node does after a link cut): sim_node flies one of them for slot 2
+    and every later slot with its own move, including a slot-4 move equal to slot 3's."""
+    w, env, procs = wire
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text("name: short\nhorizon: 8\nstart: [50, 50]\n"
+                        "users: {count: 4, region: [[70, 90], [30, 50]]}\n")
+    rss = w.reader("rt/uav/rss", "F64Array")
+    pose = w.reader("rt/uav/pose", "PointStamped")
+    cmd = w.writer("rt/uav/cmd_move", "Twist")
+    sim = NodeProc("sim_node", ["--ros-args", "-p", f"scenario:={scenario}", "-p", "episodes:=1",
+                                "-p", "retransmit_s:=0.2"] + FAST, env)
+    procs.append(sim)
+    steps = [0.2, 0.4, 0.6, 0.8, 0.8, 1.0, 1.2, 1.4]     # slot 4 repeats slot 3's move
+    copies, poses = {}, []
+    deadline = time.monotonic() + 30
+    while sim.proc.poll() is None and time.monotonic() < deadline:
+        for s in take(rss, 50):
+            slot = int(s.data[1])
+            copies[slot] = copies.get(slot, 0) + 1
+            if slot >= len(steps):
+                continue
+            if slot == 2 and copies[slot] < 3:
+                continue                                  # "lost": wait for copies
+            for _ in range(3 if slot == 2 and copies[slot] == 3 else 1):
+                cmd.write(w.twist(steps[slot], 0.25 * slot))
+        poses += take(pose, 50)
+        time.sleep(0.01)
+    poses += take(pose, 50)
+    assert sim.wait() == 0, sim.stderr
+    assert copies[2] >= 3 and all(copies[t] == 1 for t in (0, 1, 3, 4, 5, 6, 7)), copies
+    xy = np.array([(p.point.x, p.point.y) for p in poses])
+    assert len(xy) == 9
+    flown = np.diff(xy, axis=0)
+    want = np.array([(z * math.cos(0.25 * t), z * math.sin(0.25 * t))
+                     for t, z in enumerate(steps)])
+    np.testing.assert_allclose(flown, want, atol=1e-9)
 
 
 def test_hot_reload_switches_the_policy(wire, tmp_path):

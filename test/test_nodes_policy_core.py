@@ -125,20 +125,16 @@ def test_dropped_slots_restart_the_window_but_keep_flying(ckpts):
     assert core.on_rss(rss_data(0, 6, rows[6])) is not None and core.policy.window.slot == 1
 
 
-@pytest.mark.parametrize("reached", [False, True])
-def test_duplicate_is_answered_from_cache_without_touching_the_window(ckpts, reached):
+def test_every_duplicate_is_answered_from_cache_without_touching_the_window(ckpts):
     rows = _samples()
     core, log = _core("dpg", ckpts[0])
     plain, _ = _core("dpg", ckpts[0])
     m0 = core.on_rss(rss_data(0, 0, rows[0]))
-    core.note_published(reached)
-    dup = core.on_rss(rss_data(0, 0, rows[0]))
-    if reached:
-        # The first copy crossed a move that reached a subscriber: answering it would give
-        # sim_node two moves for one slot. A second copy means the move was lost: answer.
-        assert dup is None
+    # Each copy gets the same move, bit for bit: sim_node drops the ones it no longer
+    # needs by that (common.LateCopies), so they must not differ in the last bit.
+    for _ in range(3):
         dup = core.on_rss(rss_data(0, 0, rows[0]))
-    assert dup.repeat and (dup.z, dup.theta, dup.slot) == (m0.z, m0.theta, 0)
+        assert dup.repeat and (dup.z, dup.theta, dup.slot) == (m0.z, m0.theta, 0)
     assert core.policy.window.slot == 0
     _feed(plain, 0, [0], rows)
     assert _zt(_feed(core, 0, [1, 2], rows[1:])) == _zt(_feed(plain, 0, [1, 2], rows[1:]))

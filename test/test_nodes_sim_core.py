@@ -176,3 +176,21 @@ def test_negative_seed_or_episodes_refused():
         SimCore(load_scenario("heterogeneous"), -1, 1)
     with pytest.raises(ValueError):
         SimCore(load_scenario("heterogeneous"), 0, -2)
+
+
+def test_late_copies_are_told_from_the_next_move():
+    from uav_rl_ros.nodes.common import LateCopies
+
+    late = LateCopies()
+    assert not late.is_late_copy(1.0, 0.5)          # nothing taken yet
+    late.taken(1.0, 0.5, copies=1)                  # no copy went out: none can come
+    assert not late.is_late_copy(1.0, 0.5)
+    late.taken(1.0, 0.5, copies=3)                  # two answers to copies may follow
+    assert late.is_late_copy(1.0, 0.5) and late.is_late_copy(1.0, 0.5)
+    assert not late.is_late_copy(1.0, 0.5)          # used up: a real repeat of the move
+    late.taken(2.0, 0.1, copies=3)
+    assert not late.is_late_copy(2.0, 0.2)          # a different move ends the copies...
+    assert not late.is_late_copy(2.0, 0.1)          # ...none can come after it
+    late.taken(math.nan, 0.0, copies=2)
+    assert not late.is_late_copy(math.nan, 0.0)     # NaN equals nothing: never dropped
+    assert late.dropped == 2

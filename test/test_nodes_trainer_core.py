@@ -144,6 +144,38 @@ def test_reward_or_move_after_the_rss_gives_the_same_buffer(tmp_path, order):
     assert b.transitions == 12 and b.trainer.episodes == 2 and log.warnings == []
 
 
+def test_late_copies_of_a_move_are_not_paired_with_the_next_slot(tmp_path):
+    """Every rss comes twice (a retransmission) and policy_node answers both copies; the
+    answer to the copy comes after the next rss: the buffer is the clean run's."""
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    a = TrainerCore(_cfg(), tmp_path / "a", resume=False)
+    b = TrainerCore(_cfg(), tmp_path / "b", resume=False)
+    moves = _moves(12, seed=3)
+    _fly(SimCore(scn, 1, 2), a, moves)
+    sim = SimCore(scn, 1, 2)
+    late = []
+    events = sim.begin_episode()
+    for move in moves + [None]:
+        for e in events:
+            if e.kind == "episode":
+                b.on_episode(e.payload)
+            elif e.kind == "slot":
+                msg = rss_data(e.payload.episode, e.payload.slot, e.payload.rss_dbw)
+                b.on_reward(e.payload.reward)
+                b.on_rss(msg)
+                b.on_rss(msg)
+                while late:
+                    b.on_move(*late.pop())
+        if move is None:
+            break
+        b.on_move(*move)
+        late.append(move)
+        events = sim.step(*move)
+    for x, y in zip(_buffer(a.buffer), _buffer(b.buffer)):
+        np.testing.assert_array_equal(x, y)
+    assert b.transitions == 12 and b.late.dropped == 12
+
+
 def test_dropped_slot_drops_the_rest_of_the_episode_only(tmp_path):
     scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
     log = Log()

@@ -131,7 +131,8 @@ def test_episode_across_two_hosts_survives_a_two_second_link_cut(two_hosts, tmp_
         print(f"\nlink down {t_back - t_cut:.1f} s; sim_node waited at (slot, episode) {stuck}; "
               f"episode 1 ended {t_done - t_back:.1f} s after the link came back "
               f"({left:.2f} s of slots were left: resumed ~{t_done - t_back - left:.1f} s after); "
-              f"J {js} (in-process reference {ref})")
+              f"J {js} (in-process reference {ref}); "
+              f"{re.findall(r'[0-9]+ rss re-published, [0-9]+ late answers', sim.stderr)}")
         assert len(js) == 2
         np.testing.assert_allclose(js, ref, atol=1e-6)      # the log prints 6 decimals
         # The cut landed mid-episode 1 and the loop waited there, re-publishing.

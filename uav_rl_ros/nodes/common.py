@@ -27,7 +27,7 @@ import numpy as np
 
 __all__ = [
     'RSS_OFFSET', 'THROTTLE_S', 'BadMessage', 'RssSample', 'parse_rss', 'rss_data',
-    'parse_event', 'guarded',
+    'parse_event', 'guarded', 'LateCopies',
 ]
 
 RSS_OFFSET = 2
@@ -105,6 +105,40 @@ def parse_event(text: str) -> dict:
         raise BadMessage(f'/uav/episode message is not a start or end event: {text[:60]!r}',
                          'event')
     return event
+
+
+class LateCopies:
+    """Tells the late copies of a move already flown from the next slot's move.
+
+    In lockstep sim_node re-publishes a /uav/rss that got no move in time, and
+    policy_node answers every copy it hears with the move it gave for that slot. So once
+    slot t's move is taken, up to (copies of rss t - 1) more of it may still be on the
+    way, and a Twist carries no slot number to tell them by. It does not need one: the
+    copies come from one writer, in order, all before any move made for a later slot
+    (that needs rss t+1, published after them), and they repeat the move bit for bit.
+    A move equal to the one taken is therefore a late copy, until a different move comes
+    or the copies are used up. If the next slot's move really was identical, dropping it
+    costs one more retransmission, never a wrong flight.
+    """
+
+    def __init__(self):
+        self._move = None
+        self._left = 0
+        self.dropped = 0
+
+    def taken(self, step: float, heading: float, copies: int):
+        """A move was taken for a slot whose rss went out (or came in) ``copies`` times."""
+        self._move = (step, heading)
+        self._left = max(0, int(copies) - 1)
+
+    def is_late_copy(self, step: float, heading: float) -> bool:
+        """True (and counted) when this move repeats the one taken and copies are due."""
+        if self._left > 0 and step == self._move[0] and heading == self._move[1]:
+            self._left -= 1
+            self.dropped += 1
+            return True
+        self._left = 0              # a different move: no copy can follow it
+        return False
 
 
 def guarded(key: str):

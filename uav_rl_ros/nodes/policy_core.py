@@ -182,7 +182,7 @@ class PolicyCore:
         self._base = 0                 # slot at which the window last started over
         self._last_move = np.zeros(2)  # (dx, dy) last commanded, metres
         self._position = np.zeros(2)   # running sum of commanded moves this episode
-        self._cache = None             # [Move, reached_a_subscriber, duplicates seen]
+        self._cache = None             # the Move of the newest slot answered
         self._reward = None            # newest /uav/reward not yet paired with an rss
         self._pending = None           # an rss waiting for its reward (policy 'es')
         self.moves = 0
@@ -220,18 +220,13 @@ class PolicyCore:
         self._reward = value
         return None
 
-    def note_published(self, reached_subscriber: bool):
-        """Whether the last move went out with a matched subscriber (see on_rss)."""
-        if self._cache is not None:
-            self._cache[1] = bool(reached_subscriber)
-
     def on_rss(self, data, data_offset: int = 2):
         """Take one /uav/rss ``data`` array; return the Move to publish, or None.
 
         A retransmitted sample (same episode and slot) is answered with the cached move
-        of that slot, the window untouched -- except for the first copy after a move that
-        did reach a subscriber: that copy crossed the move in flight, and answering it
-        would hand sim_node two moves for one slot. A second copy is always answered.
+        of that slot, bit for bit, the window untouched: the first move may have been
+        lost on the way, and sim_node tells the copies it no longer needs from the next
+        slot's move (see :class:`~uav_rl_ros.nodes.common.LateCopies`).
         """
         try:
             sample = parse_rss(data, data_offset)
@@ -320,13 +315,9 @@ class PolicyCore:
         return 'restart' if s.episode == 0 else 'older'
 
     def _duplicate(self, s: RssSample):
-        cache = self._cache
-        if cache is None or (cache[0].episode, cache[0].slot) != s.key:
+        m = self._cache
+        if m is None or (m.episode, m.slot) != s.key:
             return None             # not answered (over, or waiting for its reward)
-        cache[2] += 1
-        if cache[1] and cache[2] == 1:
-            return None
-        m = cache[0]
         # V may have been lowered by a start event since the move was cached.
         return Move(min(m.z, self.max_step), m.theta, m.episode, m.slot, repeat=True)
 
@@ -388,6 +379,6 @@ class PolicyCore:
         self._last_move = polar_to_xy(np.array(z), np.array(theta))
         self._position = self._position + self._last_move
         move = Move(z, theta, s.episode, s.slot)
-        self._cache = [move, False, 0]
+        self._cache = move
         self.moves += 1
         return move

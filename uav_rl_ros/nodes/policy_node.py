@@ -125,7 +125,6 @@ class PolicyNode:
             move = move.__class__(0.0, 0.0, move.episode, move.slot)
         self.pub.publish(self.Twist(linear=self.Vector3(x=move.z),
                                     angular=self.Vector3(z=move.theta)))
-        self.core.note_published(self.pub.get_subscription_count() > 0)
         if not self._flying:
             self._flying = True
             self.logger.info(f'flying: K = {self.core.num_users} users, T = '

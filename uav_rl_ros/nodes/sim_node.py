@@ -23,7 +23,8 @@ recorders and analysis (no agent subscribes to those two).
 Clocks: ``lockstep`` advances a slot when its move arrives (deterministic: the run
 reproduces ``uav-rl eval``), at most ``slot_rate`` slots per second (0 = no cap), and
 re-publishes the waiting /uav/rss after ``retransmit_s`` without a move, so a
-policy_node that starts late or restarts does not leave it stuck. ``realtime`` ticks at
+policy_node that starts late or restarts, or a lost move, does not leave it stuck (the
+answers to copies it no longer needs are dropped, see ``common.LateCopies``). ``realtime`` ticks at
 ``slot_rate`` Hz and flies the newest move heard since the last tick, else hovers.
 
     sim_node --ros-args -p scenario:=two-stage -p episodes:=5 -p slot_rate:=0
@@ -34,7 +35,7 @@ import math
 import sys
 import time
 
-from .common import guarded, rss_data, THROTTLE_S
+from .common import guarded, LateCopies, rss_data, THROTTLE_S
 from .sim_core import SimCore
 from .. import transport
 from ..scenarios import load_scenario, ScenarioError
@@ -138,6 +139,8 @@ class SimNode:
         self._waiting_logged = False
         self._last_publish = time.monotonic()
         self.retransmits = 0
+        self._copies = 0             # how often the waiting /uav/rss went out
+        self.late = LateCopies()
         if not self.lockstep or self.rate > 0:
             n.create_timer(1.0 / self.rate, self.on_tick)
         if self.lockstep:
@@ -158,7 +161,10 @@ class SimNode:
             self.logger.warn_throttled('move_fields', THROTTLE_S,
                                        '/uav/cmd_move: only linear.x (step z) and angular.z '
                                        '(heading) are used; the other fields are ignored')
-        z, th, problem = self.core.check_move(float(msg.linear.x), float(msg.angular.z))
+        raw = (float(msg.linear.x), float(msg.angular.z))
+        if self.lockstep and self.late.is_late_copy(*raw):
+            return                  # answers a copy of an rss whose move was taken
+        z, th, problem = self.core.check_move(*raw)
         if problem:
             key = 'move_nonfinite' if problem.startswith('non-finite') else 'move_clipped'
             self.logger.warn_throttled(key, THROTTLE_S, f'/uav/cmd_move: {problem}')
@@ -175,7 +181,9 @@ class SimNode:
                                            'a second /uav/cmd_move for one slot: ignored')
                 return
             self._pending = (z, th)
+            self.late.taken(*raw, self._copies)
             return
+        self.late.taken(*raw, self._copies)
         self._advance(z, th)
 
     def on_tick(self):
@@ -213,6 +221,7 @@ class SimNode:
             self._publish_rss(slot)
             self._last_publish = time.monotonic()
             self.retransmits += 1
+            self._copies += 1
             self.logger.warn_throttled(
                 'retransmit', THROTTLE_S,
                 f'no move for slot {slot.slot} of episode {slot.episode} after '
@@ -256,6 +265,7 @@ class SimNode:
         self.pub_path.publish(m['nav_msgs/msg/Path'](header=header, poses=list(self._poses)))
         self._publish_rss(s)
         self._last_publish = time.monotonic()
+        self._copies = 1
 
     def _publish_rss(self, s):
         m = self.m
@@ -285,9 +295,11 @@ class SimNode:
         self.logger.info(f'episode {end["episode"]}: J = {end["return"]:.6f} bit/s/Hz over '
                          f'{end["slot"]} slots')
         if self.core.finished:
+            resent = (f'; {self.retransmits} rss re-published, {self.late.dropped} late '
+                      'answers to them dropped' if self.retransmits else '')
             self.logger.info(f'all {self.core.episodes} episodes done (mean J = '
                              f'{sum(self.core.returns) / len(self.core.returns):.6f}, '
-                             f'scenario {scn.name})')
+                             f'scenario {scn.name}{resent})')
             if self.exit_when_done:
                 self.node.create_timer(EXIT_DELAY_S, _exit)
 

@@ -40,7 +40,7 @@ import time
 
 import numpy as np
 
-from .common import BadMessage, parse_rss, RssSample
+from .common import BadMessage, LateCopies, parse_rss, RssSample
 from ..features import DifferenceWindow
 from ..learner.agent import build_state
 from ..learner.checkpoint import save_checkpoint
@@ -87,6 +87,8 @@ class TrainerCore:
         self._waiting = None    # (rss, rewards heard) of slot t+1, before slot t's move
         self._deferred = deque()    # later (rss, rewards heard), while one is waiting
         self._return = 0.0
+        self._copies = {}           # (episode, slot) -> copies heard, of the last few rss
+        self.late = LateCopies()
         # Counters go on from a resumed checkpoint, like its episodes and updates.
         self.transitions = int(self.trainer.progress.get('transitions', 0)) if self.resumed else 0
         self.saved_at = self.transitions
@@ -121,6 +123,9 @@ class TrainerCore:
         except BadMessage as exc:
             self.warn(f'rss_{exc.key}', str(exc))
             return
+        self._copies[s.key] = self._copies.get(s.key, 0) + 1
+        while len(self._copies) > 4:                # oldest first: dicts keep order
+            del self._copies[next(iter(self._copies))]
         if self._waiting is not None:
             if s.key == self._waiting[0].key:
                 return                              # a retransmission
@@ -155,8 +160,11 @@ class TrainerCore:
 
     def on_move(self, step: float, heading: float):
         """Take the /uav/cmd_move answering the last /uav/rss (the first one counts)."""
+        if self.late.is_late_copy(step, heading):
+            return                                  # answers a copy of an earlier rss
         if self._cur is None or self._action is not None or self._cur[1] >= self.horizon:
             return
+        self.late.taken(step, heading, self._copies.get(self._cur[:2], 1))
         z, th = sanitize_move(np.array([step], float), np.array([heading], float),
                               self.max_step)
         u = move_to_action(z, th, np.array([self._cur[3]]), self.cfg.action, self.max_step)
