@@ -1,0 +1,40 @@
+# A policy for the two-stage scenario alone (as the paper trains its Fig. 5): it may learn when and where the users go.
+name: two-stage
+train_scenarios: [two-stage]           # the paper trains each mobility scenario on its own
+num_users_range: [15, 15]
+relocate_prob: 0.0
+val_scenario: two-stage
+val_episodes: 32
+val_every_episodes: 1024             # model selection: policy.safetensors is the best validation
+state: pooled                        # K-invariant egocentric state of RSS differences (dB) + own moves
+window: 4
+action: disc                         # point in the unit disc, no 0/2pi seam
+random_warmup: false                 # zero-padded window instead of L random moves
+actor_init: forward                  # the initial policy climbs the fitted RSS gradient
+feature: none
+hidden: [128, 128]
+twin_critic: true                    # TD3: clipped double-Q, target smoothing, delayed actor
+target_noise: 0.2
+target_noise_clip: 0.5
+policy_delay: 2
+target_update: soft
+tau: 0.005
+critic_warmup: 10000
+gamma: 0.9                           # look far enough ahead to leave before the users do
+actor_lr: 1.0e-4
+critic_lr: 1.0e-3
+batch_size: 256
+buffer_size: 1000000
+learning_starts: 5000
+updates_per_step: 4
+num_envs: 32
+exploration_noise: 0.15
+exploration_noise_final: 0.03
+noise_decay_episodes: 6000
+reward_transform: log_diff            # learn on log R_{t+1} - log R_t (potential-based shaping)
+reward_scale: 10.0
+grad_clip: 10.0
+episodes: 8000
+time_budget_min: 0
+seed: 0
+torch_threads: 1
