@@ -18,8 +18,10 @@
 
 For each built-in scenario it draws the users of `uav-rl eval --episodes N --seed S`,
 solves the SCA optimum of each episode once, and flies hover, random, oracle, es and the
-learned policy on exactly those users; it prints mean / p05 ratios (J / J optimal) as a
-markdown table and writes everything to JSON. Same numbers as `uav-rl eval --json`.
+learned policy on exactly those users -- and, where the package ships a policy trained on
+that scenario alone (`dpg:two-stage`), that one too ("dpg/scenario"); it prints mean /
+p05 ratios (J / J optimal) as a markdown table and writes everything to JSON. Same
+numbers as `uav-rl eval --json`.
 """
 from __future__ import annotations
 
@@ -31,9 +33,10 @@ import numpy as np
 
 from uav_rl_ros.cli import make_policy
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
+from uav_rl_ros.learner.agent import shipped_policy_names
 from uav_rl_ros.scenarios import BUILTIN, load_scenario
 
-POLICIES = ("hover", "random", "oracle", "es", "dpg")
+POLICIES = ("hover", "random", "oracle", "es", "dpg", "dpg/scenario")
 
 
 def main(argv=None) -> int:
@@ -53,18 +56,21 @@ def main(argv=None) -> int:
         solve_s = time.perf_counter() - t0
         row = {"optimal_mean_return": float(opt.mean()), "solve_s_per_episode": solve_s / a.episodes}
         for pol in POLICIES:
-            spec = a.policy if pol == "dpg" else pol
+            spec = {"dpg": a.policy, "dpg/scenario": f"dpg:{name}"}.get(pol, pol)
+            if pol == "dpg/scenario" and name not in shipped_policy_names():
+                continue
             r = rollout(make_policy(spec, scn, a.seed), scn, users, a.seed).returns / opt
             row[pol] = {"mean_ratio": float(r.mean()), "median_ratio": float(np.median(r)),
                         "p05_ratio": float(np.percentile(r, 5)), "min_ratio": float(r.min())}
         report["scenarios"][name] = row
-        print(f"{name}: " + "  ".join(f"{p} {row[p]['mean_ratio']:.4f}" for p in POLICIES), flush=True)
+        print(f"{name}: " + "  ".join(f"{p} {row[p]['mean_ratio']:.4f}" for p in POLICIES if p in row),
+              flush=True)
     print(f"\nJ / J optimal, mean (p05), {a.episodes} episodes, seed {a.seed}:\n")
     print("| scenario | " + " | ".join(POLICIES) + " |")
     print("|---" * (len(POLICIES) + 1) + "|")
     for name, row in report["scenarios"].items():
         print(f"| {name} | " + " | ".join(f"{row[p]['mean_ratio']:.3f} ({row[p]['p05_ratio']:.3f})"
-                                          for p in POLICIES) + " |")
+                                          if p in row else "-" for p in POLICIES) + " |")
     with open(a.out, "w") as f:
         json.dump(report, f, indent=1)
     return 0

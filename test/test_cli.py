@@ -235,6 +235,22 @@ def test_missing_checkpoint_file(run_cli, tmp_path):
                     "checkpoint", str(missing))
 
 
+def test_shipped_policy_by_name(run_cli, tmp_path, monkeypatch):
+    from uav_rl_ros.learner.agent import resolve_checkpoint, shipped_policy_names
+
+    names = shipped_policy_names()
+    assert {"default", "two-stage"} <= set(names)
+    args = ("eval", "--scenario", "two-stage", "--episodes", "2", "--seed", "5", "--json")
+    by_name = json.loads(run_cli(*args, "--policy", "dpg:two-stage").stdout)
+    generic = json.loads(run_cli(*args, "--policy", "dpg").stdout)
+    assert by_name["mean_ratio"] != generic["mean_ratio"]
+    _one_line_error(run_cli(*args, "--policy", "dpg:no-such-policy"), "'no-such-policy'", "two-stage")
+    # A file of that name in the working directory wins over the shipped policy.
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "two-stage").write_bytes(b"x")
+    assert resolve_checkpoint("two-stage") == "two-stage"
+
+
 def test_unreadable_checkpoint_file(run_cli, tmp_path):
     junk = tmp_path / "junk.safetensors"
     junk.write_bytes(b"this is not a checkpoint")

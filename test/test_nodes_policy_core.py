@@ -300,3 +300,12 @@ def test_shipped_default_loads_or_says_how_to_fix():
     else:
         with pytest.raises(PolicyError, match="checkpoint:=PATH"):
             PolicyFactory("dpg")
+
+
+def test_checkpoint_parameter_takes_a_shipped_policy_name():
+    from uav_rl_ros.learner.agent import shipped_policy_path
+
+    factory = PolicyFactory("dpg", "two-stage")
+    assert factory.checkpoint == str(shipped_policy_path("two-stage"))
+    with pytest.raises(PolicyError, match="no-such-policy"):
+        PolicyFactory("dpg", "no-such-policy")

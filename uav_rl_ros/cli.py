@@ -45,7 +45,7 @@ EXTENSION_MODULES: tuple[str, ...] = ("uav_rl_ros.learner.cli", "uav_rl_ros.bag.
 """Modules imported before the parser is built, each registering its own subcommands.
 A listed module that does not exist yet is skipped; any other import error is a bug and raises."""
 
-POLICIES = ("hover", "random", "oracle", "es", "optimal", "dpg", "dpg:PATH")
+POLICIES = ("hover", "random", "oracle", "es", "optimal", "dpg", "dpg:PATH", "dpg:NAME")
 
 
 class CliError(Exception):
@@ -128,9 +128,27 @@ def policy_arg(text: str) -> str:
     if name == "dpg" and ":" in text:
         if not path:
             raise argparse.ArgumentTypeError(f"policy {text!r}: dpg:PATH needs a checkpoint path")
-        if not os.path.isfile(path):
-            raise argparse.ArgumentTypeError(f"checkpoint file {path!r}: no such file")
+        if not os.path.isfile(_checkpoint_file(path)):
+            raise argparse.ArgumentTypeError(
+                f"checkpoint file {path!r}: no such file (or a shipped policy: "
+                f"{', '.join(_shipped_names())})")
     return text
+
+
+def _checkpoint_file(path: str) -> str:
+    try:
+        from .learner.agent import resolve_checkpoint
+    except ImportError:
+        return path
+    return resolve_checkpoint(path)
+
+
+def _shipped_names() -> list:
+    try:
+        from .learner.agent import shipped_policy_names
+    except ImportError:
+        return []
+    return shipped_policy_names()
 
 
 def add_scenario_argument(p: argparse.ArgumentParser, required: bool = True) -> None:
@@ -169,7 +187,7 @@ def make_policy(spec: str, scenario: Scenario, seed: int = 0):
             raise CliError(f"dpg policy unavailable: {e}") from None
         where = f"checkpoint file {path!r}" if path else "the shipped dpg policy"
         try:
-            return load_dpg_policy(path or None, scenario)
+            return load_dpg_policy(_checkpoint_file(path) or None, scenario)
         except OSError as e:
             raise CliError(f"{where}: cannot be read: {e.strerror or e}") from None
         except (ValueError, KeyError, RuntimeError) as e:
@@ -251,7 +269,8 @@ register(
 
 def _eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", type=policy_arg, required=True, metavar="P",
-                   help=f"one of {', '.join(POLICIES)} (dpg alone: the policy shipped with the package)")
+                   help=f"one of {', '.join(POLICIES)} (dpg alone: the default policy shipped with the package; "
+                        "dpg:NAME another shipped one, e.g. dpg:two-stage)")
     add_scenario_argument(p)
     p.add_argument("--episodes", type=positive_int, default=50, metavar="N",
                    help="number of seeded episodes (default 50)")

@@ -29,7 +29,6 @@ from .config import TrainConfig
 from .dpg import DPGAgent
 from .networks import to_move
 
-SHIPPED = "default.safetensors"
 
 
 def build_state(window: DifferenceWindow, cfg: TrainConfig, horizon: int, max_step: float):
@@ -76,8 +75,25 @@ class DpgPolicy(Policy):
         return np.asarray(z, float), np.mod(np.asarray(th, float) + frame, 2 * np.pi)
 
 
-def shipped_policy_path() -> Path:
-    return Path(str(resources.files("uav_rl_ros") / "policies" / SHIPPED))
+def shipped_policy_path(name: str = "default") -> Path:
+    """The file of a policy shipped in the package: 'default', or one per scenario."""
+    return Path(str(resources.files("uav_rl_ros") / "policies" / f"{name}.safetensors"))
+
+
+def shipped_policy_names() -> list[str]:
+    folder = shipped_policy_path().parent
+    return sorted(p.name[:-len(".safetensors")] for p in folder.glob("*.safetensors"))
+
+
+def resolve_checkpoint(text: str) -> str:
+    """A checkpoint argument: a file path, or the name of a shipped policy ('two-stage').
+
+    A file of that name wins; the name is tried only when no such file exists.
+    """
+    if not text or Path(text).is_file() or "/" in text or text.endswith(".safetensors"):
+        return text
+    shipped = shipped_policy_path(text)
+    return str(shipped) if shipped.is_file() else text
 
 
 def load_agent(path) -> tuple[DPGAgent, dict]:

@@ -92,11 +92,11 @@ class PolicyFactory:
         return self.name == 'es'
 
     def load(self, checkpoint: str = ''):
-        """Load a DPG checkpoint ('' = the shipped default); raise PolicyError."""
-        from ..learner.agent import load_agent, shipped_policy_path
+        """Load a DPG checkpoint ('' = the shipped default, or a shipped name); raise PolicyError."""
+        from ..learner.agent import load_agent, resolve_checkpoint, shipped_policy_path
         from ..learner.checkpoint import CheckpointError
 
-        path = checkpoint or str(shipped_policy_path())
+        path = resolve_checkpoint(checkpoint) or str(shipped_policy_path())
         if not checkpoint and not shipped_policy_path().is_file():
             raise PolicyError(f'the shipped dpg policy {path!r} is not installed; pass '
                               'checkpoint:=PATH (a policy.safetensors from uav-rl train)')
