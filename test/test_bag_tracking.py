@@ -51,12 +51,16 @@ class Run:
         self.t += 1000
         self.sink(f'{self.ns}/{key}', raw, self.t + log_delay, self.t)
 
-    def episode(self, ep, *, stop_after=None, metadata=None, skip=()):
+    def episode(self, ep, *, stop_after=None, metadata=None, skip=(), late=(), same=()):
+        """``late``: slots whose move is answered twice more after the next rss (copies of a
+        re-published rss); ``same``: slots whose move repeats the one before."""
         horizon, k, rng = self.horizon, self.k, self.rng
         truth = {'rss': rng.normal(-85, 5, (horizon + 1, k)), 'reward': rng.uniform(0, 9, horizon),
                  'moves': np.c_[rng.uniform(0, 30, horizon), rng.uniform(-3, 3, horizon)],
                  'pose': rng.uniform(0, 500, (horizon + 1, 2)),
                  'users': rng.uniform(0, 500, (horizon + 1, k, 2)), 'episode': ep}
+        for t in same:
+            truth['moves'][t] = truth['moves'][t - 1]
         event = {'episode': ep, 'slot': 0, 'horizon': horizon, 'num_users': k, 'return': 0.0}
         self.send('uav/episode', cdr.encode_string(json.dumps({'event': 'start', **event})))
         last = horizon if stop_after is None else stop_after
@@ -70,6 +74,9 @@ class Run:
                 self.send('uav/pose', cdr.encode_point_stamped(x, y, 100.0, stamp_ns=self.t))
             self.send('uav/path', cdr.encode_path(truth['pose'][:s + 1], stamp_ns=self.t))
             self.send('uav/rss', cdr.encode_rss(ep, s, truth['rss'][s]))
+            if s - 1 in late:
+                for _ in range(2):
+                    self.send('uav/cmd_move', cdr.encode_twist(*truth['moves'][s - 1]))
             if s < horizon:
                 z, theta = truth['moves'][s]
                 self.send('uav/cmd_move', cdr.encode_twist(z, theta))
@@ -125,6 +132,15 @@ def test_complete_and_partial_episodes_with_truth(tmp_path):
     assert first.truth['channel'] == {'alpha': 2.2, 'sigma_db': 4.0}
     assert first.truth['scenario']['horizon'] == 6
     np.testing.assert_array_equal(first.truth['powers'], [0.1] * 4)
+
+
+def test_late_copies_of_a_move_are_not_read_as_the_next_slots(tmp_path):
+    path = tmp_path / 'run.mcap'
+    with _our_bag(path) as w:
+        run = Run(w.write)
+        run.episode(0, late=(1, 2), same=(3,))
+    (ep,) = read_tracking_run(path)
+    _check(ep, run.episodes[0])
 
 
 def test_restarted_sim_reuses_episode_ids(tmp_path):

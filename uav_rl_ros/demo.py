@@ -14,7 +14,8 @@
 
 """`uav-rl demo`: the main job, end to end, in under two minutes.
 
-For each scenario it starts recorder_node, policy_node (the shipped DPG policy) and
+For each scenario it starts recorder_node, policy_node (the shipped DPG policy: the one
+trained on that scenario where the package has one, as for two-stage, else the default) and
 sim_node as separate processes talking DDS (loopback only, a private domain id),
 flies one lockstep episode, then reads the MCAP recording back like any analysis
 would: the trajectory and J come from the bag, the SCA optimum is recomputed from the
@@ -136,7 +137,9 @@ def analyse_bag(bag: Path, scenario: str, seed: int, out: Path) -> dict:
 
 def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="output folder (default: a new demo-<time> folder in the current directory)")
-    p.add_argument("--policy", default="dpg", help="dpg (the shipped policy) or dpg:PATH (any checkpoint)")
+    p.add_argument("--policy", default="dpg",
+                   help="dpg (the shipped policies: per scenario where there is one, else the default), "
+                        "dpg:PATH (any checkpoint) or dpg:NAME (one shipped policy for all)")
     p.add_argument("--seed", type=int, default=1, help="episode seed (users drawn as by uav-rl eval --seed)")
     p.add_argument("--scenario", action="append", help=f"scenario(s) to fly (default: {', '.join(DEMO_SCENARIOS)})")
     p.add_argument("--timeout", type=float, default=90.0, help="seconds allowed per episode")
@@ -146,11 +149,15 @@ def _run(args) -> int:
     from .scenarios import load_scenario
     from .transport.testing import claim_domain_id, loopback_env
 
+    from .learner.agent import resolve_checkpoint, shipped_policy_names, shipped_policy_path
+
     name, _, path = args.policy.partition(":")
     if name != "dpg":
-        raise CliError(f"--policy: expected dpg or dpg:PATH, got {args.policy!r}")
+        raise CliError(f"--policy: expected dpg, dpg:PATH or dpg:NAME, got {args.policy!r}")
+    path = resolve_checkpoint(path)
     if path and not Path(path).is_file():
-        raise CliError(f"--policy: checkpoint {path!r} not found")
+        raise CliError(f"--policy: checkpoint {path!r} not found (shipped policies: "
+                       f"{', '.join(shipped_policy_names())})")
     if args.seed < 0:
         raise CliError(f"--seed: must be >= 0, got {args.seed}")
     scenarios = args.scenario or list(DEMO_SCENARIOS)
@@ -163,8 +170,13 @@ def _run(args) -> int:
     results = []
     t0 = time.monotonic()
     for s in scenarios:
-        print(f"flying {s} (sim_node + policy_node + recorder_node over DDS) ...", file=sys.stderr, flush=True)
-        bag = fly_recorded_episode(out, s, args.seed, os.path.abspath(path) if path else "", env, args.timeout)
+        ckpt = os.path.abspath(path) if path else ""
+        if not path and s in shipped_policy_names():
+            ckpt = str(shipped_policy_path(s))      # the policy trained on this scenario
+        which = Path(ckpt).name if ckpt else "default.safetensors"
+        print(f"flying {s} with {which} (sim_node + policy_node + recorder_node over DDS) ...",
+              file=sys.stderr, flush=True)
+        bag = fly_recorded_episode(out, s, args.seed, ckpt, env, args.timeout)
         results.append(analyse_bag(bag, s, args.seed, out))
     summary = {"seed": args.seed, "policy": args.policy, "wall_s": round(time.monotonic() - t0, 1),
                "results": results}

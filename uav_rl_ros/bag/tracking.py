@@ -233,6 +233,30 @@ def _last_per_row(js, n, first=False):
     return np.nonzero(keep)[0]
 
 
+def _first_new_move(js, moves, n):
+    """Indices of the move kept for each row: the first one, except a late copy.
+
+    After a retransmission policy_node answers each copy of an rss with the same move,
+    and those answers may be recorded after the next rss (see msg_docs/topics.md). So in
+    a row whose first move repeats the move kept for the row before, the first move that
+    differs is the row's own; if none differs, every candidate has the same value.
+    """
+    keep = _last_per_row(js, n, first=True)
+    if len(keep) == 0:
+        return keep
+    row_end = np.r_[keep[1:], len(js)]
+    crowded = np.nonzero(row_end - keep > 1)[0]          # rows with more than one move
+    for i in crowded.tolist():
+        if i == 0 or js[keep[i]] != js[keep[i - 1]] + 1:
+            continue
+        prev = moves[keep[i - 1]]
+        for j in range(keep[i], row_end[i]):
+            if not np.array_equal(moves[j], prev):
+                keep[i] = j
+                break
+    return keep
+
+
 def read_tracking_run(path, *, namespace=None) -> list:
     """Read a tracking-run bag -> list of Episode, in recording order.
 
@@ -312,7 +336,7 @@ def _episodes(path, datas, truth):
         order = np.argsort(ranks['uav/cmd_move'], kind='stable')
         twist = decode_twist_rows(datas['uav/cmd_move'].payloads)[order]
         js = np.searchsorted(rss_rank, ranks['uav/cmd_move'][order], side='right') - 1
-        keep = _last_per_row(js, n, first=True)
+        keep = _first_new_move(js, twist[:, [0, 5]], n)
         move_row[js[keep], 0] = twist[keep, 0]
         move_row[js[keep], 1] = twist[keep, 5]
 
