@@ -82,7 +82,7 @@ class Validator:
     """The trainer's validation set, flown by any Policy (its optima are solved once, cached on disk)."""
 
     def __init__(self, cfg: TrainConfig):
-        self.scenario = load_scenario(cfg.val_scenario)
+        self.scenario = load_scenario(cfg.val_scenario if isinstance(cfg.val_scenario, str) else cfg.val_scenario[0])
         self.users = eval_users(self.scenario, cfg.val_episodes, VAL_SEED)
         self.optimal, _ = optimal_returns(self.scenario, self.users)
 

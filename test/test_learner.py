@@ -116,8 +116,28 @@ def test_config_rejects_bad_values_with_field_name(tmp_path):
     p.write_text("nonsense_key: 1\n")
     with pytest.raises(ConfigError, match="nonsense_key"):
         TrainConfig.from_yaml(p)
-    for f in ("train_default.yaml", "train_paper.yaml"):
+    for f in ("train_default.yaml", "train_paper.yaml", "train_two_stage.yaml"):
         TrainConfig.from_yaml(ROOT / "config" / f)
+    for v in ([], "", ["heterogeneous", 3]):
+        with pytest.raises(ConfigError, match="'val_scenario'"):
+            TrainConfig(val_scenario=v).validate()
+
+
+def test_validation_over_several_scenarios(tmp_path):
+    """The ratio of a list is the mean of the scenarios' means, the p05 their lowest."""
+    base = dict(hidden=[8, 8], val_episodes=3, num_envs=2)
+    names = ["heterogeneous", "spread"]
+    torch.manual_seed(0)
+    both = Trainer(TrainConfig(val_scenario=names, **base), tmp_path / "b", show_progress=False)
+    alone = []
+    for n in names:
+        one = Trainer(TrainConfig(val_scenario=n, **base), tmp_path / n, show_progress=False)
+        one.agent.load_state_dict(both.agent.state_dict())
+        alone.append(one.validate())
+    mean, p05 = both.validate()
+    assert mean == pytest.approx(np.mean([m for m, _ in alone]))
+    assert p05 == pytest.approx(min(p for _, p in alone))
+    assert alone[0][0] != pytest.approx(alone[1][0])
 
 
 def _agent():

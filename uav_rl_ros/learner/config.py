@@ -44,7 +44,9 @@ class TrainConfig:
     relocate_prob: float = 0.0
     """Probability that a training batch's users jump to a new random cluster mid-episode."""
     val_scenario: str = "heterogeneous"
-    """Scenario of the fixed validation set reported during training."""
+    """Scenario of the fixed validation set reported during training, or a list of them:
+    then val_episodes of each, the ratio is the mean of their means and the p05 the lowest
+    of their p05s (model selection then balances the scenarios)."""
     val_episodes: int = 32
     """Episodes in the validation set (their optimal returns are solved once)."""
     val_every_episodes: int = 1024
@@ -160,6 +162,10 @@ class TrainConfig:
                 bad(name, f"must be one of {allowed}")
         if not self.train_scenarios:
             bad("train_scenarios", "must list at least one scenario")
+        v = self.val_scenario
+        names = v if isinstance(v, list) else [v]
+        if not names or not all(isinstance(n, str) and n for n in names):
+            bad("val_scenario", "must be a scenario name or a non-empty list of them")
         if (not isinstance(self.hidden, list) or not self.hidden or len(self.hidden) > 16
                 or not all(isinstance(h, int) and not isinstance(h, bool) and 0 < h <= MAX_WIDTH
                            for h in self.hidden)):

@@ -81,9 +81,9 @@ class Trainer:
         self.best_val = -np.inf
         self.progress: dict = {}
         """The progress record of the checkpoint this run resumed from (empty if none)."""
-        self.val_scn = load_scenario(cfg.val_scenario)
-        self._val_users = None
-        self._val_opt = None
+        names = cfg.val_scenario if isinstance(cfg.val_scenario, list) else [cfg.val_scenario]
+        self.val_scns = [load_scenario(n) for n in names]
+        self._val = None            # [(users, optimal returns)] per validation scenario
 
     # ------------------------------------------------------------------ resume
 
@@ -194,14 +194,20 @@ class Trainer:
     # ------------------------------------------------------------------ validation
 
     def validate(self) -> tuple[float, float]:
-        if self._val_users is None:
-            self._val_users = eval_users(self.val_scn, self.cfg.val_episodes, VAL_SEED)
-            self._val_opt, _ = optimal_returns(self.val_scn, self._val_users)
-        if self.state_dim != state_dim(self.cfg.state, self.cfg.window, self.val_scn.num_users):
-            return float("nan"), float("nan")
-        pol = DpgPolicy(self.agent, self.val_scn.horizon, self.val_scn.max_step)
-        ratios = rollout(pol, self.val_scn, self._val_users, VAL_SEED).returns / self._val_opt
-        return float(ratios.mean()), float(np.percentile(ratios, 5))
+        if self._val is None:
+            self._val = []
+            for scn in self.val_scns:
+                users = eval_users(scn, self.cfg.val_episodes, VAL_SEED)
+                self._val.append((users, optimal_returns(scn, users)[0]))
+        means, p05s = [], []
+        for scn, (users, opt) in zip(self.val_scns, self._val):
+            if self.state_dim != state_dim(self.cfg.state, self.cfg.window, scn.num_users):
+                return float("nan"), float("nan")
+            pol = DpgPolicy(self.agent, scn.horizon, scn.max_step)
+            ratios = rollout(pol, scn, users, VAL_SEED).returns / opt
+            means.append(ratios.mean())
+            p05s.append(np.percentile(ratios, 5))
+        return float(np.mean(means)), float(np.min(p05s))
 
     def checkpoint(self, train_return: float) -> dict:
         vm, vp = self.validate()
