@@ -181,7 +181,10 @@ def summarise(rate, k, rss_rows, cmd_ts, memory, seconds) -> dict:
             "end": round(values[-1], 1) if values else None,
             "max": round(max(values), 1) if values else None,
             "growth_per_min": round(slope_mb_per_min(samples), 3),
+            # A leak keeps its slope; allocator warm-up flattens out: the second half says which.
+            "growth_per_min_2nd_half": round(slope_mb_per_min(samples[len(samples) // 2:]), 3),
             "samples": len(values),
+            "series": [[round(t, 1), None if m is None else round(m, 2)] for t, m in samples],
         }
     return out
 
@@ -198,7 +201,8 @@ def print_result(r: dict):
           f"({100 * share:.2f} %); latency p50 {r['answer_ms_p50']} ms, p99 {r['answer_ms_p99']} ms")
     for name, m in r["memory_mb"].items():
         print(f"memory  {name:12s} start {m['start']} MB, end {m['end']} MB, max {m['max']} MB, "
-              f"trend {m['growth_per_min']:+.3f} MB/min ({m['samples']} samples)")
+              f"trend {m['growth_per_min']:+.3f} MB/min, second half {m['growth_per_min_2nd_half']:+.3f} "
+              f"MB/min ({m['samples']} samples)")
 
 
 def main(argv=None) -> int:
