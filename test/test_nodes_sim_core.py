@@ -194,3 +194,5 @@ def test_late_copies_are_told_from_the_next_move():
     late.taken(math.nan, 0.0, copies=2)
     assert not late.is_late_copy(math.nan, 0.0)     # NaN equals nothing: never dropped
     assert late.dropped == 2
+    late.taken(1.0, 0.5, copies=50)                 # a long outage: bounded by the QoS depth
+    assert sum(late.is_late_copy(1.0, 0.5) for _ in range(50)) == LateCopies.MAX_LATE

@@ -118,8 +118,13 @@ class LateCopies:
     (that needs rss t+1, published after them), and they repeat the move bit for bit.
     A move equal to the one taken is therefore a late copy, until a different move comes
     or the copies are used up. If the next slot's move really was identical, dropping it
-    costs one more retransmission, never a wrong flight.
+    costs one more retransmission, never a wrong flight. At most MAX_LATE copies are
+    expected: the topics keep the last 10 samples, so no more than that can reach
+    policy_node in one burst after an outage (this bounds the cost for a policy that
+    really repeats its move, such as hover).
     """
+
+    MAX_LATE = 10
 
     def __init__(self):
         self._move = None
@@ -129,7 +134,7 @@ class LateCopies:
     def taken(self, step: float, heading: float, copies: int):
         """A move was taken for a slot whose rss went out (or came in) ``copies`` times."""
         self._move = (step, heading)
-        self._left = max(0, int(copies) - 1)
+        self._left = min(self.MAX_LATE, max(0, int(copies) - 1))
 
     def is_late_copy(self, step: float, heading: float) -> bool:
         """True (and counted) when this move repeats the one taken and copies are due."""
