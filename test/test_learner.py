@@ -138,6 +138,23 @@ def test_validation_over_several_scenarios(tmp_path):
     assert mean == pytest.approx(np.mean([m for m, _ in alone]))
     assert p05 == pytest.approx(min(p for _, p in alone))
     assert alone[0][0] != pytest.approx(alone[1][0])
+    assert both.val_score == pytest.approx(mean)
+    # margin_es: the worst margin over the es baseline on the same users decides.
+    from uav_rl_ros.baselines import make_baseline
+    from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
+    from uav_rl_ros.learner.train import VAL_SEED
+
+    margin = Trainer(TrainConfig(val_scenario=names, val_select="margin_es", **base), tmp_path / "m",
+                     show_progress=False)
+    margin.agent.load_state_dict(both.agent.state_dict())
+    assert margin.validate() == pytest.approx((mean, p05))
+    want = []
+    for n, (m, _) in zip(names, alone):
+        scn = load_scenario(n)
+        users = eval_users(scn, 3, VAL_SEED)
+        es = rollout(make_baseline("es", scn), scn, users, VAL_SEED).returns / optimal_returns(scn, users)[0]
+        want.append(m - es.mean())
+    assert margin.val_score == pytest.approx(min(want))
 
 
 def _agent():

@@ -47,6 +47,10 @@ class TrainConfig:
     """Scenario of the fixed validation set reported during training, or a list of them:
     then val_episodes of each, the ratio is the mean of their means and the p05 the lowest
     of their p05s (model selection then balances the scenarios)."""
+    val_select: str = "mean"
+    """Which validation keeps policy.safetensors: 'mean' (the highest validation ratio) or
+    'margin_es' (the highest worst-scenario margin of the mean ratio over the es baseline
+    flown on the same validation users)."""
     val_episodes: int = 32
     """Episodes in the validation set (their optimal returns are solved once)."""
     val_every_episodes: int = 1024
@@ -157,6 +161,7 @@ class TrainConfig:
                               ("action", ("polar_sigmoid", "disc")), ("feature", ("gru", "none")),
                               ("target_update", ("hard", "soft")),
                               ("actor_init", ("random", "forward")),
+                              ("val_select", ("mean", "margin_es")),
                               ("reward_transform", ("linear", "log", "log_diff"))):
             if getattr(self, name) not in allowed:
                 bad(name, f"must be one of {allowed}")

@@ -83,7 +83,8 @@ class Trainer:
         """The progress record of the checkpoint this run resumed from (empty if none)."""
         names = cfg.val_scenario if isinstance(cfg.val_scenario, list) else [cfg.val_scenario]
         self.val_scns = [load_scenario(n) for n in names]
-        self._val = None            # [(users, optimal returns)] per validation scenario
+        self._val = None            # [(users, optimal returns, es ratio)] per validation scenario
+        self.val_score = float("nan")   # what model selection compares (see val_select)
 
     # ------------------------------------------------------------------ resume
 
@@ -194,19 +195,27 @@ class Trainer:
     # ------------------------------------------------------------------ validation
 
     def validate(self) -> tuple[float, float]:
+        margin = self.cfg.val_select == "margin_es"
         if self._val is None:
+            from ..baselines import make_baseline
+
             self._val = []
             for scn in self.val_scns:
                 users = eval_users(scn, self.cfg.val_episodes, VAL_SEED)
-                self._val.append((users, optimal_returns(scn, users)[0]))
-        means, p05s = [], []
-        for scn, (users, opt) in zip(self.val_scns, self._val):
+                opt = optimal_returns(scn, users)[0]
+                es = (rollout(make_baseline("es", scn), scn, users, VAL_SEED).returns / opt).mean() if margin else 0.0
+                self._val.append((users, opt, float(es)))
+        means, p05s, margins = [], [], []
+        for scn, (users, opt, es) in zip(self.val_scns, self._val):
             if self.state_dim != state_dim(self.cfg.state, self.cfg.window, scn.num_users):
+                self.val_score = float("nan")
                 return float("nan"), float("nan")
             pol = DpgPolicy(self.agent, scn.horizon, scn.max_step)
             ratios = rollout(pol, scn, users, VAL_SEED).returns / opt
             means.append(ratios.mean())
             p05s.append(np.percentile(ratios, 5))
+            margins.append(ratios.mean() - es)
+        self.val_score = float(np.min(margins) if margin else np.mean(means))
         return float(np.mean(means)), float(np.min(p05s))
 
     def checkpoint(self, train_return: float) -> dict:
@@ -218,8 +227,10 @@ class Trainer:
                     "batches": self.batches, "val_mean_ratio": vm, "val_p05_ratio": vp}
         # Model selection on the validation set: policy.safetensors is the best seen so far.
         best = self.best_val if np.isfinite(self.best_val) else -np.inf
-        if not np.isfinite(vm) or vm > best:
-            self.best_val = vm
+        score = self.val_score
+        row["val_score"] = progress["val_score"] = score
+        if not np.isfinite(score) or score > best:
+            self.best_val = score
             save_checkpoint(self.out / POLICY, self.agent, progress, full=False)
         progress["best_val_mean_ratio"] = self.best_val
         save_checkpoint(self.out / CHECKPOINT, self.agent, progress, full=True)
