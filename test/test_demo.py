@@ -88,3 +88,25 @@ def test_demo_bad_policy_is_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "demo", "--policy", "dpg:/no/such.safetensors",
                         "--out", str(tmp_path / "d")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "/no/such.safetensors" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_figures_fly_the_shipped_policy_of_each_scenario(tmp_path):
+    """`uav-rl figures`: Figs. 3-5 as PNGs; dpg on two-stage is the two-stage policy."""
+    from uav_rl_ros.cli import make_policy
+    from uav_rl_ros.evaluate import eval_users, rollout
+    from uav_rl_ros.scenarios import load_scenario
+
+    out = tmp_path / "figs"
+    r = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "figures", "--out", str(out), "--seed", "2"],
+                       capture_output=True, text=True, timeout=400,
+                       env={**os.environ, "UAV_RL_CACHE": str(tmp_path / "cache")})
+    assert r.returncode == 0, r.stdout + r.stderr
+    for name in ("fig3_homogeneous", "fig4_heterogeneous", "fig5_two_stage"):
+        for suffix in ("", "_rate"):
+            assert _png_pixels(out / f"{name}{suffix}.png").std() > 0.01
+    js = json.loads((out / "figures.json").read_text())
+    scn = load_scenario("two-stage")
+    users = eval_users(scn, 1, 2)
+    want = {spec: rollout(make_policy(spec, scn, 2), scn, users, 2).returns[0] for spec in ("dpg:two-stage", "dpg")}
+    assert js["two-stage"]["dpg"] == pytest.approx(want["dpg:two-stage"], rel=1e-9)
+    assert want["dpg:two-stage"] != pytest.approx(want["dpg"], rel=1e-6)

@@ -56,7 +56,9 @@ def scenario_figures(out: Path, scenario_name: str, stem: str, title: str, seed:
 def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="output folder (default: a new figures-<time> folder here)")
     p.add_argument("--seed", type=int, default=1, help="episode seed (the same users for every policy)")
-    p.add_argument("--policy", default="dpg", help="learned policy: dpg (shipped) or dpg:PATH")
+    p.add_argument("--policy", default="dpg",
+                   help="learned policy: dpg (the shipped ones: per scenario where there is one, else the "
+                        "default), dpg:PATH or dpg:NAME")
     p.add_argument("--run", action="append", default=[], metavar="DIR",
                    help="training run folder(s) with curve.csv for the learning-curve figure (repeatable)")
 
@@ -67,8 +69,15 @@ def _run(args) -> int:
     out = Path(args.out or f"figures-{datetime.now():%Y%m%d-%H%M%S}")
     out.mkdir(parents=True, exist_ok=True)
     summary = {}
+    try:
+        from .learner.agent import shipped_policy_names
+        shipped = shipped_policy_names()
+    except ImportError:
+        shipped = []
     for stem, scn, title in FIGURES:
-        summary[scn] = scenario_figures(out, scn, stem, title, args.seed, policy_specs={"dpg": args.policy})
+        # dpg alone: the policy trained on this scenario where one is shipped, as in uav-rl demo.
+        spec = f"dpg:{scn}" if args.policy == "dpg" and scn in shipped else args.policy
+        summary[scn] = scenario_figures(out, scn, stem, title, args.seed, policy_specs={"dpg": spec})
     curves = {}
     for run in args.run:
         p = Path(run) / "curve.json"
