@@ -85,7 +85,10 @@ def _run(args) -> int:
             raise CliError(f"--run {run!r}: no curve.json there (is it a training run folder?)")
         try:
             data = json.loads(p.read_text())
-            curves[data.get("config", {}).get("name", Path(run).name)] = data["curve"]
+            cfg = data.get("config", {})
+            val = cfg.get("val_scenario", "?")
+            val = "+".join(val) if isinstance(val, list) else val
+            curves[f'{cfg.get("name", Path(run).name)} ({val})'] = data["curve"]
         except (ValueError, KeyError) as e:
             raise CliError(f"--run {run!r}: unreadable curve.json ({e})") from None
     if curves:

@@ -90,7 +90,7 @@ def learning_curve_figure(path, curves: dict) -> Path:
         ax.set_ylabel("validation J / J optimal")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("DPG learning curve (heterogeneous validation set)", fontsize=10)
+    fig.suptitle("DPG learning curves (each run on its own validation set, in brackets)", fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
 
