@@ -30,7 +30,6 @@ from .dpg import DPGAgent
 from .networks import to_move
 
 
-
 def build_state(window: DifferenceWindow, cfg: TrainConfig, horizon: int, max_step: float):
     """(state (N, D), frame angle (N,)): actions are read relative to the frame angle."""
     if cfg.state == "paper":
