@@ -199,7 +199,9 @@ def test_hostile_rss_never_gets_a_bad_move_out_of_policy_node(wire, tmp_path):
     assert policy.stop() == 0 and "Traceback" not in policy.stderr
 
 
-def test_hostile_moves_are_clipped_or_hover_in_sim_node(wire, tmp_path):
+def _sim_on_raw_wire(wire, tmp_path, *params):
+    """sim_node flying one 8-slot episode of 4 users, with the raw rss and pose readers and a
+    cmd_move writer of the test standing in for policy_node: (rss, pose, cmd, sim)."""
     w, env, procs = wire
     scenario = tmp_path / "short.yaml"
     scenario.write_text("name: short\nhorizon: 8\nstart: [50, 50]\n"
@@ -207,9 +209,15 @@ def test_hostile_moves_are_clipped_or_hover_in_sim_node(wire, tmp_path):
     rss = w.reader("rt/uav/rss", "F64Array")
     pose = w.reader("rt/uav/pose", "PointStamped")
     cmd = w.writer("rt/uav/cmd_move", "Twist")
-    sim = NodeProc("sim_node", ["--ros-args", "-p", f"scenario:={scenario}",
-                                "-p", "episodes:=1"] + FAST, env)
+    sim = NodeProc("sim_node", ["--ros-args", "-p", f"scenario:={scenario}", "-p", "episodes:=1",
+                                *params] + FAST, env)
     procs.append(sim)
+    return rss, pose, cmd, sim
+
+
+def test_hostile_moves_are_clipped_or_hover_in_sim_node(wire, tmp_path):
+    w = wire[0]
+    rss, pose, cmd, sim = _sim_on_raw_wire(wire, tmp_path)
     hostile = [(math.nan, 0.0, 0.0), (1.0, math.inf, 0.0), (-1.0, 0.3, 0.0), (1e9, 0.0, 2.0),
                (1.0, 1.0, 1.0), (2.0, math.nan, 0.0), (3.0, 1.0, 2.0), (0.5, 1e300, 0.5)]
     answered, poses = set(), []
@@ -240,16 +248,8 @@ def test_late_copies_of_a_move_are_not_flown_as_the_next_slot(wire, tmp_path):
     """A stand-in policy answers slot 2 only after three copies of its rss, then once per
     copy (as policy_node does after a link cut): sim_node flies one of them for slot 2
     and every later slot with its own move, including a slot-4 move equal to slot 3's."""
-    w, env, procs = wire
-    scenario = tmp_path / "short.yaml"
-    scenario.write_text("name: short\nhorizon: 8\nstart: [50, 50]\n"
-                        "users: {count: 4, region: [[70, 90], [30, 50]]}\n")
-    rss = w.reader("rt/uav/rss", "F64Array")
-    pose = w.reader("rt/uav/pose", "PointStamped")
-    cmd = w.writer("rt/uav/cmd_move", "Twist")
-    sim = NodeProc("sim_node", ["--ros-args", "-p", f"scenario:={scenario}", "-p", "episodes:=1",
-                                "-p", "retransmit_s:=0.2"] + FAST, env)
-    procs.append(sim)
+    w = wire[0]
+    rss, pose, cmd, sim = _sim_on_raw_wire(wire, tmp_path, "-p", "retransmit_s:=0.2")
     steps = [0.2, 0.4, 0.6, 0.8, 0.8, 1.0, 1.2, 1.4]     # slot 4 repeats slot 3's move
     copies, poses = {}, []
     deadline = time.monotonic() + 30

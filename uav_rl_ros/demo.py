@@ -149,7 +149,7 @@ def _run(args) -> int:
     from .scenarios import load_scenario
     from .transport.testing import claim_domain_id, loopback_env
 
-    from .learner.agent import resolve_checkpoint, shipped_policy_names, shipped_policy_path
+    from .learner.agent import resolve_checkpoint, scenario_policy_path, shipped_policy_names
 
     name, _, path = args.policy.partition(":")
     if name != "dpg":
@@ -170,9 +170,8 @@ def _run(args) -> int:
     results = []
     t0 = time.monotonic()
     for s in scenarios:
-        ckpt = os.path.abspath(path) if path else ""
-        if not path and s in shipped_policy_names():
-            ckpt = str(shipped_policy_path(s))      # the policy trained on this scenario
+        own = None if path else scenario_policy_path(s)   # the policy trained on this scenario
+        ckpt = os.path.abspath(path) if path else str(own or "")
         which = Path(ckpt).name if ckpt else "default.safetensors"
         print(f"flying {s} with {which} (sim_node + policy_node + recorder_node over DDS) ...",
               file=sys.stderr, flush=True)

@@ -70,13 +70,13 @@ def _run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     summary = {}
     try:
-        from .learner.agent import shipped_policy_names
-        shipped = shipped_policy_names()
+        from .learner.agent import scenario_policy_path
     except ImportError:
-        shipped = []
+        def scenario_policy_path(_name):
+            return None
     for stem, scn, title in FIGURES:
         # dpg alone: the policy trained on this scenario where one is shipped, as in uav-rl demo.
-        spec = f"dpg:{scn}" if args.policy == "dpg" and scn in shipped else args.policy
+        spec = f"dpg:{scn}" if args.policy == "dpg" and scenario_policy_path(scn) else args.policy
         summary[scn] = scenario_figures(out, scn, stem, title, args.seed, policy_specs={"dpg": spec})
     curves = {}
     for run in args.run:

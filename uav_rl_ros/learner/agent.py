@@ -84,6 +84,12 @@ def shipped_policy_names() -> list[str]:
     return sorted(p.name[:-len(".safetensors")] for p in folder.glob("*.safetensors"))
 
 
+def scenario_policy_path(scenario: str) -> Path | None:
+    """The shipped policy trained on this scenario alone ('two-stage'), or None."""
+    path = shipped_policy_path(scenario)
+    return path if scenario != "default" and path.is_file() else None
+
+
 def resolve_checkpoint(text: str) -> str:
     """A checkpoint argument: a file path, or the name of a shipped policy ('two-stage').
 
