@@ -123,9 +123,10 @@ def test_observation_sees_rss_not_user_positions(state):
     assert np.abs(obs_c - obs_a).max() > 1e-3
 
 
-def test_vector_observation_equals_features_of_measured_rss():
+@pytest.mark.parametrize("state", ["pooled", "pooled_best"])
+def test_vector_observation_equals_features_of_measured_rss(state):
     n = 3
-    env = UavTrackingVectorEnv(n, "anywhere", window=L)
+    env = UavTrackingVectorEnv(n, "anywhere", state=state, window=L)
     measured = []
     step, reset = env.core.sim.step, env.core.sim.reset
 
@@ -146,7 +147,7 @@ def test_vector_observation_equals_features_of_measured_rss():
         obs, *_ = env.step(rng.uniform(-1, 1, (n, 2)))
         rss, move = measured[-1]
         win.push(rss, move)
-        expect, _ = win.pooled_state(scn.horizon, scn.max_step)
+        expect, _ = win.state(state, scn.horizon, scn.max_step)
         np.testing.assert_array_equal(obs, expect.astype(np.float32))
 
 

@@ -78,6 +78,31 @@ def test_soft_update_is_polyak():
         assert torch.allclose(pt, 0.9 * b + 0.1)
 
 
+@pytest.mark.parametrize("penalty", [0.0, 1.0])
+def test_disc_penalty_brings_a_saturated_actor_back_to_the_full_step_edge(penalty):
+    """Beyond |u| = DISC_FULL every output is the same full step, so a flat critic leaves the
+    actor there for ever; the penalty pulls it back to the edge, where slowing down is learnable."""
+    torch.manual_seed(0)
+    cfg = TrainConfig(hidden=[8], actor_init="random", critic_warmup=0, policy_delay=1, target_noise=0.0,
+                      disc_penalty=penalty, actor_lr=1e-2)
+    a = DPGAgent(cfg, 6)
+    with torch.no_grad():
+        a.actor.net[-2].weight.zero_()
+        a.actor.net[-2].bias.fill_(math.atanh(0.99))            # |u| = 1.4: deep in the corner
+        for p in a.critics.parameters():
+            p.zero_()                                           # Q = 0 everywhere: no pull either way
+    n = 32
+    batch = (torch.randn(n, 6), torch.zeros(n, 2), torch.zeros(n), torch.randn(n, 6), torch.zeros(n))
+    for _ in range(300):
+        a.update(batch)
+    with torch.no_grad():
+        r = a.actor(a.feature(batch[0])).norm(dim=-1)
+    if penalty:
+        assert float(r.max()) < 0.85
+    else:
+        assert float(r.min()) > 1.39
+
+
 def test_action_scaling_paper_and_disc():
     u = np.array([[0.5, 0.25], [1.0, 1.0], [0.0, 0.0]])
     z, th = to_move(u, "polar_sigmoid", 2.0)
@@ -105,6 +130,34 @@ def test_difference_window_zero_padded_and_ordered():
     w2.push(np.array([[-61.5, -59.0]]), np.array([[2.0, 0.0]]))
     w2.push(np.array([[-61.0, -58.5]]), np.array([[0.0, 2.0]]))
     assert np.allclose(w2.pooled_state(75, 2.0)[0], st)
+
+
+def _unrotate(v, st):
+    """World-frame vector from a pooled state's frame-rotated one (cos, sin of the frame at 4L+6)."""
+    c, s = st[0, 4 * 3 + 6], st[0, 4 * 3 + 7]
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
+def test_pooled_best_remembers_the_peak_and_forgets_it_when_users_jump():
+    w = DifferenceWindow(3)
+    w.reset(np.array([[-60.0, -61.0]]))
+    # Climb for two slots (+1 dB, +1 dB), then overshoot (-0.5 dB): the peak was at (4, 0).
+    for d_db in (1.0, 1.0, -0.5):
+        w.push(w.rss + d_db, np.array([[2.0, 0.0]]))
+    st, _ = w.state("pooled_best", 75, 2.0)
+    assert st.shape == (1, state_dim("pooled_best", 3, 2)) == (1, 4 * 3 + 11)
+    assert np.allclose(st[0, :-3], w.pooled_state(75, 2.0)[0][0])        # 'pooled' plus three
+    assert st[0, -3] == pytest.approx(-0.5 * 4.0)                          # the gap, in DB_SCALE units
+    assert np.allclose(_unrotate(st[0, -2:], st), [-1.0, 0.0])            # one V back along -x
+    # A change no move can cause (the users jumped): the peak heard before is meaningless.
+    w.push(w.rss - 10.0, np.array([[2.0, 0.0]]))
+    st, _ = w.state("pooled_best", 75, 2.0)
+    assert st[0, -3] == 0.0 and np.allclose(st[0, -2:], 0.0)
+    # Far from the peak, the gap and the way back are clipped so inputs stay O(1).
+    for _ in range(8):
+        w.push(w.rss - 1.0, np.array([[0.0, 2.0]]))
+    st, _ = w.state("pooled_best", 75, 2.0)
+    assert st[0, -3] == pytest.approx(-3.0 * 4.0) and np.abs(st[0, -2:]).max() == pytest.approx(5.0)
 
 
 def test_config_rejects_bad_values_with_field_name(tmp_path):

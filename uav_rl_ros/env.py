@@ -62,7 +62,7 @@ class _Core:
         if self.state == "paper":
             s, self.frame = self.win.paper_state(self.rss_unit), np.zeros(self.num_envs)
         else:
-            s, self.frame = self.win.pooled_state(self.scenario.horizon, self.scenario.max_step)
+            s, self.frame = self.win.state(self.state, self.scenario.horizon, self.scenario.max_step)
         return s.astype(np.float32)
 
     def step(self, u: np.ndarray):

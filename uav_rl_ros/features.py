@@ -28,6 +28,11 @@ Two states:
   moves; plus a least-squares estimate of the direction of steepest ascent of the
   total received power, the time left and the UAV's own position. It is invariant to
   user order and to unknown powers and gains, and has the same size for any K.
+- 'pooled_best': 'pooled' plus a memory of the best total power heard since the users
+  last moved and where it was heard (the gap to it in dB and the way back to it in the
+  egocentric frame). The window alone forgets a peak L slots after passing it, so a
+  policy could not tell "hovering at the peak" from "hovering anywhere"; with the memory
+  it can come back to the peak and stay there.
 """
 from __future__ import annotations
 
@@ -36,6 +41,8 @@ import numpy as np
 JUMP_DB = 3.0           # a total-power change larger than any 2 m move can cause: the users moved
 DB_SCALE = 4.0          # total-power changes are ~0.01-0.3 dB per 2 m move
 POS_SCALE = 100.0       # metres, the paper's area side
+BEST_GAP_DB = 3.0       # 'pooled_best': gaps to the best total power are clipped here
+BEST_STEPS = 5.0        # 'pooled_best': the way back to the best point is clipped to this many V
 
 
 def total_power_db(rss_dbw: np.ndarray) -> np.ndarray:
@@ -70,6 +77,8 @@ class DifferenceWindow:
         self.tot_hist = np.repeat(self.total[:, None], L + 1, axis=1)
         self.count = np.ones(n, int)               # valid points in the history, per episode
         self.position = np.zeros((n, 2))
+        self.best_total = self.total.copy()        # the peak heard since the users last moved
+        self.best_pos = np.zeros((n, 2))
         self.slot = 0
 
     def push(self, rss_dbw: np.ndarray, move_xy: np.ndarray) -> None:
@@ -91,6 +100,9 @@ class DifferenceWindow:
         # A change no V-metre move can cause means the users moved: fit only what came after.
         jumped = np.abs(total - self.total) > self.jump_db
         self.count = np.where(jumped, 1, np.minimum(self.count + 1, self.window + 1))
+        better = jumped | (total > self.best_total)
+        self.best_total = np.where(better, total, self.best_total)
+        self.best_pos = np.where(better[:, None], self.position, self.best_pos)
         self.rss, self.total = rss_dbw.astype(float).copy(), total
         self.slot += 1
 
@@ -128,8 +140,8 @@ class DifferenceWindow:
         ang = np.where(np.linalg.norm(last, axis=-1) > 1e-9, np.arctan2(last[:, 1], last[:, 0]), 0.0)
         return np.where(valid & (np.linalg.norm(g, axis=-1) > 1e-9), np.arctan2(g[:, 1], g[:, 0]), ang)
 
-    def pooled_state(self, horizon: int, max_step: float) -> tuple[np.ndarray, np.ndarray]:
-        """((N, 4L + 8) state, (N,) frame angle): the default, K-invariant, egocentric state.
+    def pooled_state(self, horizon: int, max_step: float, best: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """((N, 4L + 8) state, or 4L + 11 with `best`, (N,) frame angle): the K-invariant, egocentric state.
 
         Vectors (moves, position) are rotated into the frame of the fitted ascent direction,
         and the policy's action is read in that frame too (see `networks.to_move`), so
@@ -147,7 +159,7 @@ class DifferenceWindow:
             return np.stack([cc * x + ss * y, -ss * x + cc * y], -1)
 
         gnorm = np.linalg.norm(g, axis=-1)
-        state = np.concatenate([
+        parts = [
             self.d_total * DB_SCALE,
             self.d_rss_db.std(axis=-1) * DB_SCALE,
             (rot(self.moves) / max_step).reshape(n, -1),
@@ -157,9 +169,22 @@ class DifferenceWindow:
             np.full((n, 1), 1.0 - self.slot / horizon),
             rot(self.position) / POS_SCALE,
             c, s,
-        ], axis=1)
-        return state, phi
+        ]
+        if best:
+            gap = np.clip(self.total - self.best_total, -BEST_GAP_DB, 0.0)
+            back = np.clip(rot(self.best_pos - self.position) / max_step, -BEST_STEPS, BEST_STEPS)
+            parts += [(gap * DB_SCALE)[:, None], back]
+        return np.concatenate(parts, axis=1), phi
+
+    def state(self, kind: str, horizon: int, max_step: float) -> tuple[np.ndarray, np.ndarray]:
+        """'pooled' or 'pooled_best' state with its frame angle (see the module docstring)."""
+        return self.pooled_state(horizon, max_step, best=kind == "pooled_best")
+
+
+STATES = ("paper", "pooled", "pooled_best")
 
 
 def state_dim(kind: str, window: int, num_users: int) -> int:
-    return window * num_users if kind == "paper" else 4 * window + 8
+    if kind == "paper":
+        return window * num_users
+    return 4 * window + 8 + (3 if kind == "pooled_best" else 0)

@@ -34,7 +34,7 @@ def build_state(window: DifferenceWindow, cfg: TrainConfig, horizon: int, max_st
     """(state (N, D), frame angle (N,)): actions are read relative to the frame angle."""
     if cfg.state == "paper":
         return window.paper_state(cfg.rss_unit, cfg.input_scale), np.zeros(window.num_envs)
-    return window.pooled_state(horizon, max_step)
+    return window.state(cfg.state, horizon, max_step)
 
 
 class DpgPolicy(Policy):

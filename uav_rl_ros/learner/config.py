@@ -60,7 +60,8 @@ class TrainConfig:
     """Also validate after this many seconds of training since the last validation (0 = off)."""
     # -- state and action
     state: str = "pooled"
-    """'paper' (per-user RSS differences over L slots only) or 'pooled' (see features.py)."""
+    """'paper' (per-user RSS differences over L slots only), 'pooled', or 'pooled_best' ('pooled'
+    with a memory of the best total power heard and the way back to it; see features.py)."""
     window: int = 4
     """L, slots in the difference window."""
     rss_unit: str = "db"
@@ -120,6 +121,10 @@ class TrainConfig:
     target_noise: float = 0.2
     """TD3 target policy smoothing noise std (0 = off)."""
     target_noise_clip: float = 0.5
+    disc_penalty: float = 0.0
+    """'disc' action: weight of (|mu| - DISC_FULL)^2 on actor outputs beyond the full-step
+    radius. Every |u| >= DISC_FULL is the same full step, so out there the critic gives the
+    actor no gradient to slow down with; the penalty keeps it on the edge (0 = off)."""
     reward_transform: str = "linear"
     """'linear' (R_t, the paper), 'log' (log R_t: every slot's move matters on the same scale,
     whether the UAV is 100 m away or overhead) or 'log_diff' (log R_{t+1} - log R_t)."""
@@ -157,7 +162,7 @@ class TrainConfig:
                 bad(name, "must be an integer >= 1")
         if not isinstance(self.episodes, int) or self.episodes < 0:
             bad("episodes", "must be an integer >= 0")
-        for name, allowed in (("state", ("paper", "pooled")), ("rss_unit", ("linear", "db")),
+        for name, allowed in (("state", ("paper", "pooled", "pooled_best")), ("rss_unit", ("linear", "db")),
                               ("action", ("polar_sigmoid", "disc")), ("feature", ("gru", "none")),
                               ("target_update", ("hard", "soft")),
                               ("actor_init", ("random", "forward")),
@@ -187,7 +192,7 @@ class TrainConfig:
             bad("num_users_range", "the paper state has a fixed K")
         for name in ("exploration_noise", "target_noise", "target_noise_clip", "grad_clip", "time_budget_min",
                      "learning_starts", "updates_per_step", "val_every_s", "val_every_episodes", "input_scale",
-                     "exploration_noise_final", "noise_decay_episodes", "critic_warmup"):
+                     "exploration_noise_final", "noise_decay_episodes", "critic_warmup", "disc_penalty"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(name, "must be a finite number >= 0")

@@ -30,7 +30,7 @@ from torch import nn
 
 from .buffer import Batch
 from .config import TrainConfig
-from .networks import Actor, Critic, FeatureNet, action_bounds
+from .networks import DISC_FULL, Actor, Critic, FeatureNet, action_bounds
 
 
 def learning_reward(cfg: TrainConfig, reward: np.ndarray, prev_reward: np.ndarray) -> np.ndarray:
@@ -111,7 +111,10 @@ class DPGAgent(nn.Module):
         if self.updates % cfg.policy_delay == 0 and self.updates > cfg.critic_warmup:
             # Gradient (3): ascend Q(F(S), mu(F(S))) in the policy's parameters.
             f = self.feature(s)
-            actor_loss = -self.critics[0](f, self.actor(f)).mean()
+            mu = self.actor(f)
+            actor_loss = -self.critics[0](f, mu).mean()
+            if cfg.disc_penalty > 0 and cfg.action == "disc":
+                actor_loss = actor_loss + cfg.disc_penalty * torch.relu(mu.norm(dim=-1) - DISC_FULL).square().mean()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             if cfg.grad_clip > 0:
