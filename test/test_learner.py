@@ -112,6 +112,13 @@ def test_action_scaling_paper_and_disc():
     assert np.allclose(th, [math.pi / 4, -math.pi / 2, math.atan2(0.4, 0.3)])
     zt, _ = to_move(torch.tensor([[3.0, 4.0]]), "disc", 2.0)
     assert float(zt) == pytest.approx(2.0)
+    # 'disc_log': full step at |u| >= 0.8 as 'disc'; below it each 0.2 of |u| is a factor e.
+    u = np.array([[0.8, 0.0], [0.0, 0.6], [0.4, 0.0], [0.0, 0.0], [1.0, 1.0]])
+    z, th = to_move(u, "disc_log", 2.0)
+    assert np.allclose(z, 2.0 * np.exp([0.0, -1.0, -2.0, -4.0, 0.0]))
+    assert np.allclose(th, [0.0, math.pi / 2, 0.0, 0.0, math.pi / 4])
+    zt, _ = to_move(torch.tensor(u), "disc_log", 2.0)
+    assert np.allclose(zt.numpy(), z)
 
 
 def test_difference_window_zero_padded_and_ordered():

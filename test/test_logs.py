@@ -158,9 +158,9 @@ def test_logged_transitions_equal_the_learners_own(tmp_path, name, over):
 
 def test_move_to_action_inverts_to_move():
     rng = np.random.default_rng(1)
-    for action in ("disc", "polar_sigmoid"):
+    for action in ("disc", "disc_log", "polar_sigmoid"):
         u = _actions(rng, action, 200)
-        frame = rng.uniform(-np.pi, np.pi, 200) if action == "disc" else np.zeros(200)
+        frame = rng.uniform(-np.pi, np.pi, 200) if action != "polar_sigmoid" else np.zeros(200)
         z, th = to_move(u, action, 2.0)
         back = move_to_action(z, np.mod(th + frame, 2 * np.pi), frame, action, 2.0)
         np.testing.assert_allclose(back, u, atol=1e-12)

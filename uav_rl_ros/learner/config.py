@@ -69,8 +69,9 @@ class TrainConfig:
     input_scale: float = 1.0
     """Multiplier on the paper state's differences, so inputs are O(1)."""
     action: str = "disc"
-    """'polar_sigmoid' (the paper: sigmoid outputs scaled by V and 2 pi) or 'disc' (a point in the
-    unit disc -> step V*|u|, heading atan2, no 0/2pi seam)."""
+    """'polar_sigmoid' (the paper: sigmoid outputs scaled by V and 2 pi), 'disc' (a point in the
+    unit disc -> step V*|u|, heading atan2, no 0/2pi seam) or 'disc_log' ('disc' with the step on
+    a log scale, V exp(4 (|u|/0.8 - 1)): slowing down by a factor is one small change anywhere)."""
     random_warmup: bool = False
     """The paper's first L random actions of every episode (else a zero-padded window)."""
     # -- networks
@@ -122,7 +123,7 @@ class TrainConfig:
     """TD3 target policy smoothing noise std (0 = off)."""
     target_noise_clip: float = 0.5
     disc_penalty: float = 0.0
-    """'disc' action: weight of (|mu| - DISC_FULL)^2 on actor outputs beyond the full-step
+    """'disc'/'disc_log' action: weight of (|mu| - DISC_FULL)^2 on actor outputs beyond the full-step
     radius. Every |u| >= DISC_FULL is the same full step, so out there the critic gives the
     actor no gradient to slow down with; the penalty keeps it on the edge (0 = off)."""
     reward_transform: str = "linear"
@@ -163,7 +164,7 @@ class TrainConfig:
         if not isinstance(self.episodes, int) or self.episodes < 0:
             bad("episodes", "must be an integer >= 0")
         for name, allowed in (("state", ("paper", "pooled", "pooled_best")), ("rss_unit", ("linear", "db")),
-                              ("action", ("polar_sigmoid", "disc")), ("feature", ("gru", "none")),
+                              ("action", ("polar_sigmoid", "disc", "disc_log")), ("feature", ("gru", "none")),
                               ("target_update", ("hard", "soft")),
                               ("actor_init", ("random", "forward")),
                               ("val_select", ("mean", "margin_es")),

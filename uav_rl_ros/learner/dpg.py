@@ -30,7 +30,7 @@ from torch import nn
 
 from .buffer import Batch
 from .config import TrainConfig
-from .networks import DISC_FULL, Actor, Critic, FeatureNet, action_bounds
+from .networks import DISC_ACTIONS, DISC_FULL, Actor, Critic, FeatureNet, action_bounds
 
 
 def learning_reward(cfg: TrainConfig, reward: np.ndarray, prev_reward: np.ndarray) -> np.ndarray:
@@ -66,7 +66,7 @@ class DPGAgent(nn.Module):
         self.critic_opt = torch.optim.Adam(list(self.critics.parameters()) + shared, lr=cfg.critic_lr)
         self.lo, self.hi = action_bounds(cfg.action)
         self.updates = 0
-        if cfg.actor_init == "forward" and cfg.action == "disc":
+        if cfg.actor_init == "forward" and cfg.action in DISC_ACTIONS:
             # Start as "keep climbing": with the egocentric state, u = (+1, 0) flies along the
             # fitted ascent direction at full step; learning then refines probing and stopping.
             with torch.no_grad():
@@ -113,7 +113,7 @@ class DPGAgent(nn.Module):
             f = self.feature(s)
             mu = self.actor(f)
             actor_loss = -self.critics[0](f, mu).mean()
-            if cfg.disc_penalty > 0 and cfg.action == "disc":
+            if cfg.disc_penalty > 0 and cfg.action in DISC_ACTIONS:
                 actor_loss = actor_loss + cfg.disc_penalty * torch.relu(mu.norm(dim=-1) - DISC_FULL).square().mean()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()

@@ -54,11 +54,14 @@ def log_files(path) -> list[Path]:
 
 def move_to_action(z, theta, frame, action: str, max_step: float) -> np.ndarray:
     """Invert `networks.to_move` (+ the egocentric frame) for a recorded Twist."""
-    from .networks import DISC_FULL
+    from .networks import DISC_FULL, DISC_LOG_K
 
     z = np.clip(z, 0.0, max_step) / max_step
     if action == "polar_sigmoid":
         return np.stack([z, np.mod(theta, 2 * np.pi) / (2 * np.pi)], -1)
+    if action == "disc_log":
+        with np.errstate(divide="ignore"):
+            z = np.clip(1.0 + np.log(z) / DISC_LOG_K, 0.0, 1.0)
     rel = theta - frame
     return DISC_FULL * np.stack([z * np.cos(rel), z * np.sin(rel)], -1)
 

@@ -14,8 +14,8 @@
 
 """Feature (F), policy (mu) and value (Q) networks of Algorithm 1.
 
-Actions live in a normalised space inside the learner, u in [-1, 1]^2 ('disc') or
-[0, 1]^2 ('polar_sigmoid'); `to_move` is the one explicit step to physical units.
+Actions live in a normalised space inside the learner, u in [-1, 1]^2 ('disc', 'disc_log')
+or [0, 1]^2 ('polar_sigmoid'); `to_move` is the one explicit step to physical units.
 """
 from __future__ import annotations
 
@@ -80,6 +80,11 @@ class Critic(nn.Module):
 DISC_FULL = 0.8
 """'disc' action: |u| >= DISC_FULL is a full step V, so full speed is reachable without
 saturating tanh (a saturated tanh has no gradient left to learn to slow down with)."""
+DISC_LOG_K = 4.0
+"""'disc_log' action: the step is V exp(K (r - 1)), r = min(|u| / DISC_FULL, 1), so the same
+change of |u| scales the step by the same factor at any speed: halving a 2 m step near the
+users is as easy to find as halving a 20 cm one (the smallest step, at u = 0, is V e^-K)."""
+DISC_ACTIONS = ("disc", "disc_log")
 
 
 def to_move(u, action: str, max_step: float):
@@ -88,7 +93,8 @@ def to_move(u, action: str, max_step: float):
         return u[..., 0] * max_step, u[..., 1] * 2 * math.pi
     lib = torch if isinstance(u, torch.Tensor) else __import__("numpy")
     r = lib.sqrt(u[..., 0] ** 2 + u[..., 1] ** 2) / DISC_FULL
-    step = max_step * lib.clip(r, 0.0, 1.0) if lib is not torch else max_step * r.clamp(0.0, 1.0)
+    r = lib.clip(r, 0.0, 1.0) if lib is not torch else r.clamp(0.0, 1.0)
+    step = max_step * (lib.exp(DISC_LOG_K * (r - 1.0)) if action == "disc_log" else r)
     return step, lib.arctan2(u[..., 1], u[..., 0])
 
 
