@@ -31,7 +31,7 @@ Rows:
   updates per transition;
 - paper (--paper): config/train_paper.yaml for its full episode budget (or --paper-budget).
 
-The SB3 learners train on `env.UavTrackingEnv(<train scenario>, state='pooled', window=L)`, one
+The SB3 learners train on `env.UavTrackingEnv(<train scenario>, state=<the config's>, window=L)`, one
 episode at a time; ours flies num_envs episodes at once (and sees K drawn from num_users_range
 and the mid-episode relocations of relocate_prob, which the gymnasium env does not offer).
 Budgets are not stopped mid-step: ours checks its clock after each batch of episodes.
@@ -67,6 +67,7 @@ from uav_rl_ros.scenarios import load_scenario
 REPO = Path(__file__).resolve().parents[1]
 TARGET = 0.95
 THREADS = 1
+BENCH_SCENARIO = "heterogeneous"
 LEARNERS = ("ours-forward", "ours-random", "sb3-default", "sb3-matched", "paper")
 GROUPS = {"ours": ("ours-forward", "ours-random"), "sb3": ("sb3-default", "sb3-matched"),
           "all": LEARNERS[:4]}
@@ -82,7 +83,7 @@ class Validator:
     """The trainer's validation set, flown by any Policy (its optima are solved once, cached on disk)."""
 
     def __init__(self, cfg: TrainConfig):
-        self.scenario = load_scenario(cfg.val_scenario if isinstance(cfg.val_scenario, str) else cfg.val_scenario[0])
+        self.scenario = load_scenario(cfg.val_scenario)
         self.users = eval_users(self.scenario, cfg.val_episodes, VAL_SEED)
         self.optimal, _ = optimal_returns(self.scenario, self.users)
 
@@ -166,9 +167,9 @@ class Sb3Policy(Policy):
 
     name = "sb3"
 
-    def __init__(self, model, window: int, horizon: int, max_step: float):
+    def __init__(self, model, state: str, window: int, horizon: int, max_step: float):
         super().__init__(max_step)
-        self.model, self.horizon = model, horizon
+        self.model, self.state, self.horizon = model, state, horizon
         self.win = DifferenceWindow(window)
 
     def act(self, obs, truth=None):
@@ -176,7 +177,7 @@ class Sb3Policy(Policy):
             self.win.reset(obs.rss_dbw)
         else:
             self.win.push(obs.rss_dbw, obs.last_move)
-        s, frame = self.win.pooled_state(self.horizon, self.max_step)
+        s, frame = self.win.state(self.state, self.horizon, self.max_step)
         u, _ = self.model.predict(s.astype(np.float32), deterministic=True)
         # The env's action mapping: point in the unit disc, heading read in the egocentric frame.
         u = np.nan_to_num(np.asarray(u, float).reshape(-1, 2), nan=0.0, posinf=1.0, neginf=-1.0)
@@ -234,7 +235,7 @@ def run_sb3(label: str, cfg: TrainConfig, matched: bool, seed: int, budget_s: fl
 
     torch.set_num_threads(THREADS)
     scn_name = cfg.train_scenarios[0]
-    env = UavTrackingEnv(scn_name, state="pooled", window=cfg.window)
+    env = UavTrackingEnv(scn_name, state=cfg.state, window=cfg.window)
     if matched:
         # Ours multiplies rewards by reward_scale inside the learner; here the env does it.
         env = gym.wrappers.TransformReward(env, lambda r: cfg.reward_scale * r)
@@ -254,7 +255,7 @@ def run_sb3(label: str, cfg: TrainConfig, matched: bool, seed: int, budget_s: fl
     vscn = validator.scenario
 
     def validate():
-        return validator(Sb3Policy(model, cfg.window, vscn.horizon, vscn.max_step))
+        return validator(Sb3Policy(model, cfg.state, cfg.window, vscn.horizon, vscn.max_step))
 
     curve = Curve(label)
     curve.add(0.0, 0, 0, validate)
@@ -335,6 +336,8 @@ def main(argv=None) -> int:
         fail(f"--only: nothing selected, got {a.only!r}")
     try:
         base = TrainConfig.from_yaml(a.config)
+        # The yardstick is heterogeneous whatever the config validates on for its model selection.
+        base = replace(base, val_scenario=BENCH_SCENARIO, val_select="mean")
         paper = TrainConfig.from_yaml(a.paper_config) if "paper" in chosen else None
     except ConfigError as e:
         fail(str(e))
