@@ -6,7 +6,7 @@ relocate_prob: 0.0
 val_scenario: two-stage
 val_episodes: 32
 val_every_episodes: 1024             # model selection: policy.safetensors is the best validation
-state: pooled                        # K-invariant egocentric state of RSS differences (dB) + own moves
+state: pooled_best                   # K-invariant egocentric RSS differences (dB), own moves, memory of the peak
 window: 4
 action: disc                         # point in the unit disc, no 0/2pi seam
 random_warmup: false                 # zero-padded window instead of L random moves
@@ -16,6 +16,7 @@ hidden: [128, 128]
 twin_critic: true                    # TD3: clipped double-Q, target smoothing, delayed actor
 target_noise: 0.2
 target_noise_clip: 0.5
+disc_penalty: 1.0                    # keep the actor out of the full-step dead zone so it can learn to slow down
 policy_delay: 2
 target_update: soft
 tau: 0.005

@@ -185,3 +185,8 @@ def test_sb3_td3_learns_on_env():
     assert not buf.timeouts[:200].any()
     a, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert a.shape == (2,) and np.all(np.abs(a) <= 1.0)
+
+
+def test_unknown_state_is_refused_by_name():
+    with pytest.raises(ValueError, match="'pooled_worst'"):
+        UavTrackingEnv("heterogeneous", state="pooled_worst")

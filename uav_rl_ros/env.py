@@ -16,8 +16,8 @@
 
 The observation is the agent's view only -- the state vector of `features.py` built
 from RSS differences and the UAV's own moves -- never user positions. The action is
-a point u in [-1, 1]^2: step V * min(|u|, 1), heading atan2(u_y, u_x) (no 0/2pi seam),
-measured in the state's egocentric frame (features.py) for the pooled state.
+a point u in [-1, 1]^2: step V * min(|u| / 0.8, 1), heading atan2(u_y, u_x) (no 0/2pi seam),
+measured in the state's egocentric frame (features.py) for the pooled states.
 The reward is the slot's sum rate R_t. The horizon T ends an episode with
 `terminated=True`, because time is part of the observation: J is a finite-horizon
 return, so nothing should be bootstrapped past slot T.
@@ -32,7 +32,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from .features import DifferenceWindow, state_dim
+from .features import STATES, DifferenceWindow, state_dim
 from .learner.networks import to_move
 from .scenarios import Scenario, draw_users, load_scenario
 from .sim import BatchedSim
@@ -46,6 +46,8 @@ class _Core:
     """Shared by both envs: sim + difference window + state builder."""
 
     def __init__(self, scenario, num_envs, state, window, rss_unit):
+        if state not in STATES:
+            raise ValueError(f"state {state!r}: must be one of {', '.join(STATES)}")
         self.scenario: Scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         self.num_envs, self.state, self.rss_unit = num_envs, state, rss_unit
         self.window = window or self.scenario.window
