@@ -19,18 +19,18 @@ what it commanded (its own moves) -- never from positions of users or the channe
 parameters. The same code runs batched in training and evaluation and with N = 1 in
 policy_node, so a policy sees identical inputs everywhere.
 
-Two states:
+Three states:
 - 'paper' (Section III-A): S_t = {De_t, ..., De_{t-L+1}}, the per-user temporal RSS
   differences of the last L slots, shape (L, K). `rss_unit` picks linear power (the
   paper's e_t) or dB.
-- 'pooled' (our default): for each of the last L slots, the change of the total
+- 'pooled': for each of the last L slots, the change of the total
   received power in dB and the spread of the per-user changes, with the UAV's own
   moves; plus a least-squares estimate of the direction of steepest ascent of the
   total received power, the time left and the UAV's own position. It is invariant to
   user order and to unknown powers and gains, and has the same size for any K.
-- 'pooled_best': 'pooled' plus a memory of the best total power heard since the users
-  last moved and where it was heard (the gap to it in dB and the way back to it in the
-  egocentric frame). The window alone forgets a peak L slots after passing it, so a
+- 'pooled_best' (our default): 'pooled' plus a memory of the best total power heard
+  since the users last moved and where it was heard (the gap to it in dB and the way
+  back to it in the egocentric frame). The window alone forgets a peak L slots after passing it, so a
   policy could not tell "hovering at the peak" from "hovering anywhere"; with the memory
   it can come back to the peak and stay there.
 """
