@@ -21,6 +21,8 @@ from pathlib import Path
 
 import yaml
 
+from ..features import STATES
+
 
 MAX_WIDTH = 4096
 """Widest layer a configuration may ask for."""
@@ -163,7 +165,7 @@ class TrainConfig:
                 bad(name, "must be an integer >= 1")
         if not isinstance(self.episodes, int) or self.episodes < 0:
             bad("episodes", "must be an integer >= 0")
-        for name, allowed in (("state", ("paper", "pooled", "pooled_best")), ("rss_unit", ("linear", "db")),
+        for name, allowed in (("state", STATES), ("rss_unit", ("linear", "db")),
                               ("action", ("polar_sigmoid", "disc", "disc_log")), ("feature", ("gru", "none")),
                               ("target_update", ("hard", "soft")),
                               ("actor_init", ("random", "forward")),
