@@ -61,10 +61,7 @@ class _Core:
         return self.observe()
 
     def observe(self) -> np.ndarray:
-        if self.state == "paper":
-            s, self.frame = self.win.paper_state(self.rss_unit), np.zeros(self.num_envs)
-        else:
-            s, self.frame = self.win.state(self.state, self.scenario.horizon, self.scenario.max_step)
+        s, self.frame = self.win.state(self.state, self.scenario.horizon, self.scenario.max_step, self.rss_unit)
         return s.astype(np.float32)
 
     def step(self, u: np.ndarray):

@@ -176,8 +176,11 @@ class DifferenceWindow:
             parts += [(gap * DB_SCALE)[:, None], back]
         return np.concatenate(parts, axis=1), phi
 
-    def state(self, kind: str, horizon: int, max_step: float) -> tuple[np.ndarray, np.ndarray]:
-        """'pooled' or 'pooled_best' state with its frame angle (see the module docstring)."""
+    def state(self, kind: str, horizon: int, max_step: float, rss_unit: str = "linear",
+              scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """Any of STATES with its frame angle (zero for 'paper', which has no egocentric frame)."""
+        if kind == "paper":
+            return self.paper_state(rss_unit, scale), np.zeros(self.num_envs)
         return self.pooled_state(horizon, max_step, best=kind == "pooled_best")
 
 

@@ -32,9 +32,7 @@ from .networks import to_move
 
 def build_state(window: DifferenceWindow, cfg: TrainConfig, horizon: int, max_step: float):
     """(state (N, D), frame angle (N,)): actions are read relative to the frame angle."""
-    if cfg.state == "paper":
-        return window.paper_state(cfg.rss_unit, cfg.input_scale), np.zeros(window.num_envs)
-    return window.state(cfg.state, horizon, max_step)
+    return window.state(cfg.state, horizon, max_step, cfg.rss_unit, cfg.input_scale)
 
 
 class DpgPolicy(Policy):
