@@ -1,23 +1,28 @@
-# Our default: the paper's DPG with the departures listed in the README, each measured.
+# Our default: the robust residual DPG (README "Departures"), trained on a class, not a list.
 name: default
-train_scenarios: [anywhere, spread]  # 20 m clusters anywhere, and users all over the area
-num_users_range: [15, 15]
-relocate_prob: 0.3                   # 30% of the batches see the users jump mid-episode
-val_scenario: [homogeneous, heterogeneous, anywhere]   # one fixed set of 32 episodes each
-val_select: margin_es                # keep the policy whose worst margin over es is best
-val_episodes: 32
-val_every_episodes: 1024             # model selection: policy.safetensors is the best validation
-state: pooled_best                   # K-invariant egocentric RSS differences (dB), own moves, memory of the peak
+scenario_family: robust              # every batch draws its own scenario (learner/family.py)
+train_scenarios: [anywhere]          # ignored with a scenario family (kept for the record)
+num_users_range: [1, 100]
+relocate_prob: 0.15                  # some batches see the users jump mid-episode
+val_scenario: [homogeneous, heterogeneous, anywhere]   # one fixed set of val_episodes each
+val_family: 6                        # plus 6 fixed scenarios drawn from the training class
+val_select: margin_es                # keep the policy whose worst margin over the baseline is best
+val_baseline: es_filtered            # ... over the filtered es the actor starts from
+val_episodes: 16
+val_every_episodes: 1024
+state: robust                        # observed sum rate and own moves only, egocentric, no world frame
 window: 4
-action: disc                         # point in the unit disc, no 0/2pi seam
-random_warmup: false                 # zero-padded window instead of L random moves
-actor_init: forward                  # the initial policy climbs the fitted RSS gradient
+action: disc
+actor_base: es                       # action = filtered es move + learned correction
+residual_scale: 0.5
+random_warmup: false
+actor_init: random                   # (the residual's last layer starts at zero: it flies es_filtered)
 feature: none
 hidden: [128, 128]
-twin_critic: true                    # TD3: clipped double-Q, target smoothing, delayed actor
+twin_critic: true
 target_noise: 0.2
 target_noise_clip: 0.5
-disc_penalty: 1.0                    # keep the actor out of the full-step dead zone so it can learn to slow down
+disc_penalty: 1.0
 policy_delay: 2
 target_update: soft
 tau: 0.005
@@ -28,15 +33,15 @@ critic_lr: 1.0e-3
 batch_size: 256
 buffer_size: 1000000
 learning_starts: 5000
-updates_per_step: 4
+updates_per_step: 2
 num_envs: 32
 exploration_noise: 0.15
 exploration_noise_final: 0.03
-noise_decay_episodes: 12000
-reward_transform: log_diff            # learn on log R_{t+1} - log R_t (potential-based shaping)
+noise_decay_episodes: 8000
+reward_transform: log_diff
 reward_scale: 10.0
 grad_clip: 10.0
-episodes: 16000
+episodes: 10000
 time_budget_min: 0
 seed: 0
 torch_threads: 1

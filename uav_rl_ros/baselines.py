@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .features import DifferenceWindow, probe_angle
 from .sim import Observation
 
 
@@ -64,6 +65,12 @@ class RandomMoves(Policy):
         return self.rng.uniform(0, self.max_step, n), self.rng.uniform(0, 2 * np.pi, n)
 
 
+def _start(policy: Policy, obs: Observation) -> np.ndarray:
+    """q_0 of each episode: the observation's (the UAV knows where it took off), else the scenario's."""
+    start = getattr(obs, "start", None)
+    return policy.start if start is None else start
+
+
 class Oracle(Policy):
     """Knows the users: flies straight at V to their centroid, then hovers above it."""
 
@@ -75,7 +82,7 @@ class Oracle(Policy):
         self.start = np.asarray(start, float)
 
     def act(self, obs, truth=None):
-        q = self.start + obs.position
+        q = _start(self, obs) + obs.position
         delta = truth.mean(axis=1) - q
         dist = np.linalg.norm(delta, axis=-1)
         return np.minimum(dist, self.max_step), np.arctan2(delta[:, 1], delta[:, 0])
@@ -117,7 +124,7 @@ class ExtremumSeeking(Policy):
             self.pos, self.logr = self.pos[-self.memory:], self.logr[-self.memory:]
         sign = 1.0 if obs.slot % 2 == 0 else -1.0
         if len(self.pos) < 3:
-            toward = self.centre - (self.start + obs.position)
+            toward = self.centre - (_start(self, obs) + obs.position)
             heading = np.arctan2(toward[:, 1], toward[:, 0]) + sign * self.dither
             return np.full(n, self.max_step), heading
         p = np.stack(self.pos, axis=1)                  # (N, M, 2)
@@ -135,14 +142,46 @@ class ExtremumSeeking(Policy):
         return step, heading
 
 
-BASELINES = {"hover": Hover, "random": RandomMoves, "oracle": Oracle, "es": ExtremumSeeking}
+class FilteredExtremumSeeking(Policy):
+    """es with the filtering a careful engineer would give it, for noisy readings.
+
+    The same idea as `es` (climb the fitted gradient of log R with a dither), but the fit
+    is a weighted least-squares over the last FIT_MEMORY slots instead of 4, the step is
+    shrunk where the fitted slope is within noise of zero (its t-statistic), and the
+    history is dropped when log R jumps by more than a V-metre move can cause (the users
+    moved). On a clean channel it flies like `es`; with noisy rates it averages. The fit
+    and the move are `features.DifferenceWindow.es_proposal`, which the learned 'robust'
+    policy starts from, so the two are compared on exactly the same filtering.
+    """
+
+    name = "es_filtered"
+
+    def __init__(self, max_step=2.0, seed=None, start=(10.0, 10.0), area=((0, 100), (0, 100))):
+        super().__init__(max_step, seed)
+        self.start = np.asarray(start, float)
+        self.area = area
+        self.window = DifferenceWindow(1)
+
+    def act(self, obs, truth=None):
+        if obs.slot == 0:
+            self.window.reset(obs.rss_dbw, obs.reward)
+        else:
+            self.window.push(obs.rss_dbw, obs.last_move, obs.reward)
+        start = getattr(obs, "start", None)
+        probe = probe_angle(self.start if start is None else start, self.window.position, self.area)
+        z, frame, rel = self.window.es_proposal(probe, self.max_step)
+        return z, np.mod(frame + rel, 2 * np.pi)
+
+
+BASELINES = {"hover": Hover, "random": RandomMoves, "oracle": Oracle, "es": ExtremumSeeking,
+             "es_filtered": FilteredExtremumSeeking}
 
 
 def make_baseline(name: str, scenario, seed: int | None = None) -> Policy:
     cls = BASELINES[name]
     kw = {"max_step": scenario.max_step, "seed": seed}
-    if cls in (Oracle, ExtremumSeeking):
+    if cls in (Oracle, ExtremumSeeking, FilteredExtremumSeeking):
         kw["start"] = scenario.start
-    if cls is ExtremumSeeking:
+    if cls in (ExtremumSeeking, FilteredExtremumSeeking):
         kw["area"] = scenario.area
     return cls(**kw)

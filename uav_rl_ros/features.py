@@ -28,11 +28,19 @@ Three states:
   moves; plus a least-squares estimate of the direction of steepest ascent of the
   total received power, the time left and the UAV's own position. It is invariant to
   user order and to unknown powers and gains, and has the same size for any K.
-- 'pooled_best' (our default): 'pooled' plus a memory of the best total power heard
+- 'pooled_best': 'pooled' plus a memory of the best total power heard
   since the users last moved and where it was heard (the gap to it in dB and the way
   back to it in the egocentric frame). The window alone forgets a peak L slots after passing it, so a
   policy could not tell "hovering at the peak" from "hovering anywhere"; with the memory
   it can come back to the peak and stay there.
+- 'robust' (our default): built from the observed sum rate R_t and the UAV's own moves
+  only, so a noisy or biased RSS reading cannot mislead it. A weighted least-squares fit
+  of log R over the last FIT_MEMORY positions gives the ascent direction, its
+  t-statistic and the fit's residual (the noise level the policy is in); everything is
+  in the frame of that direction, nothing in world coordinates, so the state is the
+  same under any rotation of the map. Its last two entries are the filtered
+  extremum-seeking move (`es_proposal`) in action units: the actor adds a learned
+  correction to it (`networks.Actor`, actor_base 'es').
 """
 from __future__ import annotations
 
@@ -43,6 +51,14 @@ DB_SCALE = 4.0          # total-power changes are ~0.01-0.3 dB per 2 m move
 POS_SCALE = 100.0       # metres, the paper's area side
 BEST_GAP_DB = 3.0       # 'pooled_best': gaps to the best total power are clipped here
 BEST_STEPS = 5.0        # 'pooled_best': the way back to the best point is clipped to this many V
+FIT_MEMORY = 12         # 'robust' / es_filtered: slots of (position, log R) in the rate fit
+FIT_FORGET = 0.85       # weight of a point per slot of age: recent slots count most
+FIT_SHORT = 4           # points of the fit on clean readings (plain es's memory)
+NOISE_LOG = 0.02        # per-slot noise std of log R above which the fit averages over FIT_MEMORY
+JUMP_LOG = float(np.log(2.0))   # log R changed by more than any V-metre move can: the users moved
+ES_GAIN = 400.0         # Newton-like step V-capped: z = gain * |grad log R| (settles near the peak)
+ES_DITHER = 0.2         # rad, alternating either side of the ascent direction (keeps the fit 2-D)
+ES_T_HALF = 1.0         # t-statistic of the fitted gradient at which es_filtered takes half its step
 
 
 def total_power_db(rss_dbw: np.ndarray) -> np.ndarray:
@@ -61,8 +77,8 @@ class DifferenceWindow:
         self.num_users = num_users
         self.slot = 0
 
-    def reset(self, rss_dbw: np.ndarray) -> None:
-        """Start of an episode: slot 0, measured at q_0 before any move."""
+    def reset(self, rss_dbw: np.ndarray, reward: np.ndarray | None = None) -> None:
+        """Start of an episode: slot 0, measured at q_0 before any move (R_0 for the rate fit)."""
         n, k = rss_dbw.shape
         self.num_envs, self.num_users = n, k
         L = self.window
@@ -80,9 +96,37 @@ class DifferenceWindow:
         self.best_total = self.total.copy()        # the peak heard since the users last moved
         self.best_pos = np.zeros((n, 2))
         self.slot = 0
+        self._reset_rate(n, reward)
 
-    def push(self, rss_dbw: np.ndarray, move_xy: np.ndarray) -> None:
-        """Slot t: the RSS after the move `move_xy` (metres) that the UAV flew."""
+    def _reset_rate(self, n: int, reward) -> None:
+        # The rate fit's ring, newest first: dead-reckoned positions and log R.
+        self.rate_pos = np.zeros((n, FIT_MEMORY, 2))
+        self.log_rate = np.zeros((n, FIT_MEMORY))
+        self.rate_count = np.zeros(n, int)
+        self.d_log_rate = np.zeros((n, self.window))
+        self.best_log_rate = np.full(n, -np.inf)
+        self.best_rate_pos = np.zeros((n, 2))
+        if reward is not None:
+            self._push_rate(np.asarray(reward, float).reshape(n))
+
+    def _push_rate(self, reward: np.ndarray) -> None:
+        lr = np.log(np.maximum(reward, 1e-300))
+        had = self.rate_count > 0
+        step = np.where(had, lr - self.log_rate[:, 0], 0.0)
+        self.d_log_rate = np.roll(self.d_log_rate, 1, axis=1)
+        self.d_log_rate[:, 0] = np.clip(step, -JUMP_LOG, JUMP_LOG)
+        self.rate_pos = np.roll(self.rate_pos, 1, axis=1)
+        self.log_rate = np.roll(self.log_rate, 1, axis=1)
+        self.rate_pos[:, 0] = self.position
+        self.log_rate[:, 0] = lr
+        jumped = had & (np.abs(step) > JUMP_LOG)
+        self.rate_count = np.where(jumped, 1, np.minimum(self.rate_count + 1, FIT_MEMORY))
+        better = jumped | (lr > self.best_log_rate)
+        self.best_log_rate = np.where(better, lr, self.best_log_rate)
+        self.best_rate_pos = np.where(better[:, None], self.position, self.best_rate_pos)
+
+    def push(self, rss_dbw: np.ndarray, move_xy: np.ndarray, reward: np.ndarray | None = None) -> None:
+        """Slot t: the RSS (and observed sum rate) after the move `move_xy` (metres) that the UAV flew."""
         total = total_power_db(rss_dbw)
         self.d_rss_db = np.roll(self.d_rss_db, 1, axis=1)
         self.d_rss_lin = np.roll(self.d_rss_lin, 1, axis=1)
@@ -105,6 +149,8 @@ class DifferenceWindow:
         self.best_pos = np.where(better[:, None], self.position, self.best_pos)
         self.rss, self.total = rss_dbw.astype(float).copy(), total
         self.slot += 1
+        if reward is not None:
+            self._push_rate(np.asarray(reward, float).reshape(self.num_envs))
 
     # ------------------------------------------------------------------ states
 
@@ -176,18 +222,147 @@ class DifferenceWindow:
             parts += [(gap * DB_SCALE)[:, None], back]
         return np.concatenate(parts, axis=1), phi
 
+    def rate_fit(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Weighted least-squares fit log R ~ c + g . q over the rate ring (FIT_FORGET per slot of age).
+
+        Returns (g per metre (N, 2), t-statistic of |g| (N,), residual std of log R (N,),
+        collinearity in [0, 1] (N,), valid (N,)). The t-statistic is how many standard errors
+        the fitted slope is from zero along its own direction: large on a clean channel, near 1
+        where the readings are mostly noise, so a step can be scaled by the evidence.
+        """
+        n = self.rate_count
+        age = np.arange(FIT_MEMORY)
+        inside = age[None, :] < n[:, None]
+        # Clean readings: the last FIT_SHORT points, as plain es (a longer memory only lags);
+        # noisy ones: every point, the older down-weighted, to average the noise out.
+        noisy = self.rate_noise() > NOISE_LOG
+        w = np.where(noisy[:, None], FIT_FORGET ** age[None, :], (age < FIT_SHORT)[None, :] * 1.0) * inside
+        n = np.minimum(n, np.where(noisy, FIT_MEMORY, FIT_SHORT))
+        wsum = np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
+        p, y = self.rate_pos, np.where(w > 0, self.log_rate, 0.0)
+        pc = p - (w[..., None] * p).sum(axis=1, keepdims=True) / wsum[..., None]
+        yc = y - (w * y).sum(axis=1, keepdims=True) / wsum
+        a = np.einsum("nm,nmi,nmj->nij", w, pc, pc)
+        ridge = (1e-6 + 1e-9 * np.trace(a, axis1=1, axis2=2))[:, None, None] * np.eye(2)
+        a_inv = np.linalg.inv(a + ridge)
+        g = np.einsum("nij,nj->ni", a_inv, np.einsum("nm,nmi,nm->ni", w, pc, yc))
+        res = (yc - np.einsum("nmi,ni->nm", pc, g)) * (w > 0)
+        dof = np.maximum(n - 3, 1)
+        var = (w * res * res).sum(axis=1) / wsum[:, 0] * n / dof
+        # Sandwich covariance of g for weights that are not precisions: A^-1 (sum w^2 pc pc^T) A^-1 var.
+        b = np.einsum("nm,nmi,nmj->nij", w * w, pc, pc)
+        cov = np.einsum("nij,njk,nkl->nil", a_inv, b, a_inv) * var[:, None, None]
+        gn = np.linalg.norm(g, axis=-1)
+        u = g / np.maximum(gn, 1e-300)[:, None]
+        se = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", u, cov, u), 0.0))
+        # Three points fit exactly (no residual to judge noise by): trust them, as plain es does.
+        t = np.where((n > 3) & (se > 0), gn / np.maximum(se, 1e-300), np.inf)
+        ev = np.linalg.eigvalsh(a)
+        collinear = 1.0 - ev[:, 0] / np.maximum(ev[:, 1], 1e-9)
+        valid = (n >= 3) & (ev[:, 1] > 1e-6) & (gn > 1e-12)
+        return (np.where(valid[:, None], g, 0.0), np.where(valid, t, 0.0), np.sqrt(var),
+                np.where(valid, collinear, 1.0), valid)
+
+    def rate_noise(self) -> np.ndarray:
+        """(N,) robust estimate of the per-slot noise std of log R in the rate ring.
+
+        From the second differences along the path (a smooth log R has tiny ones, V^2 times
+        its curvature), by their median absolute value: a 2-D gradient does not bias it much
+        and one outlier (a jump) cannot inflate it. Zero before four points.
+        """
+        y = self.log_rate
+        d2 = y[:, :-2] - 2.0 * y[:, 1:-1] + y[:, 2:]                    # (N, FIT_MEMORY - 2)
+        ok = np.arange(FIT_MEMORY - 2)[None, :] < (self.rate_count - 2)[:, None]
+        enough = ok.sum(axis=1) >= 2
+        a = np.where(ok, np.abs(d2), np.nan)
+        a[~enough] = 0.0                    # nanmedian of an all-NaN row warns
+        return np.where(enough, np.nanmedian(a, axis=1) / 0.6745 / np.sqrt(6.0), 0.0)
+
+    def es_proposal(self, probe_angle: np.ndarray, max_step: float,
+                    fit=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The filtered extremum-seeking move: (step z (N,), frame angle (N,), heading in the frame (N,)).
+
+        Along the fitted ascent direction of log R (else `probe_angle`, before three points or
+        after the users moved), an alternating dither either side of it, and a Newton-like step
+        ES_GAIN |g| capped at V and shrunk by t^2 / (t^2 + ES_T_HALF^2), so a slope the readings
+        do not support moves the UAV little.
+        """
+        g, t, _, _, valid = self.rate_fit() if fit is None else fit
+        gn = np.linalg.norm(g, axis=-1)
+        frame = np.where(valid, np.arctan2(g[:, 1], g[:, 0]), probe_angle)
+        tf = np.where(np.isinf(t), 1e6, t)
+        shrink = tf * tf / (tf * tf + ES_T_HALF ** 2)
+        z = np.where(valid, np.minimum(max_step, ES_GAIN * gn * shrink), max_step)
+        sign = 1.0 if self.slot % 2 == 0 else -1.0
+        return z, frame, np.full(self.num_envs, sign * ES_DITHER)
+
+    def robust_state(self, horizon: int, max_step: float, probe_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """((N, 3L + 13) state, (N,) frame angle): the rate-based egocentric state (see module doc)."""
+        n = self.num_envs
+        fit = self.rate_fit()
+        g, t, sd, collinear, valid = fit
+        z, phi, rel = self.es_proposal(probe_angle, max_step, fit)
+        c, s = np.cos(phi), np.sin(phi)
+
+        def rot(v):  # world -> frame, v (N, ..., 2)
+            shape = (n,) + (1,) * (v.ndim - 2)
+            cc, ss = c.reshape(shape), s.reshape(shape)
+            return np.stack([cc * v[..., 0] + ss * v[..., 1], -ss * v[..., 0] + cc * v[..., 1]], -1)
+
+        has = self.rate_count > 0
+        gap = np.where(has, np.clip(self.log_rate[:, 0] - self.best_log_rate, -1.0, 0.0), 0.0)
+        back = np.clip(rot(self.best_rate_pos - self.position) / max_step, -BEST_STEPS, BEST_STEPS)
+        r = DISC_FULL_UNITS * z / max_step
+        parts = [
+            self.d_log_rate * 10.0,
+            (rot(self.moves) / max_step).reshape(n, -1),
+            (np.log10(np.maximum(np.linalg.norm(g, axis=-1), 1e-5)) + 2.0)[:, None],
+            (np.log10(np.clip(t, 0.1, 1e3)) - 1.0)[:, None],
+            (np.log10(np.maximum(sd, 1e-4)) + 2.0)[:, None],
+            collinear[:, None],
+            valid[:, None].astype(float),
+            (self.rate_count / FIT_MEMORY)[:, None],
+            np.full((n, 1), 1.0 - self.slot / horizon),
+            np.full((n, 1), (horizon - self.slot) / 100.0),
+            (gap * 5.0)[:, None],
+            back,
+            # Last: the es move in action units ('disc': |u| = DISC_FULL_UNITS is a full step).
+            (r * np.cos(rel))[:, None], (r * np.sin(rel))[:, None],
+        ]
+        return np.concatenate(parts, axis=1), phi
+
     def state(self, kind: str, horizon: int, max_step: float, rss_unit: str = "linear",
-              scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-        """Any of STATES with its frame angle (zero for 'paper', which has no egocentric frame)."""
+              scale: float = 1.0, probe_angle: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Any of STATES with its frame angle (zero for 'paper', which has no egocentric frame).
+
+        `probe_angle` (N,): where 'robust' heads before its fit has three points (es_filtered
+        flies towards the area's centre); +x when not given.
+        """
         if kind == "paper":
             return self.paper_state(rss_unit, scale), np.zeros(self.num_envs)
+        if kind == "robust":
+            probe = np.zeros(self.num_envs) if probe_angle is None else np.asarray(probe_angle, float)
+            return self.robust_state(horizon, max_step, probe)
         return self.pooled_state(horizon, max_step, best=kind == "pooled_best")
 
 
-STATES = ("paper", "pooled", "pooled_best")
+DISC_FULL_UNITS = 0.8
+"""|u| of a full step in the 'disc' action (networks.DISC_FULL; here to keep features torch-free)."""
+STATES = ("paper", "pooled", "pooled_best", "robust")
+RATE_STATES = ("robust",)
+"""States built from the observed sum rate: whoever flies them needs /uav/reward."""
 
 
 def state_dim(kind: str, window: int, num_users: int) -> int:
     if kind == "paper":
         return window * num_users
+    if kind == "robust":
+        return 3 * window + 13
     return 4 * window + 8 + (3 if kind == "pooled_best" else 0)
+
+
+def probe_angle(start: np.ndarray, position: np.ndarray, area) -> np.ndarray:
+    """(N,) heading from the UAV (start + dead-reckoned position) to the area's centre."""
+    centre = np.array([np.mean(area[0]), np.mean(area[1])])
+    d = centre - (np.asarray(start, float) + position)
+    return np.arctan2(d[..., 1], d[..., 0])

@@ -23,16 +23,21 @@ import numpy as np
 import torch
 
 from ..baselines import Policy
-from ..features import DifferenceWindow, state_dim
+from ..features import DifferenceWindow, probe_angle, state_dim
 from .checkpoint import CheckpointError, checkpoint_config, load_into, read_checkpoint
 from .config import TrainConfig
 from .dpg import DPGAgent
 from .networks import to_move
 
 
-def build_state(window: DifferenceWindow, cfg: TrainConfig, horizon: int, max_step: float):
-    """(state (N, D), frame angle (N,)): actions are read relative to the frame angle."""
-    return window.state(cfg.state, horizon, max_step, cfg.rss_unit, cfg.input_scale)
+def build_state(window: DifferenceWindow, cfg: TrainConfig, horizon: int, max_step: float,
+                probe: np.ndarray | None = None):
+    """(state (N, D), frame angle (N,)): actions are read relative to the frame angle.
+
+    `probe` (N,): the heading towards the area's centre ('robust' flies it until its fit has
+    three points; `features.probe_angle`).
+    """
+    return window.state(cfg.state, horizon, max_step, cfg.rss_unit, cfg.input_scale, probe)
 
 
 class DpgPolicy(Policy):
@@ -41,8 +46,11 @@ class DpgPolicy(Policy):
     name = "dpg"
 
     def __init__(self, agent: DPGAgent, horizon: int, max_step: float, seed: int | None = None,
-                 noise_std: float = 0.0, label: str = "dpg"):
+                 noise_std: float = 0.0, label: str = "dpg", start=(10.0, 10.0),
+                 area=((0.0, 100.0), (0.0, 100.0))):
         super().__init__(max_step, seed)
+        self.start = np.asarray(start, float)
+        self.area = area
         self.agent, self.cfg = agent, agent.cfg
         # Inference in float64 on a copy: float32 rounding differs with the batch size and the
         # closed loop amplifies it, so a batched eval and a one-episode node would drift apart.
@@ -55,14 +63,16 @@ class DpgPolicy(Policy):
 
     def act(self, obs, truth=None):
         if obs.slot == 0:
-            self.window.reset(obs.rss_dbw)
+            self.window.reset(obs.rss_dbw, obs.reward)
         else:
-            self.window.push(obs.rss_dbw, obs.last_move)
+            self.window.push(obs.rss_dbw, obs.last_move, obs.reward)
         n = obs.rss_dbw.shape[0]
         if self.cfg.random_warmup and obs.slot < self.cfg.window:
             # Footnote 2: the first L moves are random, so the window is full of real differences.
             return self.rng.uniform(0, self.max_step, n), self.rng.uniform(0, 2 * np.pi, n)
-        s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step)
+        start = getattr(obs, "start", None)
+        probe = probe_angle(self.start if start is None else start, self.window.position, self.area)
+        s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step, probe)
         with torch.no_grad():
             u = self._actor(self._feature(torch.as_tensor(s, dtype=torch.float64))).numpy()
         if self.noise_std > 0:
@@ -119,4 +129,5 @@ def load_dpg_policy(path: str | None, scenario, seed: int | None = None, noise_s
         raise CheckpointError(f"checkpoint {str(p)!r}: trained for state size {agent.state_dim}, "
                               f"scenario {scenario.name!r} gives {need} (K = {scenario.num_users})")
     torch.set_num_threads(max(1, cfg.torch_threads))
-    return DpgPolicy(agent, scenario.horizon, scenario.max_step, seed, noise_std)
+    return DpgPolicy(agent, scenario.horizon, scenario.max_step, seed, noise_std,
+                     start=scenario.start, area=scenario.area)

@@ -43,6 +43,14 @@ class TrainConfig:
     """Scenarios (built-in names or files) episodes are drawn from, round-robin per batch."""
     num_users_range: list = field(default_factory=lambda: [15, 15])
     """K is drawn uniformly from [min, max] per batch of episodes (the pooled state allows any K)."""
+    scenario_family: str = "none"
+    """'none' (train on train_scenarios as they are) or 'robust' (each batch's scenario is drawn
+    from the class of learner/family.py -- start, layout, K, powers, altitude, path loss,
+    horizon, mobility and channel all randomised -- with train_scenarios ignored)."""
+    val_family: int = 0
+    """Scenarios drawn from scenario_family (with a fixed seed) added to the validation set."""
+    val_baseline: str = "es"
+    """The baseline that val_select 'margin_es' measures margins over ('es' or 'es_filtered')."""
     relocate_prob: float = 0.0
     """Probability that a training batch's users jump to a new random cluster mid-episode."""
     val_scenario: str = "heterogeneous"
@@ -87,6 +95,12 @@ class TrainConfig:
     actor_init: str = "forward"
     """'random' (plain initialisation) or 'forward' (the initial policy flies along the
     egocentric frame's ascent direction at full step; 'pooled' state with 'disc' action)."""
+    actor_base: str = "none"
+    """'none' (the actor's output is the action) or 'es' (the action is the filtered
+    extremum-seeking move plus a learned correction of at most residual_scale; 'robust' state
+    and 'disc' action only; see networks.Actor)."""
+    residual_scale: float = 0.5
+    """actor_base 'es': the largest correction the actor can add, in normalised action units."""
     twin_critic: bool = True
     """TD3's clipped double-Q (two critics, the target takes the minimum)."""
     # -- optimisation
@@ -170,6 +184,9 @@ class TrainConfig:
                               ("target_update", ("hard", "soft")),
                               ("actor_init", ("random", "forward")),
                               ("val_select", ("mean", "margin_es")),
+                              ("actor_base", ("none", "es")),
+                              ("scenario_family", ("none", "robust")),
+                              ("val_baseline", ("es", "es_filtered")),
                               ("reward_transform", ("linear", "log", "log_diff"))):
             if getattr(self, name) not in allowed:
                 bad(name, f"must be one of {allowed}")
@@ -191,11 +208,16 @@ class TrainConfig:
         r = self.num_users_range
         if not (isinstance(r, list) and len(r) == 2 and all(isinstance(x, int) and x >= 1 for x in r) and r[0] <= r[1]):
             bad("num_users_range", "must be [min, max] with 1 <= min <= max")
+        if self.actor_base == "es" and (self.state != "robust" or self.action != "disc"):
+            bad("actor_base", "'es' needs state 'robust' and action 'disc'")
+        if not (isinstance(self.val_family, int) and 0 <= self.val_family <= 64):
+            bad("val_family", "must be an integer in [0, 64]")
         if self.state == "paper" and r[0] != r[1]:
             bad("num_users_range", "the paper state has a fixed K")
         for name in ("exploration_noise", "target_noise", "target_noise_clip", "grad_clip", "time_budget_min",
                      "learning_starts", "updates_per_step", "val_every_s", "val_every_episodes", "input_scale",
-                     "exploration_noise_final", "noise_decay_episodes", "critic_warmup", "disc_penalty"):
+                     "exploration_noise_final", "noise_decay_episodes", "critic_warmup", "disc_penalty",
+                     "residual_scale"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(name, "must be a finite number >= 0")

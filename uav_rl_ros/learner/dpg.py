@@ -54,7 +54,7 @@ class DPGAgent(nn.Module):
         self.state_dim = state_dim
         self.feature = FeatureNet(cfg.feature, state_dim, cfg.window, cfg.feature_dim)
         f = self.feature.out_dim
-        self.actor = Actor(f, cfg.hidden, cfg.action)
+        self.actor = Actor(f, cfg.hidden, cfg.action, cfg.residual_scale if cfg.actor_base == "es" else 0.0)
         self.critics = nn.ModuleList([Critic(f, cfg.hidden) for _ in range(2 if cfg.twin_critic else 1)])
         self.feature_targ = copy.deepcopy(self.feature)
         self.actor_targ = copy.deepcopy(self.actor)
@@ -66,7 +66,7 @@ class DPGAgent(nn.Module):
         self.critic_opt = torch.optim.Adam(list(self.critics.parameters()) + shared, lr=cfg.critic_lr)
         self.lo, self.hi = action_bounds(cfg.action)
         self.updates = 0
-        if cfg.actor_init == "forward" and cfg.action in DISC_ACTIONS:
+        if cfg.actor_init == "forward" and cfg.action in DISC_ACTIONS and cfg.actor_base == "none":
             # Start as "keep climbing": with the egocentric state, u = (+1, 0) flies along the
             # fitted ascent direction at full step; learning then refines probing and stopping.
             with torch.no_grad():

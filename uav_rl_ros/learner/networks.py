@@ -24,6 +24,8 @@ import math
 import torch
 from torch import nn
 
+from ..features import DISC_FULL_UNITS
+
 
 def mlp(sizes: list[int], out_act: nn.Module | None = None) -> nn.Sequential:
     layers: list[nn.Module] = []
@@ -59,12 +61,27 @@ class FeatureNet(nn.Module):
 
 
 class Actor(nn.Module):
-    def __init__(self, in_dim: int, hidden: list[int], action: str):
+    """mu: the action from the features; with `residual_scale` > 0, a learned correction.
+
+    Residual form (actor_base 'es'): mu(s) = u_es(s) + residual_scale * tanh(net(s)), where
+    u_es is the filtered extremum-seeking move carried in the state's last two entries. The
+    last layer starts at zero, so the untrained policy flies exactly es_filtered and DPG
+    only moves it where the critic says a different move is worth more.
+    """
+
+    def __init__(self, in_dim: int, hidden: list[int], action: str, residual_scale: float = 0.0):
         super().__init__()
         self.action = action
+        self.residual_scale = float(residual_scale)
         self.net = mlp([in_dim, *hidden, 2], nn.Sigmoid() if action == "polar_sigmoid" else nn.Tanh())
+        if self.residual_scale > 0:
+            with torch.no_grad():
+                self.net[-2].weight.zero_()
+                self.net[-2].bias.zero_()
 
     def forward(self, f: torch.Tensor) -> torch.Tensor:
+        if self.residual_scale > 0:
+            return f[..., -2:] + self.residual_scale * self.net(f)
         return self.net(f)
 
 
@@ -77,7 +94,7 @@ class Critic(nn.Module):
         return self.net(torch.cat([f, u], dim=-1)).squeeze(-1)
 
 
-DISC_FULL = 0.8
+DISC_FULL = DISC_FULL_UNITS
 """'disc' action: |u| >= DISC_FULL is a full step V, so full speed is reachable without
 saturating tanh (a saturated tanh has no gradient left to learn to slow down with)."""
 DISC_LOG_K = 4.0

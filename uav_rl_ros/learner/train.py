@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from ..evaluate import eval_users, optimal_returns, rollout
-from ..features import DifferenceWindow, state_dim
+from ..features import DifferenceWindow, probe_angle, state_dim
 from ..scenarios import Scenario, UserDraw, draw_users, load_scenario
 from ..sim import BatchedSim
 from .agent import DpgPolicy, build_state
@@ -39,6 +39,7 @@ from .checkpoint import (CheckpointError, atomic_write, checkpoint_config, load_
                          save_checkpoint)
 from .config import TrainConfig
 from .dpg import DPGAgent, learning_reward
+from .family import draw_family_scenario
 from .networks import to_move
 
 CHECKPOINT = "checkpoint.safetensors"
@@ -83,6 +84,11 @@ class Trainer:
         """The progress record of the checkpoint this run resumed from (empty if none)."""
         names = cfg.val_scenario if isinstance(cfg.val_scenario, list) else [cfg.val_scenario]
         self.val_scns = [load_scenario(n) for n in names]
+        if cfg.val_family > 0:
+            # A fixed sample of the training class, the same for every run of this config.
+            val_rng = np.random.default_rng(VAL_SEED)
+            self.val_scns += [replace(draw_family_scenario(val_rng), name=f"family-{i}")
+                              for i in range(cfg.val_family)]
         self._val = None            # [(users, optimal returns, es ratio)] per validation scenario
         self.val_score = float("nan")   # what model selection compares (see val_select)
 
@@ -123,11 +129,14 @@ class Trainer:
 
     def _batch_scenario(self) -> tuple[Scenario, UserDraw]:
         cfg = self.cfg
-        scn = self.scenarios[self.batches % len(self.scenarios)]
-        lo, hi = cfg.num_users_range
-        k = int(self.rng.integers(lo, hi + 1))
-        if k != scn.num_users and scn.placement != "explicit":
-            scn = replace(scn, num_users=k)
+        if cfg.scenario_family == "robust":
+            scn = draw_family_scenario(self.rng)      # K, layout, channel: all drawn with it
+        else:
+            scn = self.scenarios[self.batches % len(self.scenarios)]
+            lo, hi = cfg.num_users_range
+            k = int(self.rng.integers(lo, hi + 1))
+            if k != scn.num_users and scn.placement != "explicit":
+                scn = replace(scn, num_users=k)
         users = draw_users(scn, cfg.num_envs, self.rng)
         if cfg.relocate_prob > 0 and self.rng.random() < cfg.relocate_prob:
             users = _relocate(users, scn, self.rng)
@@ -156,8 +165,15 @@ class Trainer:
         sim = BatchedSim(scn, cfg.num_envs, seed=int(self.rng.integers(2**31)), users=users)
         obs = sim.reset()
         win = DifferenceWindow(cfg.window)
-        win.reset(obs.rss_dbw)
-        s, frame = build_state(win, cfg, scn.horizon, scn.max_step)
+        win.reset(obs.rss_dbw, obs.reward)
+        start = getattr(obs, "start", None)
+        start = np.asarray(scn.start, float) if start is None else start
+
+        def state():
+            probe = probe_angle(start, win.position, scn.area)
+            return build_state(win, cfg, scn.horizon, scn.max_step, probe)
+
+        s, frame = state()
         s = self._pad(s)
         total = np.zeros(cfg.num_envs)
         lo, hi = agent.lo, agent.hi
@@ -170,8 +186,8 @@ class Trainer:
             z, th = to_move(u, cfg.action, scn.max_step)
             prev_reward = obs.reward
             obs = sim.step(z, th + frame)
-            win.push(obs.rss_dbw, obs.last_move)
-            s2, frame = build_state(win, cfg, scn.horizon, scn.max_step)
+            win.push(obs.rss_dbw, obs.last_move, obs.reward)
+            s2, frame = state()
             s2 = self._pad(s2)
             total += obs.reward
             if not warm:
@@ -203,14 +219,15 @@ class Trainer:
             for scn in self.val_scns:
                 users = eval_users(scn, self.cfg.val_episodes, VAL_SEED)
                 opt = optimal_returns(scn, users)[0]
-                es = (rollout(make_baseline("es", scn), scn, users, VAL_SEED).returns / opt).mean() if margin else 0.0
+                base = make_baseline(self.cfg.val_baseline, scn)
+                es = (rollout(base, scn, users, VAL_SEED).returns / opt).mean() if margin else 0.0
                 self._val.append((users, opt, float(es)))
         means, p05s, margins = [], [], []
         for scn, (users, opt, es) in zip(self.val_scns, self._val):
             if self.state_dim != state_dim(self.cfg.state, self.cfg.window, scn.num_users):
                 self.val_score = float("nan")
                 return float("nan"), float("nan")
-            pol = DpgPolicy(self.agent, scn.horizon, scn.max_step)
+            pol = DpgPolicy(self.agent, scn.horizon, scn.max_step, start=scn.start, area=scn.area)
             ratios = rollout(pol, scn, users, VAL_SEED).returns / opt
             means.append(ratios.mean())
             p05s.append(np.percentile(ratios, 5))

@@ -44,7 +44,7 @@ from ..sim import Observation, polar_to_xy, sanitize_move
 
 __all__ = ['POLICIES', 'Move', 'PolicyFactory', 'PolicyCore', 'PolicyError']
 
-POLICIES = ('dpg', 'es', 'hover', 'random')
+POLICIES = ('dpg', 'es', 'es_filtered', 'hover', 'random')
 """What policy_node can fly; 'oracle' and 'optimal' need the hidden truth."""
 
 
@@ -88,8 +88,12 @@ class PolicyFactory:
 
     @property
     def needs_reward(self) -> bool:
-        """Extremum seeking climbs the observed sum rate, so it needs /uav/reward."""
-        return self.name == 'es'
+        """Extremum seeking and the 'robust' dpg state climb the observed sum rate: /uav/reward."""
+        from ..features import RATE_STATES
+
+        if self.name == 'dpg':
+            return self.agent.cfg.state in RATE_STATES
+        return self.name in ('es', 'es_filtered')
 
     def load(self, checkpoint: str = ''):
         """Load a DPG checkpoint ('' = the shipped default, or a shipped name); raise PolicyError."""
@@ -133,7 +137,8 @@ class PolicyFactory:
                               f'{self.agent.state_dim}, K = {num_users} users give {need}')
         torch.set_num_threads(max(1, cfg.torch_threads))
         seed = policy_seed(self.seed) if self.noise_std > 0 else None
-        return DpgPolicy(self.agent, int(horizon), float(max_step), seed, self.noise_std)
+        return DpgPolicy(self.agent, int(horizon), float(max_step), seed, self.noise_std,
+                         start=self.start, area=self.area)
 
     def add_noise(self, z: float, theta: float, max_step: float):
         """Gaussian exploration noise in the normalised 'disc' action space (baselines)."""
