@@ -14,9 +14,19 @@
 
 """Evaluation: fly a policy over seeded episodes and compare J with the SCA optimum.
 
-Seeding: the users of a run are drawn from `default_rng(seed)` and the channel
-randomness from a separate stream, so every policy meets exactly the same users
-for the same seed. Optimal returns are cached on disk by the hash of the truth.
+Seeding: the users of a run (with each episode's start and large-scale channel draw)
+are drawn from `default_rng(seed)` and the per-slot channel randomness from a separate
+stream, so every policy meets exactly the same users and channel for the same seed.
+
+The yardstick is the SCA optimum of the paper's problem (1) with full knowledge of the
+users and of the large-scale channel, from the episode's own start. Where the episode's
+large-scale channel is more than the SCA models (correlated shadowing, LoS excess loss),
+the SCA is solved on the paper's path loss p gamma0 / d^beta and its trajectory is then
+flown through the episode's true large-scale channel: the optimal return is the J of that
+trajectory there (`optimal_episode`). The ratio is then J_policy / J_true(q*_pathloss): a
+policy that exploits the shadowing can exceed 1. J always counts the large-scale rate
+(`sim.BatchedSim.true_rate`), never the fading or noise of the readings.
+Optimal trajectories are cached on disk by the hash of the truth the SCA sees.
 """
 from __future__ import annotations
 
@@ -29,16 +39,18 @@ from pathlib import Path
 import numpy as np
 
 from .baselines import Policy
+from .channel import ChannelDraw, large_scale_return
 from .scenarios import Scenario, UserDraw, draw_users
 from .sim import BatchedSim
 
 
 @dataclass
 class Rollout:
-    returns: np.ndarray            # (N,) J per episode
+    returns: np.ndarray            # (N,) J per episode (sum of the large-scale rates)
     trajectories: np.ndarray       # (N, T+1, 2)
-    rewards: np.ndarray            # (N, T)
+    rewards: np.ndarray            # (N, T) the large-scale rate of each slot (what J sums)
     moves: np.ndarray              # (N, T, 2) commanded (z, theta)
+    observed: np.ndarray | None = None   # (N, T) the reward the UAV read (fading, noise)
 
 
 @dataclass
@@ -80,16 +92,17 @@ def rollout(policy: Policy, scenario: Scenario, users: UserDraw, seed: int = 0) 
     obs = sim.reset()
     policy.reset(n)
     traj = [sim.q.copy()]
-    rewards, moves = [], []
+    rewards, observed, moves = [], [], []
     while not sim.done:
         truth = sim.user_positions() if policy.needs_truth else None
         z, th = policy.act(obs, truth)
         obs = sim.step(z, th)
         traj.append(sim.q.copy())
-        rewards.append(obs.reward)
+        rewards.append(sim.true_rate)
+        observed.append(obs.reward)
         moves.append(np.stack([np.broadcast_to(z, (n,)), np.broadcast_to(th, (n,))], -1))
     rewards = np.stack(rewards, 1)
-    return Rollout(rewards.sum(1), np.stack(traj, 1), rewards, np.stack(moves, 1))
+    return Rollout(rewards.sum(1), np.stack(traj, 1), rewards, np.stack(moves, 1), np.stack(observed, 1))
 
 
 # ---------------------------------------------------------------------------- optimum
@@ -101,49 +114,67 @@ def _cache_dir() -> Path | None:
     return Path(d) / "optimal"
 
 
-def _truth_key(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray) -> str:
+def _truth_key(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray, start) -> str:
     h = hashlib.sha256()
     ch = scenario.channel
-    h.update(json.dumps([scenario.start, scenario.horizon, scenario.max_step, ch.altitude,
+    start = [float(start[0]), float(start[1])]
+    h.update(json.dumps([start, scenario.horizon, scenario.max_step, ch.altitude,
                          ch.path_loss_exponent, ch.snr_ref, "v1"]).encode())
     h.update(np.ascontiguousarray(tracks, np.float64).tobytes())
     h.update(np.ascontiguousarray(powers, np.float64).tobytes())
     return h.hexdigest()[:32]
 
 
-def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray, use_cache: bool = True):
-    """SCA optimum of one episode: (J, trajectory (T+1, 2)); cached on disk by truth hash."""
+def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray, use_cache: bool = True,
+                    start=None, draw: ChannelDraw | None = None):
+    """The yardstick of one episode: (J, trajectory (T+1, 2)).
+
+    The trajectory is the SCA optimum of the paper's path loss from `start` (default: the
+    scenario's), cached on disk by the hash of that truth. J is its objective where the
+    episode's large-scale channel is the paper's; otherwise (correlated shadowing, LoS
+    excess loss) J is that trajectory's return on the episode's true large-scale channel,
+    `draw` being this one episode's draw (N = 1).
+    """
     from .optimal import solve_optimal
 
+    start = scenario.start if start is None else start
+    objective, traj = None, None
     cache = _cache_dir() if use_cache else None
     path = None
     if cache is not None:
-        path = cache / f"{_truth_key(scenario, tracks, powers)}.npz"
+        path = cache / f"{_truth_key(scenario, tracks, powers, start)}.npz"
         if path.is_file():
             try:
                 with np.load(path) as z:
-                    return float(z["objective"]), z["trajectory"]
+                    objective, traj = float(z["objective"]), z["trajectory"]
             except (OSError, ValueError, KeyError):
                 pass  # a damaged cache entry is recomputed
-    static = bool(np.all(tracks == tracks[:1]))
-    ch = scenario.channel
-    res = solve_optimal(tracks[0] if static else tracks, powers, scenario.start, scenario.horizon,
-                        scenario.max_step, ch.altitude, ch.path_loss_exponent, ch.snr_ref)
-    if path is not None:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-            np.savez(tmp, objective=res.objective, trajectory=res.trajectory)
-            os.replace(tmp, path)
-        except OSError:
-            pass
-    return res.objective, res.trajectory
+    if traj is None:
+        static = bool(np.all(tracks == tracks[:1]))
+        ch = scenario.channel
+        res = solve_optimal(tracks[0] if static else tracks, powers, np.asarray(start, float), scenario.horizon,
+                            scenario.max_step, ch.altitude, ch.path_loss_exponent, ch.snr_ref)
+        objective, traj = res.objective, res.trajectory
+        if path is not None:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+                np.savez(tmp, objective=res.objective, trajectory=res.trajectory)
+                os.replace(tmp, path)
+            except OSError:
+                pass
+    if not scenario.channel.is_paper_large_scale:
+        objective = large_scale_return(traj, tracks, powers, scenario.channel, draw)
+    return objective, traj
 
 
 def optimal_returns(scenario: Scenario, users: UserDraw, progress=None) -> tuple[np.ndarray, np.ndarray]:
+    """The yardstick of every episode of `users` (see `optimal_episode`): (J (N,), trajectories)."""
     js, trajs = [], []
+    starts = users.start_points(scenario)
     for i in range(users.powers.shape[0]):
-        j, q = optimal_episode(scenario, users.tracks[i], users.powers[i])
+        draw = None if users.channel is None else users.channel.select(slice(i, i + 1))
+        j, q = optimal_episode(scenario, users.tracks[i], users.powers[i], start=starts[i], draw=draw)
         js.append(j)
         trajs.append(q)
         if progress is not None:

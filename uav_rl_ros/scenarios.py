@@ -30,7 +30,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .channel import ChannelParams
+from . import channel as _ch
+from .channel import ChannelDraw, ChannelParams
+from .loaders import load_yaml, parse_problem, too_big
 
 BUILTIN = ("homogeneous", "heterogeneous", "two-stage", "anywhere", "spread")
 MOBILITY_MODELS = ("static", "two_stage", "random_waypoint", "gauss_markov")
@@ -78,7 +80,9 @@ class Scenario:
     powers: tuple | float = 1.0
     """p_k in W: one number for all, a list of K, or ('db_range', low_db, high_db) drawn per episode."""
     start: tuple = (10.0, 10.0)
-    """q_0, metres."""
+    """q_0, metres (the start of every episode unless `random_start`)."""
+    random_start: bool = False
+    """Draw q_0 per episode, uniform in `area`, from the episode's seed (`start: uniform`)."""
     horizon: int = 75
     """T, moves per episode."""
     window: int = 3
@@ -124,9 +128,9 @@ def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
             raise ScenarioError(f"scenario {s!r}: no such built-in ({', '.join(BUILTIN)}) or file")
     try:
         text = path.read_text()
-        data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+        data = json.loads(text) if path.suffix == ".json" else load_yaml(text)
     except (OSError, UnicodeDecodeError, yaml.YAMLError, ValueError, RecursionError) as e:
-        raise ScenarioError(f"scenario file {str(path)!r}: cannot be parsed: {_parse_problem(e)}") from None
+        raise ScenarioError(f"scenario file {str(path)!r}: cannot be parsed: {parse_problem(e)}") from None
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario file {str(path)!r}: top level must be a mapping")
     data.setdefault("name", path.stem.replace("scenario_", ""))
@@ -136,22 +140,18 @@ def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
         raise ScenarioError(f"{path}: {e}") from None   # which file, when the user passed several
 
 
-def _parse_problem(e: Exception) -> str:
-    """One line saying what is wrong where; YAML's own message spans several lines."""
-    mark = getattr(e, "problem_mark", None)
-    if isinstance(e, yaml.MarkedYAMLError) and e.problem and mark is not None:
-        return f"{e.problem} at line {mark.line + 1}, column {mark.column + 1}"
-    text = " ".join(str(e).split())
-    return text or type(e).__name__
-
-
 # ---------------------------------------------------------------------------- validation
 
 _TOP_KEYS = {"name", "description", "area", "users", "start", "horizon", "window", "max_step",
              "altitude", "path_loss_exponent", "ref_gain_db", "noise_power_db", "bounds",
              "channel", "mobility"}
 _USER_KEYS = {"count", "region", "cluster", "uniform", "positions", "powers"}
-_CHANNEL_KEYS = {"shadowing_std_db", "fading", "rician_k_db", "rss_noise_std_db"}
+_CHANNEL_KEYS = {"shadowing_std_db", "shadowing", "los", "fading", "rician_k_db", "fading_samples",
+                 "rss_noise_std_db", "rate_noise_std_rel"}
+_SHADOWING_KEYS = {"model", "std_db", "decorrelation_m"}
+_LOS_KEYS = {"model", "environment"}
+MAX_FADING_SAMPLES = 10000
+"""Most pilot samples per slot a scenario may ask for (each is a draw per user and episode)."""
 _MOBILITY_KEYS = {"model", "switch_slot", "region", "speed", "pause", "alpha"}
 
 
@@ -206,7 +206,13 @@ def scenario_from_dict(data: dict) -> Scenario:
         kw["area"] = _box(data["area"], "area")
     area = kw.get("area", d.area)
     if "start" in data:
-        kw["start"] = _point(data["start"], "start")
+        s = data["start"]
+        if s == "uniform" or (isinstance(s, dict) and set(s) == {"uniform"} and s["uniform"] is True):
+            kw["random_start"] = True
+        elif isinstance(s, dict):
+            raise ScenarioError(f"scenario field 'start': expected [x, y], 'uniform' or {{uniform: true}}, got {s!r}")
+        else:
+            kw["start"] = _point(s, "start")
     for key, lo, integer, lo_open in (("horizon", 1, True, False), ("window", 1, True, False),
                                       ("max_step", 0, False, True)):
         if key in data:
@@ -225,9 +231,14 @@ def scenario_from_dict(data: dict) -> Scenario:
     if not isinstance(chan, dict):
         raise ScenarioError(f"scenario field 'channel': expected a mapping, got {chan!r}")
     _unknown(chan, _CHANNEL_KEYS, "channel.")
-    for key in ("shadowing_std_db", "rss_noise_std_db"):
+    for key in ("shadowing_std_db", "rss_noise_std_db", "rate_noise_std_rel"):
         if key in chan:
             ch[key] = _num(chan[key], f"channel.{key}", lo=0)
+    ch.update(_shadowing(chan))
+    ch.update(_los(chan))
+    if "fading_samples" in chan:
+        ch["fading_samples"] = _num(chan["fading_samples"], "channel.fading_samples", lo=1,
+                                    hi=MAX_FADING_SAMPLES, integer=True)
     if "rician_k_db" in chan:
         ch["rician_k_db"] = _num(chan["rician_k_db"], "channel.rician_k_db")
     if "fading" in chan:
@@ -302,22 +313,109 @@ def scenario_from_dict(data: dict) -> Scenario:
         mkw["alpha"] = _num(mob["alpha"], "mobility.alpha", lo=0, hi=0.999)
     kw["mobility"] = Mobility(**mkw)
     start = kw.get("start", d.start)
-    if kw.get("bounds", d.bounds) and not all(lo <= c <= hi for c, (lo, hi) in zip(start, area)):
+    if kw.get("bounds", d.bounds) and not kw.get("random_start") and not all(lo <= c <= hi for c, (lo, hi) in zip(start, area)):
         # The first move would clip the UAV into the area, so q_0 would not be where J starts.
         raise ScenarioError(f"scenario field 'start': {list(start)!r} is outside the area {[list(a) for a in area]!r}")
-    return replace(d, **kw)
+    scn = replace(d, **kw)
+    problem = episode_memory_problem(scn, 1)
+    if problem:
+        raise ScenarioError(problem)
+    return scn
+
+
+def _shadowing(chan: dict) -> dict:
+    """channel.shadowing: {model: iid|correlated, std_db: S, decorrelation_m: D}."""
+    if "shadowing" not in chan:
+        return {}
+    sh = chan["shadowing"]
+    if not isinstance(sh, dict):
+        raise ScenarioError(f"scenario field 'channel.shadowing': expected a mapping "
+                            f"{{model, std_db, decorrelation_m}}, got {sh!r}")
+    _unknown(sh, _SHADOWING_KEYS, "channel.shadowing.")
+    if "shadowing_std_db" in chan:
+        raise ScenarioError("scenario field 'channel.shadowing_std_db': give either it (the i.i.d. "
+                            "shadowing) or channel.shadowing, not both")
+    model = sh.get("model", "iid")
+    if model not in _ch.SHADOWING_MODELS:
+        raise ScenarioError(f"scenario field 'channel.shadowing.model': expected one of {_ch.SHADOWING_MODELS}, "
+                            f"got {model!r}")
+    out = {"shadowing_model": model}
+    if "std_db" in sh:
+        out["shadowing_std_db"] = _num(sh["std_db"], "channel.shadowing.std_db", lo=0)
+    if "decorrelation_m" in sh:
+        if model != "correlated":
+            raise ScenarioError("scenario field 'channel.shadowing.decorrelation_m': only for model "
+                                "'correlated'")
+        out["decorrelation_m"] = _num(sh["decorrelation_m"], "channel.shadowing.decorrelation_m", lo=0,
+                                      lo_open=True)
+    return out
+
+
+def _los(chan: dict) -> dict:
+    """channel.los: {model: none|mean_excess|realised, environment: suburban|urban|dense_urban|high_rise}."""
+    if "los" not in chan:
+        return {}
+    los = chan["los"]
+    if not isinstance(los, dict):
+        raise ScenarioError(f"scenario field 'channel.los': expected a mapping {{model, environment}}, got {los!r}")
+    _unknown(los, _LOS_KEYS, "channel.los.")
+    out = {}
+    if "model" in los:
+        if los["model"] not in _ch.LOS_MODELS:
+            raise ScenarioError(f"scenario field 'channel.los.model': expected one of {_ch.LOS_MODELS}, "
+                                f"got {los['model']!r}")
+        out["los_model"] = los["model"]
+    if "environment" in los:
+        envs = tuple(_ch.LOS_ENVIRONMENTS)
+        if los["environment"] not in envs:
+            raise ScenarioError(f"scenario field 'channel.los.environment': expected one of {envs}, "
+                                f"got {los['environment']!r}")
+        out["los_environment"] = los["environment"]
+    return out
+
+
+def episode_memory_problem(scn: Scenario, episodes: int) -> str | None:
+    """None if `episodes` episodes of users and channel fit in memory, else one line naming the field."""
+    t_len, k = scn.horizon + 1, scn.num_users
+    tracks = 16.0 * t_len * k * episodes              # (N, T+1, K, 2) float64
+    draw = float(_ch.episode_draw_bytes(scn.channel, k)) * episodes
+    why = too_big(tracks + draw)
+    if why is None:
+        return None
+    per = f"{episodes} episodes of " if episodes > 1 else ""
+    if draw > tracks:
+        return (f"scenario field 'users.count': {k} users with correlated shadowing ({_ch.SHADOWING_SINUSOIDS} "
+                f"sinusoids each): {per}the channel draw {why}")
+    field, value = ("horizon", scn.horizon) if t_len >= k else ("users.count", k)
+    return (f"scenario field {field!r}: {value} ({t_len} slots x {k} users): {per}the user tracks {why}")
 
 
 # ---------------------------------------------------------------------------- user draws
 
 @dataclass
 class UserDraw:
-    """The hidden truth of N episodes: per-slot user positions and transmit powers."""
+    """The hidden truth of N episodes: user positions and powers, start and channel draw."""
 
     tracks: np.ndarray
     """(N, T+1, K, 2) user positions; slot t (after t moves) uses tracks[:, t]."""
     powers: np.ndarray
     """(N, K) transmit powers p_k, W."""
+    starts: np.ndarray | None = None
+    """(N, 2) q_0 of each episode, metres (None: the scenario's `start`)."""
+    channel: ChannelDraw | None = None
+    """The large-scale channel of each episode (None: nothing drawn, e.g. the paper's channel)."""
+
+    def select(self, idx) -> "UserDraw":
+        """Some of the episodes (a slice or an index array), everything they carry with them."""
+        return UserDraw(self.tracks[idx], self.powers[idx],
+                        None if self.starts is None else self.starts[idx],
+                        None if self.channel is None else self.channel.select(idx))
+
+    def start_points(self, scn: Scenario) -> np.ndarray:
+        """(N, 2) q_0 of every episode."""
+        if self.starts is not None:
+            return np.asarray(self.starts, float)
+        return np.broadcast_to(np.asarray(scn.start, float), (self.powers.shape[0], 2)).copy()
 
 
 def _uniform_in(box, shape, rng):
@@ -327,8 +425,16 @@ def _uniform_in(box, shape, rng):
 
 
 def draw_users(scn: Scenario, n: int, rng: np.random.Generator) -> UserDraw:
-    """Draw N episodes' users (placement, powers and the whole mobility track) at once."""
+    """Draw N episodes' users (placement, powers, the whole mobility track), starts and channel.
+
+    The random start and the episode's channel draw come after the users from the same
+    generator, and only when the scenario has them: the paper's scenarios draw exactly
+    what they always drew.
+    """
     k, t_len = scn.num_users, scn.horizon + 1
+    problem = episode_memory_problem(scn, n)
+    if problem:
+        raise ScenarioError(problem)
     area = np.array(scn.area)
     if scn.placement == "explicit":
         w0 = np.broadcast_to(np.array(scn.positions, float), (n, k, 2)).copy()
@@ -356,7 +462,16 @@ def draw_users(scn: Scenario, n: int, rng: np.random.Generator) -> UserDraw:
         tracks = _random_waypoint(w0, t_len, m, area, rng)
     elif m.model == "gauss_markov":
         tracks = _gauss_markov(w0, t_len, m, area, rng)
-    return UserDraw(tracks=tracks, powers=powers)
+    starts = draw_starts(scn, n, rng)
+    draw = _ch.draw_episode_channel(scn.channel, n, k, rng)
+    return UserDraw(tracks=tracks, powers=powers, starts=starts, channel=draw)
+
+
+def draw_starts(scn: Scenario, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(N, 2) q_0 per episode: uniform in the area if `random_start` (drawing from rng), else `start`."""
+    if scn.random_start:
+        return _uniform_in(scn.area, (n,), rng)
+    return np.broadcast_to(np.asarray(scn.start, float), (n, 2)).copy()
 
 
 def _random_waypoint(w0, t_len, m: Mobility, area, rng):

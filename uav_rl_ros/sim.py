@@ -17,15 +17,21 @@
 Slot convention (used everywhere, incl. the optimiser and the topics): q_0 is the start,
 measured before any move (slot 0); move t takes q_{t-1} to q_t and the UAV then observes
 the RSS e_t and the sum rate R_t at q_t, t = 1..T. The return is J = sum_{t=1}^T R_t.
+
+Which R_t J sums: the sum rate of the episode's large-scale channel at q_t
+(`BatchedSim.true_rate`: path loss, LoS excess loss, correlated shadowing), the quantity
+the SCA optimum is scored on. What the UAV reads (`Observation.reward`, `rss_dbw`) adds
+small-scale fading, i.i.d. per-slot shadowing and measurement noise; on the paper's
+channel, which has none of these, the two are the same numbers.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from . import channel
-from .scenarios import Scenario, UserDraw, draw_users
+from .scenarios import Scenario, UserDraw, draw_starts, draw_users
 
 
 @dataclass
@@ -43,6 +49,9 @@ class Observation:
     knows it asked for. (At an area edge the flown move can be shorter.)"""
     position: np.ndarray
     """(N, 2) sum of commanded moves since q_0: the UAV's own dead-reckoning, not the users'."""
+    start: np.ndarray | None = None
+    """(N, 2) q_0 of each episode, metres: the UAV knows where it took off (None: not known,
+    a policy then assumes the scenario's start)."""
 
 
 def polar_to_xy(step: np.ndarray, heading: np.ndarray) -> np.ndarray:
@@ -71,6 +80,8 @@ class BatchedSim:
         self.users: UserDraw | None = None
         self.q = np.zeros((num_envs, 2))
         self.t = 0
+        self.true_rate = np.zeros(num_envs)
+        """(N,) the large-scale sum rate of the last slot: what J sums (see the module docstring)."""
 
     @property
     def horizon(self) -> int:
@@ -89,12 +100,28 @@ class BatchedSim:
         else:
             self.users = draw_users(self.scenario, self.num_envs, self.rng)
         self.num_envs = self.users.powers.shape[0]
-        self.q = np.broadcast_to(np.asarray(self.scenario.start, float), (self.num_envs, 2)).copy()
+        scn = self.scenario
+        # Hand-made draws without the random start or channel draw the scenario asks for:
+        # draw those here, from this sim's generator.
+        if self.users.starts is None and scn.random_start:
+            self.users = replace(self.users, starts=draw_starts(scn, self.num_envs, self.rng))
+        if self.users.channel is None and scn.channel.needs_episode_draw:
+            self.users = replace(self.users, channel=channel.draw_episode_channel(
+                scn.channel, self.num_envs, self.users.powers.shape[1], self.rng))
+        self.q = self.users.start_points(scn)
+        self.start = self.q.copy()
         self.t = 0
         self.dead_reckoning = np.zeros((self.num_envs, 2))
-        rss, reward = channel.observe(self.q, self.user_positions(), self.users.powers, self.scenario.channel, self.rng)
         # R_0 at q_0 is observed but not part of J, which sums slots 1..T.
-        return Observation(0, rss, reward, np.zeros((self.num_envs, 2)), np.zeros((self.num_envs, 2)))
+        rss, reward = self._measure()
+        return Observation(0, rss, reward, np.zeros((self.num_envs, 2)), np.zeros((self.num_envs, 2)),
+                           self.start.copy())
+
+    def _measure(self):
+        m = channel.measure(self.q, self.user_positions(), self.users.powers, self.scenario.channel, self.rng,
+                            self.users.channel)
+        self.true_rate = m.true_rate
+        return m.rss_dbw, m.reward
 
     def step(self, step: np.ndarray, heading: np.ndarray) -> Observation:
         """Apply one polar move per episode (z metres, theta radians) and observe slot t+1."""
@@ -111,9 +138,9 @@ class BatchedSim:
             q = np.clip(q, lo, hi)
         self.q = q
         self.t += 1
-        rss, reward = channel.observe(q, self.user_positions(), self.users.powers, scn.channel, self.rng)
+        rss, reward = self._measure()
         self.dead_reckoning = self.dead_reckoning + move
-        return Observation(self.t, rss, reward, move, self.dead_reckoning.copy())
+        return Observation(self.t, rss, reward, move, self.dead_reckoning.copy(), self.start.copy())
 
     @property
     def done(self) -> bool:

@@ -120,7 +120,7 @@ class PolicyFactory:
 
     def build(self, num_users: int, horizon: int, max_step: float):
         """Build a fresh Policy for K users, T slots and steps up to V; raise PolicyError."""
-        from ..cli import make_policy, policy_seed
+        from ..policy_registry import make_policy, policy_seed
 
         scn = self.scenario(num_users, horizon, max_step)
         if self.name != 'dpg':
@@ -187,6 +187,7 @@ class PolicyCore:
         self._base = 0                 # slot at which the window last started over
         self._last_move = np.zeros(2)  # (dx, dy) last commanded, metres
         self._position = np.zeros(2)   # running sum of commanded moves this episode
+        self._start = None             # q_0 from the episode start event, when it has one
         self._cache = None             # the Move of the newest slot answered
         self._reward = None            # newest /uav/reward not yet paired with an rss
         self._pending = None           # an rss waiting for its reward (policy 'es')
@@ -198,6 +199,12 @@ class PolicyCore:
         """Take T (and V) of the episode to come from a /uav/episode start event."""
         if event.get('event') != 'start':
             return
+        start = event.get('start')
+        self._start = None
+        if (isinstance(start, list) and len(start) == 2
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and _finite_number(v)
+                        for v in start)):
+            self._start = np.array([float(start[0]), float(start[1])])   # a random start per episode
         horizon, max_step = event.get('horizon'), event.get('max_step')
         if isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1:
             self.horizon = horizon
@@ -360,7 +367,8 @@ class PolicyCore:
             reward = None
         obs = Observation(s.slot - self._base, s.rss_dbw[None, :].copy(),
                           np.array([0.0 if reward is None else reward]),
-                          self._last_move[None, :].copy(), self._position[None, :].copy())
+                          self._last_move[None, :].copy(), self._position[None, :].copy(),
+                          None if self._start is None else self._start[None, :].copy())
         if kind == 'next' and self.factory.needs_reward and reward is None:
             self.warn('reward_missing', f'no finite /uav/reward for {s.key}: window restarted')
             self._base = s.slot

@@ -168,7 +168,7 @@ class SimCore:
             self._draw_block(block)
         scn = self.scenario
         if scn.channel.is_deterministic:
-            users = UserDraw(self._users.tracks[i:i + 1], self._users.powers[i:i + 1])
+            users = self._users.select(slice(i, i + 1))
             self._sim = BatchedSim(scn, 1, seed=self._block_channel_seed, users=users)
             self._row = 0
         else:
@@ -180,16 +180,17 @@ class SimCore:
         self.in_episode = True
         self._return = 0.0
         k = scn.num_users
+        q0 = [float(v) for v in self._sim.start[self._row]]
         start = {'event': 'start', 'episode': e, 'slot': 0, 'horizon': scn.horizon,
-                 'num_users': k, 'max_step': scn.max_step}
+                 'num_users': k, 'max_step': scn.max_step, 'start': q0}
         row = self._row
-        truth = self._truth_json(e, self._users.tracks[i], self._users.powers[i])
+        truth = self._truth_json(e, self._users.tracks[i], self._users.powers[i], q0)
         events = [Event('episode', start), Event('truth', truth),
                   Event('markers', self.user_positions().copy())]
         events.append(Event('slot', self._slot(obs.rss_dbw[row], obs.reward[row])))
         return events
 
-    def _truth_json(self, episode: int, tracks: np.ndarray, powers: np.ndarray) -> str:
+    def _truth_json(self, episode: int, tracks: np.ndarray, powers: np.ndarray, start) -> str:
         """Encode the /sim/truth JSON of an episode: users (T+1, K, 2), powers, scenario.
 
         Exactly ``json.dumps`` of the dict, but each distinct slot of the track is encoded
@@ -198,7 +199,7 @@ class SimCore:
         """
         scn = self.scenario
         head = {'episode': episode, 'scenario': scn.to_dict(),
-                'channel': scn.to_dict()['channel'], 'start': list(scn.start)}
+                'channel': scn.to_dict()['channel'], 'start': list(start)}
         encoded, parts = {}, []
         for slot in tracks:
             key = slot.tobytes()
@@ -234,7 +235,7 @@ class SimCore:
         zs[self._row], ths[self._row] = z, th
         obs = sim.step(zs, ths)
         reward = float(obs.reward[self._row])
-        self._return += reward
+        self._return += float(sim.true_rate[self._row])   # J counts the large-scale rate
         events = []
         users = sim.user_positions()[self._row]
         if not np.array_equal(users, before):
