@@ -21,7 +21,8 @@ from pathlib import Path
 
 import yaml
 
-from ..features import STATES
+from ..features import STATES, state_dim
+from ..loaders import load_yaml, parse_problem, too_big
 
 
 MAX_WIDTH = 4096
@@ -221,7 +222,16 @@ class TrainConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(name, "must be a finite number >= 0")
+        why = too_big(self.buffer_bytes())
+        if why:
+            bad("buffer_size", f"the replay buffer {why}")
         return self
+
+    def buffer_bytes(self) -> int:
+        """Memory of the replay buffer (learner/buffer.py: float32 state, next state, action,
+        reward, terminal per transition), bytes, at the largest K of num_users_range."""
+        dim = state_dim(self.state, self.window, max(self.num_users_range))
+        return 4 * self.buffer_size * (2 * dim + 2 + 1 + 1)
 
     @classmethod
     def from_dict(cls, data: dict) -> "TrainConfig":
@@ -230,15 +240,9 @@ class TrainConfig:
             if k not in known:
                 raise ConfigError(f"config field {k!r}: unknown key")
         cfg = cls(**data)
-        # YAML writes 1e-3 as a string without a dot in some styles; accept numeric strings.
         for f in fields(cls):
             v = getattr(cfg, f.name)
-            if isinstance(v, str) and f.type in ("float", "int"):
-                try:
-                    setattr(cfg, f.name, float(v) if f.type == "float" else int(v))
-                except ValueError:
-                    raise ConfigError(f"config field {f.name!r}: expected a number, got {v!r}") from None
-            elif f.type == "float" and isinstance(v, int) and not isinstance(v, bool):
+            if f.type == "float" and isinstance(v, int) and not isinstance(v, bool):
                 setattr(cfg, f.name, float(v))
         return cfg.validate()
 
@@ -248,9 +252,10 @@ class TrainConfig:
         if not p.is_file():
             raise ConfigError(f"config file {str(p)!r}: not found")
         try:
-            data = yaml.safe_load(p.read_text()) or {}
-        except (yaml.YAMLError, UnicodeDecodeError) as e:
-            raise ConfigError(f"config file {str(p)!r}: cannot be parsed: {str(e).splitlines()[0]}") from None
+            # loaders.load_yaml reads 1e-3 as a number (YAML 1.2), as the scenario loader does.
+            data = load_yaml(p.read_text()) or {}
+        except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as e:
+            raise ConfigError(f"config file {str(p)!r}: cannot be parsed: {parse_problem(e)}") from None
         if not isinstance(data, dict):
             raise ConfigError(f"config file {str(p)!r}: top level must be a mapping")
         return cls.from_dict(data)
