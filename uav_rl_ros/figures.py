@@ -78,6 +78,9 @@ def _run(args) -> int:
         # dpg alone: the policy trained on this scenario where one is shipped, as in uav-rl demo.
         spec = f"dpg:{scn}" if args.policy == "dpg" and scenario_policy_path(scn) else args.policy
         summary[scn] = scenario_figures(out, scn, stem, title, args.seed, policy_specs={"dpg": spec})
+    # A non-default channel, as the UAV meets it: the RSS map of one episode.
+    from .channel_map import rss_map_figure
+    rss_map_figure(out / "rss_map_correlated_shadowing.png", "heterogeneous", args.seed)
     curves = {}
     for run in args.run:
         p = Path(run) / "curve.json"

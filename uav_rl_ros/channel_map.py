@@ -1,0 +1,82 @@
+# Copyright 2026 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""An RSS map of one episode: the total received power over the area (`uav-rl figures`).
+
+Drawn for a non-default channel so the reader sees what the UAV flies through: left the
+paper's path loss alone, right the episode's large-scale channel (correlated shadowing and
+the realised LoS state), each with the users and the start marked.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from . import channel
+from .channel import ChannelParams
+from .evaluate import eval_users
+from .scenarios import Scenario, load_scenario
+
+MAP_CHANNEL = {"shadowing_model": "correlated", "shadowing_std_db": 8.0, "decorrelation_m": 20.0,
+               "los_model": "realised", "los_environment": "urban"}
+"""The channel of the figure: 8 dB correlated shadowing at D = 20 m and the urban realised LoS."""
+
+
+def total_power_map(scn: Scenario, users, episode: int = 0, step_m: float = 1.0):
+    """(xs, ys, dBW (ny, nx)): the large-scale total received power at every grid point, slot 0."""
+    (x0, x1), (y0, y1) = scn.area
+    xs = np.arange(x0, x1 + 1e-9, step_m)
+    ys = np.arange(y0, y1 + 1e-9, step_m)
+    q = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
+    draw = None if users.channel is None else users.channel.select(slice(episode, episode + 1))
+    rows = np.zeros(len(q), int)
+    w = np.broadcast_to(users.tracks[episode, 0], (len(q),) + users.tracks.shape[2:])
+    gain = channel.large_scale_gain(q, w, users.powers[episode], scn.channel, draw, rows)
+    return xs, ys, channel.to_dbw(gain.sum(-1)).reshape(len(ys), len(xs))
+
+
+def rss_map_figure(path, scenario: str | Scenario = "heterogeneous", seed: int = 1,
+                   channel_params: dict | None = None, step_m: float = 1.0) -> Path:
+    """Two panels of one seeded episode: path loss only, and the episode's large-scale channel."""
+    from .plots import _save, plt
+
+    base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    scn = replace(base, channel=replace(base.channel, **(channel_params or MAP_CHANNEL)))
+    users = eval_users(scn, 1, seed)
+    plain = replace(scn, channel=ChannelParams(altitude=scn.channel.altitude,
+                                               path_loss_exponent=scn.channel.path_loss_exponent,
+                                               ref_gain_db=scn.channel.ref_gain_db))
+    maps = [total_power_map(plain, users, step_m=step_m), total_power_map(scn, users, step_m=step_m)]
+    lo = min(m[2].min() for m in maps)
+    hi = max(m[2].max() for m in maps)
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.8), dpi=110, sharey=True)
+    ch = scn.channel
+    titles = ["path loss only (the paper)",
+              f"{ch.shadowing_std_db:g} dB correlated shadowing, D = {ch.decorrelation_m:g} m"
+              + (f", {ch.los_environment} {ch.los_model} LoS" if ch.los_model != "none" else "")]
+    for ax, (xs, ys, db), title in zip(axes, maps, titles):
+        im = ax.pcolormesh(xs, ys, db, shading="auto", cmap="viridis", vmin=lo, vmax=hi)
+        w = users.tracks[0, 0]
+        ax.scatter(w[:, 0], w[:, 1], marker="^", s=30, c="tab:red", edgecolors="white", lw=0.5, label="users")
+        ax.plot(*users.start_points(scn)[0], marker="o", ms=8, mfc="white", mec="k", ls="", label="start $q_0$")
+        ax.set_aspect("equal")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("x (m)")
+    axes[0].set_ylabel("y (m)")
+    axes[0].legend(fontsize=7.5, loc="upper left")
+    fig.colorbar(im, ax=axes, label=f"total received power at H = {ch.altitude:g} m (dBW)", shrink=0.85)
+    fig.suptitle(f"RSS map of one episode: {base.name}, seed {seed}", fontsize=10)
+    return _save(fig, path)
