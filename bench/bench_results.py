@@ -31,7 +31,7 @@ import time
 
 import numpy as np
 
-from uav_rl_ros.cli import make_policy
+from uav_rl_ros.policy_registry import make_policy
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.learner.agent import shipped_policy_names
 from uav_rl_ros.scenarios import BUILTIN, load_scenario

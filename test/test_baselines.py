@@ -24,7 +24,7 @@ import pytest
 
 from uav_rl_ros import channel
 from uav_rl_ros.baselines import BASELINES, make_baseline
-from uav_rl_ros.cli import policy_seed
+from uav_rl_ros.policy_registry import policy_seed
 from uav_rl_ros.evaluate import eval_users, evaluate, optimal_returns, rollout
 from uav_rl_ros.scenarios import BUILTIN, load_scenario
 

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 from uav_rl_ros import channel, cli
+from uav_rl_ros.commands.common import positive_int
 from uav_rl_ros.evaluate import eval_users
 from uav_rl_ros.progress import Progress, progress_enabled
 from uav_rl_ros.scenarios import load_scenario
@@ -267,11 +268,11 @@ def test_dpg_unavailable_is_one_line(monkeypatch, capsys):
 
 # ---------------------------------------------------------------------------- registry and progress
 
-def test_register_adds_a_subcommand(monkeypatch, capsys):
+def test_a_subcommand_added_to_the_table_runs(monkeypatch, capsys):
     seen = {}
 
     def add(p: argparse.ArgumentParser):
-        p.add_argument("--n", type=cli.positive_int, required=True)
+        p.add_argument("--n", type=positive_int, required=True)
 
     def run(args):
         seen["n"] = args.n

@@ -92,7 +92,7 @@ def test_demo_bad_policy_is_one_line(tmp_path):
 
 def test_figures_fly_the_shipped_policy_of_each_scenario(tmp_path):
     """`uav-rl figures`: Figs. 3-5 as PNGs; dpg on two-stage is the two-stage policy."""
-    from uav_rl_ros.cli import make_policy
+    from uav_rl_ros.policy_registry import make_policy
     from uav_rl_ros.evaluate import eval_users, rollout
     from uav_rl_ros.scenarios import load_scenario
 

@@ -22,7 +22,7 @@ import math
 import numpy as np
 import pytest
 
-from uav_rl_ros.cli import make_policy
+from uav_rl_ros.policy_registry import make_policy
 from uav_rl_ros.evaluate import eval_users, rollout
 from uav_rl_ros.nodes.common import rss_data
 from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyError, PolicyFactory

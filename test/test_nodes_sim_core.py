@@ -23,7 +23,7 @@ import math
 import numpy as np
 import pytest
 
-from uav_rl_ros.cli import make_policy
+from uav_rl_ros.policy_registry import make_policy
 from uav_rl_ros.evaluate import eval_users, rollout
 from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyFactory
 from uav_rl_ros.nodes.sim_core import BLOCK, SimCore, block_seed

@@ -24,7 +24,7 @@ import pytest
 import yaml
 
 from uav_rl_ros.bag import BagWriter, cdr
-from uav_rl_ros.bag.cli import truth_scenario
+from uav_rl_ros.commands.replay import truth_scenario
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.evaluate import eval_users, optimal_episode
 from uav_rl_ros.learner.logs import simulate_to_bag

@@ -37,7 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import CliError, register
+from .commands.common import CliError, Subcommand, out_dir, positive_float, seed_int
+from .policy_registry import file_problem
 
 DEMO_SCENARIOS = ("heterogeneous", "two-stage")
 
@@ -54,6 +55,22 @@ def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def _exited_early(name: str, rc: int, log: Path) -> CliError:
+    """The error for a node that exited before the episode ended: its own last log line.
+
+    A node's exit code 2 is a user error it has named (a bad checkpoint, a bad parameter),
+    so the demo passes both on rather than blaming a timeout.
+    """
+    try:
+        last = next((line.strip() for line in reversed(log.read_text(errors="replace").splitlines())
+                     if line.strip()), "")
+    except OSError:
+        last = ""
+    said = f": {last}" if last else ""
+    return CliError(f"{name}_node exited with code {rc} before the episode ended{said} (log: {log})",
+                    code=2 if rc == 2 else 1)
 
 
 def fly_recorded_episode(out: Path, scenario: str, seed: int, checkpoint: str, env: dict,
@@ -80,14 +97,18 @@ def fly_recorded_episode(out: Path, scenario: str, seed: int, checkpoint: str, e
             _node("sim_node", "-p", f"scenario:={scenario}", "-p", f"seed:={seed}", "-p", "episodes:=1",
                   "-p", "slot_rate:=0.0", "-p", "exit_when_done:=true"),
             env=env, stdout=logs["sim"], stderr=subprocess.STDOUT)
-        try:
-            rc = procs["sim"].wait(timeout)
-        except subprocess.TimeoutExpired:
-            raise CliError(f"demo: the {scenario} episode did not finish within {timeout:g} s "
-                           f"(logs in {out})", code=1) from None
+        deadline = time.monotonic() + timeout
+        while (rc := procs["sim"].poll()) is None:
+            for name in ("policy", "recorder"):   # a helper that died cannot be waited out
+                if procs[name].poll() is not None:
+                    raise _exited_early(name, procs[name].returncode, out / f"{scenario}.{name}.log")
+            if time.monotonic() > deadline:
+                raise CliError(f"demo: the {scenario} episode did not finish within {timeout:g} s "
+                               f"(logs in {out})", code=1)
+            time.sleep(0.05)
         for name in ("policy", "recorder"):
             if procs[name].poll() is not None:
-                raise CliError(f"demo: {name}_node exited early (see {out / f'{scenario}.{name}.log'})", code=1)
+                raise _exited_early(name, procs[name].returncode, out / f"{scenario}.{name}.log")
         if rc != 0:
             raise CliError(f"demo: sim_node failed with exit code {rc} (see {out / f'{scenario}.sim.log'})", code=1)
     finally:
@@ -136,13 +157,13 @@ def analyse_bag(bag: Path, scenario: str, seed: int, out: Path) -> dict:
 
 
 def _add(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", help="output folder (default: a new demo-<time> folder in the current directory)")
+    p.add_argument("--out", type=out_dir, help="output folder (default: a new demo-<time> folder in the current directory)")
     p.add_argument("--policy", default="dpg",
                    help="dpg (the shipped policies: per scenario where there is one, else the default), "
                         "dpg:PATH (any checkpoint) or dpg:NAME (one shipped policy for all)")
-    p.add_argument("--seed", type=int, default=1, help="episode seed (users drawn as by uav-rl eval --seed)")
+    p.add_argument("--seed", type=seed_int, default=1, help="episode seed (users drawn as by uav-rl eval --seed)")
     p.add_argument("--scenario", action="append", help=f"scenario(s) to fly (default: {', '.join(DEMO_SCENARIOS)})")
-    p.add_argument("--timeout", type=float, default=90.0, help="seconds allowed per episode")
+    p.add_argument("--timeout", type=positive_float, default=90.0, help="seconds allowed per episode")
 
 
 def _run(args) -> int:
@@ -155,11 +176,16 @@ def _run(args) -> int:
     if name != "dpg":
         raise CliError(f"--policy: expected dpg, dpg:PATH or dpg:NAME, got {args.policy!r}")
     path = resolve_checkpoint(path)
-    if path and not Path(path).is_file():
-        raise CliError(f"--policy: checkpoint {path!r} not found (shipped policies: "
+    why = file_problem(path) if path else None
+    if why:
+        raise CliError(f"--policy: checkpoint {path!r}: {why} (shipped policies: "
                        f"{', '.join(shipped_policy_names())})")
-    if args.seed < 0:
-        raise CliError(f"--seed: must be >= 0, got {args.seed}")
+    if path:   # a file that is no checkpoint is one line now, not three processes started
+        from .learner.checkpoint import CheckpointError, checkpoint_config, read_checkpoint
+        try:
+            checkpoint_config(read_checkpoint(path)[1], path)
+        except CheckpointError as e:
+            raise CliError(f"--policy: {' '.join(str(e).split())}") from None
     scenarios = args.scenario or list(DEMO_SCENARIOS)
     for s in scenarios:
         load_scenario(s)          # a bad name is a one-line error before anything starts
@@ -190,7 +216,7 @@ def _run(args) -> int:
     return 0
 
 
-register(
+COMMAND = Subcommand(
     "demo",
     help="fly the shipped policy over DDS, record MCAP, draw the paper's figures",
     description=__doc__.split("\n\n", 1)[1].replace("\n", " "),
@@ -199,3 +225,4 @@ register(
     add_arguments=_add,
     run=_run,
 )
+COMMANDS = (COMMAND,)

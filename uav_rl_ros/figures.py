@@ -21,7 +21,8 @@ from datetime import datetime
 from pathlib import Path
 
 
-from .cli import CliError, make_policy, register
+from .commands.common import CliError, Subcommand, out_dir, seed_int
+from .policy_registry import make_policy
 from .evaluate import eval_users, optimal_returns, rollout
 from .scenarios import load_scenario
 
@@ -54,8 +55,8 @@ def scenario_figures(out: Path, scenario_name: str, stem: str, title: str, seed:
 
 
 def _add(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", help="output folder (default: a new figures-<time> folder here)")
-    p.add_argument("--seed", type=int, default=1, help="episode seed (the same users for every policy)")
+    p.add_argument("--out", type=out_dir, help="output folder (default: a new figures-<time> folder here)")
+    p.add_argument("--seed", type=seed_int, default=1, help="episode seed (the same users for every policy)")
     p.add_argument("--policy", default="dpg",
                    help="learned policy: dpg (the shipped ones: per scenario where there is one, else the "
                         "default), dpg:PATH or dpg:NAME")
@@ -104,7 +105,7 @@ def _run(args) -> int:
     return 0
 
 
-register(
+COMMAND = Subcommand(
     "figures",
     help="regenerate the paper's Figs. 3-5 and the learning curve as PNGs",
     description="Fly the learned policy, the extremum-seeking baseline and the SCA optimum on one seeded "
@@ -115,3 +116,4 @@ register(
     add_arguments=_add,
     run=_run,
 )
+COMMANDS = (COMMAND,)

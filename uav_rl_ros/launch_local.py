@@ -34,7 +34,8 @@ import time
 
 import yaml
 
-from .cli import CliError, register
+from .commands.common import CliError, Subcommand
+from .policy_registry import file_problem
 from .scenarios import config_dir
 
 NODES = ('sim_node', 'policy_node', 'trainer_node')
@@ -61,8 +62,9 @@ def _params_file(node: str, namespace: str, overrides, params_dir: Path, tmp: Pa
     file's ``/sim_node:`` key would not match ``/ns/sim_node`` at all.
     """
     path = params_dir / f'{node}.yaml'
-    if not path.is_file():
-        raise CliError(f'params file {str(path)!r}: not found')
+    why = file_problem(str(path))
+    if why:
+        raise CliError(f'params file {str(path)!r}: {why}')
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
@@ -172,7 +174,7 @@ def _run(args: argparse.Namespace) -> int:
         return launch(cmds)
 
 
-register(
+COMMAND = Subcommand(
     'launch',
     help='start sim_node and policy_node (and trainer_node) as separate processes',
     description='The ROS-free equivalent of `ros2 launch uav_rl_ros tracking.launch.py`: '
@@ -186,3 +188,4 @@ register(
     add_arguments=_arguments,
     run=_run,
 )
+COMMANDS = (COMMAND,)

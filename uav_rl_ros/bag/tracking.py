@@ -282,6 +282,9 @@ def read_tracking_run(path, *, namespace=None) -> list:
                 log.warning('%s: ignored %s of type %s (expected %s)', bag.path, name,
                             topic.type, TOPIC_TYPES[key])
                 continue
+            if topic.message_encoding != 'cdr':   # rosbag2 writes cdr; mcap also allows json etc.
+                raise BagError(f'{bag.path}: topic {name} has message encoding '
+                               f'{topic.message_encoding!r}; a tracking run is read as cdr')
             present[key] = name
         datas = bag.read_topics(list(present.values()))
         truth = {}

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cli import CliError, register
+from .common import CliError, Subcommand, figure_file
 
 
 # ------------------------------------------------------------------------ the hidden truth
@@ -206,7 +206,7 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help='a .mcap file or a rosbag2 bag directory')
     p.add_argument('--json', action='store_true',
                    help='print one JSON object on stdout instead of text')
-    p.add_argument('--plot', metavar='PNG',
+    p.add_argument('--plot', metavar='PNG', type=figure_file,
                    help='draw one episode: recorded vs optimal trajectory, with the users')
     p.add_argument('--episode', type=int, metavar='I',
                    help='the episode --plot draws, by position in the run '
@@ -220,7 +220,7 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from ..progress import progress
-    from . import BagError, NotATrackingRun, open_bag, read_tracking_run
+    from ..bag import BagError, NotATrackingRun, open_bag, read_tracking_run
 
     # The reader logs its own warning for a cut file; this command reports it itself.
     logging.getLogger('uav_rl_ros.bag').setLevel(logging.ERROR)
@@ -285,7 +285,7 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-register(
+COMMAND = Subcommand(
     'replay',
     help='summarise a recorded tracking run (MCAP bag): J per episode vs the optimum',
     description='Read a tracking run recorded by recorder_node (a .mcap file or a rosbag2\n'
@@ -301,3 +301,4 @@ register(
     add_arguments=_add,
     run=_run,
 )
+COMMANDS = (COMMAND,)

@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""`uav-rl train`: the training entry point (registered into uav_rl_ros.cli)."""
+"""`uav-rl train`: the training entry point."""
 from __future__ import annotations
 
 import argparse
@@ -20,23 +20,23 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from ..cli import CliError, positive_int, register
+from .common import CliError, Subcommand, existing_file, out_dir, positive_float, positive_int, seed_int
 
 
 def _add(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", required=True, help="training YAML (config/train_default.yaml, config/train_paper.yaml)")
-    p.add_argument("--out", required=True, help="run directory: checkpoint, policy, learning curve; re-run to resume")
+    p.add_argument("--config", required=True, type=existing_file, help="training YAML (config/train_default.yaml, config/train_paper.yaml)")
+    p.add_argument("--out", required=True, type=out_dir, help="run directory: checkpoint, policy, learning curve; re-run to resume")
     p.add_argument("--episodes", type=positive_int, help="override the config's episode budget")
-    p.add_argument("--time-budget", type=float, metavar="MINUTES", help="stop after this many minutes of training")
-    p.add_argument("--seed", type=int, help="override the config's seed")
+    p.add_argument("--time-budget", type=positive_float, metavar="MINUTES", help="stop after this many minutes of training")
+    p.add_argument("--seed", type=seed_int, help="override the config's seed")
     p.add_argument("--from-logs", metavar="DIR", help="pre-fill the replay buffer from MCAP tracking runs in DIR")
     p.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint in --out")
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .checkpoint import CheckpointError
-    from .config import ConfigError, TrainConfig
-    from .train import Trainer
+    from ..learner.checkpoint import CheckpointError
+    from ..learner.config import ConfigError, TrainConfig
+    from ..learner.train import Trainer
 
     try:
         cfg = TrainConfig.from_yaml(args.config)
@@ -44,8 +44,6 @@ def _run(args: argparse.Namespace) -> int:
         if args.episodes is not None:
             over["episodes"] = args.episodes
         if args.time_budget is not None:
-            if not args.time_budget > 0:
-                raise CliError(f"--time-budget: must be > 0 minutes, got {args.time_budget!r}")
             over["time_budget_min"] = float(args.time_budget)
         if args.seed is not None:
             over["seed"] = args.seed
@@ -53,7 +51,7 @@ def _run(args: argparse.Namespace) -> int:
         quiet = not sys.stderr.isatty()
         trainer = Trainer(cfg, args.out, log=(lambda m: print(m, file=sys.stderr)) if quiet else (lambda m: None))
         if args.from_logs:
-            from .logs import fill_buffer_from_logs
+            from ..learner.logs import fill_buffer_from_logs
             n = fill_buffer_from_logs(trainer, args.from_logs)
             print(f"replay buffer: {n} transitions from {args.from_logs}", file=sys.stderr)
         row = trainer.train(resume=not args.fresh)
@@ -66,7 +64,7 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-register(
+COMMAND = Subcommand(
     "train",
     help="train the DPG policy (resumable)",
     description="Train the DPG agent of Algorithm 1 with the given configuration. Checkpoints go to --out "
@@ -78,3 +76,4 @@ register(
     add_arguments=_add,
     run=_run,
 )
+COMMANDS = (COMMAND,)

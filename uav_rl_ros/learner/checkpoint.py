@@ -97,7 +97,7 @@ def read_checkpoint(path) -> tuple[dict, dict]:
     """(tensors, metadata) after checking that this is one of our checkpoints."""
     p = Path(path)
     if not p.is_file():
-        raise CheckpointError(f"checkpoint {str(p)!r}: not found")
+        raise CheckpointError(f"checkpoint {str(p)!r}: {'is a directory, not a file' if p.is_dir() else 'not found'}")
     try:
         data = p.read_bytes()
         tensors = st_load(data)

@@ -1,0 +1,149 @@
+# Copyright 2026 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""`uav-rl optimal` and `uav-rl eval`: the full-information optimum, and a policy measured against it."""
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from ..policy_registry import make_policy
+from ..scenarios import Scenario
+from .common import (CliError, POLICIES, Subcommand, add_json_argument, add_scenario_argument, add_seed_argument,
+                     policy_arg, positive_int)
+
+
+def _solve_error(e: Exception) -> CliError:
+    return CliError(f"optimal solve failed: {' '.join(str(e).split())}", code=1)
+
+
+# ---------------------------------------------------------------------------- optimal
+
+def _optimal_arguments(p: argparse.ArgumentParser) -> None:
+    add_scenario_argument(p)
+    add_seed_argument(p)
+    add_json_argument(p)
+
+
+def _hover_slot(traj: np.ndarray, tol_m: float = 1e-3) -> int:
+    """First slot from which the UAV stays within tol_m of its final position."""
+    far = np.flatnonzero(np.linalg.norm(traj - traj[-1], axis=1) > tol_m)
+    return int(far[-1] + 1) if far.size else 0
+
+
+def _run_optimal(args: argparse.Namespace) -> int:
+    from ..evaluate import eval_users
+    from ..optimal import OptimalSolveError, solve_optimal
+
+    scn: Scenario = args.scenario
+    users = eval_users(scn, 1, args.seed)
+    tracks, powers = users.tracks[0], users.powers[0]
+    static = bool(np.all(tracks == tracks[:1]))
+    ch = scn.channel
+    try:
+        res = solve_optimal(tracks[0] if static else tracks, powers, scn.start, scn.horizon, scn.max_step,
+                            ch.altitude, ch.path_loss_exponent, ch.snr_ref)
+    except OptimalSolveError as e:
+        raise _solve_error(e) from None
+    hover = res.trajectory[-1]
+    out = {
+        "scenario": scn.name, "seed": args.seed, "objective": float(res.objective),
+        "iterations": int(res.iterations), "status": str(res.status), "solve_time_s": float(res.solve_time_s),
+        "hover_point": [float(hover[0]), float(hover[1])], "hover_slot": _hover_slot(res.trajectory),
+        "horizon": scn.horizon, "max_step": scn.max_step,
+        "trajectory": res.trajectory.tolist(), "history": [float(h) for h in res.history],
+        "users": {"positions": tracks[0].tolist(), "powers": powers.tolist(), "static": static},
+    }
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"optimal trajectory, scenario {scn.name}, seed {args.seed} "
+          f"(K = {powers.size} users, T = {scn.horizon}, V = {scn.max_step:g} m)")
+    print(f"  J           {res.objective:.6f} bit/s/Hz summed over {scn.horizon} slots")
+    print(f"  iterations  {res.iterations}")
+    print(f"  status      {res.status}")
+    print(f"  solve time  {res.solve_time_s:.3f} s")
+    print(f"  hover point ({hover[0]:.2f}, {hover[1]:.2f}) m, reached at slot {out['hover_slot']}")
+    return 0
+
+
+OPTIMAL = Subcommand(
+    "optimal",
+    help="solve one seeded episode's full-information optimal trajectory (SCA)",
+    description="Draw the users of one episode from --seed and solve the paper's problem (1) with\n"
+                "full knowledge of users and channel by successive convex approximation. Prints the\n"
+                "optimal return J, the SCA iterations, the solver status, the solve time and the point\n"
+                "the UAV ends up hovering over; --json prints one object including the trajectory.",
+    example="uav-rl optimal --scenario heterogeneous --seed 3\n"
+            "uav-rl optimal --scenario my_users.json --json",
+    add_arguments=_optimal_arguments,
+    run=_run_optimal,
+)
+
+
+# ---------------------------------------------------------------------------- eval
+
+def _eval_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--policy", type=policy_arg, required=True, metavar="P",
+                   help=f"one of {', '.join(POLICIES)} (dpg alone: the default policy shipped with the package; "
+                        "dpg:NAME another shipped one, e.g. dpg:two-stage)")
+    add_scenario_argument(p)
+    p.add_argument("--episodes", type=positive_int, default=50, metavar="N",
+                   help="number of seeded episodes (default 50)")
+    add_seed_argument(p)
+    add_json_argument(p)
+
+
+def _run_eval(args: argparse.Namespace) -> int:
+    from ..evaluate import evaluate
+    from ..optimal import OptimalSolveError
+    from ..progress import progress
+
+    scn: Scenario = args.scenario
+    policy = make_policy(args.policy, scn, args.seed)
+    try:
+        with progress(args.episodes, "optimal solves", unit="ep") as bar:
+            res = evaluate(policy, scn, args.episodes, args.seed, progress=bar)
+    except OptimalSolveError as e:
+        raise _solve_error(e) from None
+    summary = res.summary()
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(f"policy {summary['policy']} on scenario {scn.name}: {args.episodes} episodes, seed {args.seed}")
+    print(f"{'episode':>8} {'J':>10} {'J optimal':>10} {'ratio':>7}")
+    for i, ep in enumerate(summary["per_episode"]):
+        print(f"{i:>8} {ep['return']:>10.5f} {ep['optimal_return']:>10.5f} {ep['ratio']:>7.4f}")
+    print(f"ratio J / J optimal: mean {summary['mean_ratio']:.4f}  median {summary['median_ratio']:.4f}  "
+          f"p05 {summary['p05_ratio']:.4f}  min {summary['min_ratio']:.4f}")
+    print(f"mean J {summary['mean_return']:.5f}  mean J optimal {summary['mean_optimal_return']:.5f}")
+    return 0
+
+
+EVAL = Subcommand(
+    "eval",
+    help="fly a policy over seeded episodes and compare its return with the optimum",
+    description="Fly policy P through N episodes whose users are drawn from --seed (the same users for\n"
+                "every policy), solve each episode's optimum (cached on disk, see UAV_RL_CACHE), and\n"
+                "report every episode's J, the optimal J and their ratio, then the mean, median and\n"
+                "5th percentile of the ratio. --json prints one object (see EvalResult.summary).",
+    example="uav-rl eval --policy es --scenario heterogeneous --episodes 50 --seed 1\n"
+            "uav-rl eval --policy dpg:runs/policy.safetensors --scenario two-stage --episodes 10 --json",
+    add_arguments=_eval_arguments,
+    run=_run_eval,
+)
+
+COMMANDS = (OPTIMAL, EVAL)
