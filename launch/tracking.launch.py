@@ -23,14 +23,18 @@ The ROS-free equivalent is ``uav-rl launch``.
 Each node gets the ``ros__parameters`` of its params file (by default the package's
 ``config/<node>.yaml``). They are read here and handed to the node as a dictionary, which
 launch_ros writes out under the ``/**`` key, so they apply under any ``namespace`` too.
-When sim_node exits (``exit_when_done``) the launch shuts down.
+When sim_node exits the launch shuts down: with code 0 after ``exit_when_done``, and
+with an error (``ros2 launch`` exits non-zero) when sim_node failed, e.g. exit 2 on a
+bad parameter.
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
+from launch.actions import (
+    DeclareLaunchArgument, OpaqueFunction, RegisterEventHandler, Shutdown)
+from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 import yaml
@@ -52,11 +56,26 @@ def _nodes(context):
     names = NODES if with_trainer in ('true', '1', 'yes', 'on') else NODES[:2]
     actions = []
     for name in names:
-        extra = {'on_exit': Shutdown(reason='sim_node exited')} if name == 'sim_node' else {}
-        actions.append(Node(package='uav_rl_ros', executable=name, name=name,
-                            namespace=namespace, parameters=_parameters(name, context),
-                            output='screen', emulate_tty=True, **extra))
+        node = Node(package='uav_rl_ros', executable=name, name=name, namespace=namespace,
+                    parameters=_parameters(name, context), output='screen',
+                    emulate_tty=True)
+        actions.append(node)
+        if name == 'sim_node':
+            actions.append(RegisterEventHandler(OnProcessExit(target_action=node,
+                                                              on_exit=_sim_node_exited)))
     return actions
+
+
+class EssentialNodeFailed(RuntimeError):
+    """sim_node ended with an error: the launch ends, and ``ros2 launch`` exits 1."""
+
+
+def _sim_node_exited(event, context):
+    if event.returncode == 0:
+        return [Shutdown(reason='sim_node exited')]
+    # An exception raised here makes the launch service shut down and return 1 (a
+    # Shutdown action alone would end the launch with 0).
+    raise EssentialNodeFailed(f'sim_node exited with code {event.returncode}')
 
 
 def generate_launch_description():

@@ -259,7 +259,9 @@ def test_wire_names_qos_and_discovery_info(tmp_path, wire):
                 seen_pubs[s.topic_name] = s
             for s in subs.take(N=200):
                 seen_subs[s.topic_name] = s
-            return 'rt/uav7/cmd_remapped' in seen_pubs and 'rt/uav7/rss' in seen_subs \
+            return {'rt/rosout', 'rt/parameter_events', 'rr/uav7/resp2/get_parametersReply'} \
+                <= set(seen_pubs) and 'rq/uav7/resp2/get_parametersRequest' in seen_subs \
+                and 'rt/uav7/cmd_remapped' in seen_pubs and 'rt/uav7/rss' in seen_subs \
                 and 'rt/uav7/status' in seen_pubs
 
         assert _poll(collect), f'topics seen: {sorted(seen_pubs)} {sorted(seen_subs)}'
@@ -285,7 +287,8 @@ def test_wire_names_qos_and_discovery_info(tmp_path, wire):
         def node_entry():
             for sample in info_reader.take(N=50):
                 for n in sample.node_entities_info_seq:
-                    if n.node_name == 'resp2' and len(n.writer_gid_seq) == 2:
+                    # cmd, status, /rosout, /parameter_events and 6 parameter services
+                    if n.node_name == 'resp2' and len(n.writer_gid_seq) == 10:
                         return sample, n
             return None
 
@@ -295,8 +298,20 @@ def test_wire_names_qos_and_discovery_info(tmp_path, wire):
         assert entry.node_namespace == '/uav7'
         assert bytes(sample.gid.data) == cmd.participant_key.bytes
         writer_gids = {bytes(g.data) for g in entry.writer_gid_seq}
-        assert writer_gids == {cmd.key.bytes, status.key.bytes}
-        assert {bytes(g.data) for g in entry.reader_gid_seq} == {rss.key.bytes}
+        rosout, events = seen_pubs['rt/rosout'], seen_pubs['rt/parameter_events']
+        assert {cmd.key.bytes, status.key.bytes, rosout.key.bytes, events.key.bytes} <= writer_gids
+        assert rosout.type_name == 'rcl_interfaces::msg::dds_::Log_'
+        assert rosout.qos[Policy.Durability] == Policy.Durability.TransientLocal
+        readers = {bytes(g.data) for g in entry.reader_gid_seq}
+        assert rss.key.bytes in readers and len(readers) == 1 + 6
+        # A service as rmw_cyclonedds makes one: both endpoints share a serviceid.
+        request = seen_subs['rq/uav7/resp2/get_parametersRequest']
+        reply = seen_pubs['rr/uav7/resp2/get_parametersReply']
+        assert request.type_name == 'rcl_interfaces::srv::dds_::GetParameters_Request_'
+        assert reply.type_name == 'rcl_interfaces::srv::dds_::GetParameters_Response_'
+        ids = [q.qos[Policy.Userdata].data.split(b';')[0] for q in (request, reply)]
+        assert ids[0].startswith(b'serviceid=') and ids[0] == ids[1]
+        assert request.key.bytes in readers and reply.key.bytes in writer_gids
 
         # Latched: a reader that joins now still gets the 'ready' sample.
         late = DataReader(dp, Topic(dp, 'rt/uav7/status', WString), qos=latched_qos)

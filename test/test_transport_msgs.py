@@ -29,7 +29,8 @@ TS = get_typestore(Stores.ROS2_JAZZY)
 NAMES = sorted(msgs.TYPES)
 
 _NP = {'float64': np.float64, 'float32': np.float32, 'uint8': np.uint8, 'char': np.uint8,
-       'int32': np.int32, 'uint32': np.uint32, 'bool': np.bool_}
+       'int32': np.int32, 'uint32': np.uint32, 'bool': np.bool_, 'int64': np.int64,
+       'uint64': np.uint64, 'octet': np.uint8, 'byte': np.uint8}
 
 
 def _base_value(rng, base, bound):
@@ -41,7 +42,11 @@ def _base_value(rng, base, bound):
         return rng.randint(-2**31, 2**31 - 1)
     if base == 'uint32':
         return rng.randint(0, 2**32 - 1)
-    if base in ('uint8', 'char'):
+    if base == 'int64':
+        return rng.randint(-2**63, 2**63 - 1)
+    if base == 'uint64':
+        return rng.randint(0, 2**64 - 1)
+    if base in ('uint8', 'char', 'octet', 'byte'):
         return rng.randint(0, 255)
     if base == 'bool':
         return rng.random() < 0.5
@@ -69,12 +74,13 @@ def _make_field(rng, ntype, desc, depth):
     if ntype in (Nodetype.ARRAY, Nodetype.SEQUENCE):
         (sub_ntype, sub_desc), count = desc
         if ntype == Nodetype.SEQUENCE:
-            count = rng.randint(0, 3 if depth < 2 else 1)
+            # desc carries the bound of a bounded sequence (0: unbounded)
+            count = rng.randint(0, min(3 if depth < 2 else 1, count or 3))
         pairs = [_make_field(rng, sub_ntype, sub_desc, depth + 1) for _ in range(count)]
         ours = [p[0] for p in pairs]
         if sub_ntype == Nodetype.BASE and sub_desc[0] != 'string':
             theirs = np.array(ours, dtype=_NP[sub_desc[0]])
-            if sub_desc[0] in ('uint8', 'char'):
+            if sub_desc[0] in ('uint8', 'char', 'octet', 'byte'):
                 ours = bytes(ours)
             return ours, theirs
         return ours, [p[1] for p in pairs]

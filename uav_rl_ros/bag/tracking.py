@@ -25,7 +25,8 @@ An episode is a run of ``/uav/rss`` rows of one episode id with rising slots, so
 restarted sim_node (ids from 0 again) starts new episodes. The ``/uav/episode`` JSON
 events give horizon, user count and return; the hidden truth of each episode is the
 MCAP metadata record ``uav_rl_ros.episode.<id>`` (the k-th record of an id goes to the
-k-th episode of that id), decoded from JSON on first access of ``Episode.truth``.
+k-th episode of that id), decoded from JSON on first access of ``Episode.truth``; a bag
+without such records (``ros2 bag record``) gives it from its ``/sim/truth`` messages.
 A last episode cut short (crash, Ctrl-C) is kept with ``complete = False``.
 """
 
@@ -55,6 +56,42 @@ TOPIC_TYPES = {
     'uav/episode': 'std_msgs/msg/String',
 }
 _ARRAY_KEYS = ('users', 'powers', 'start')
+TRUTH_TOPIC = 'sim/truth'
+_TRUTH_ALIASES = {'tracks': 'users', 'user_tracks': 'users'}
+
+
+def truth_record(text: str):
+    """``(episode id, {key: JSON text})`` of one /sim/truth message, or raise ValueError.
+
+    The message is a JSON object with an integer ``episode``; every other key is kept,
+    its value re-encoded as JSON text (MCAP metadata maps strings to strings).
+    """
+    truth = json.loads(text)
+    if not isinstance(truth, dict):
+        raise ValueError('/sim/truth is not a JSON object')
+    episode = truth.get('episode')
+    if isinstance(episode, bool) or not isinstance(episode, int) or episode < 0:
+        raise ValueError(f'/sim/truth has no episode id >= 0 (episode = {episode!r})')
+    return episode, {_TRUTH_ALIASES.get(k, k): json.dumps(v, separators=(',', ':'))
+                     for k, v in truth.items() if k != 'episode'}
+
+
+def _truth_from_topic(bag, name) -> dict:
+    """{episode id: [record, ...]} from the /sim/truth messages of a bag, in order."""
+    topic = bag.topics.get(name)
+    if topic is None or topic.type != 'std_msgs/msg/String':
+        return {}
+    data = bag.read_topics([name])[name]
+    truth = {}
+    for i in np.lexsort((data.order, data.publish_time)):
+        try:
+            ep, record = truth_record(decode_string(bytes(data.payloads[i])))
+        except (ValueError, CdrError) as err:
+            log.warning('%s: a %s message is not an episode truth (%s); ignored',
+                        bag.path, name, err)
+            continue
+        truth.setdefault(ep, []).append(record)
+    return truth
 
 
 class NotATrackingRun(BagError):
@@ -295,6 +332,8 @@ def read_tracking_run(path, *, namespace=None) -> list:
                 except ValueError:
                     continue
                 truth.setdefault(ep, []).append(record.data)
+        if not truth:   # recorded by `ros2 bag record`: the truth is a topic, not metadata
+            truth = _truth_from_topic(bag, f'{ns}/{TRUTH_TOPIC}')
         return _episodes(bag.path, {k: datas[v] for k, v in present.items()}, truth)
 
 

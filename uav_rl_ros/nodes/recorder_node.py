@@ -50,7 +50,6 @@ Example:
 """
 
 from datetime import datetime
-import json
 import os
 from pathlib import Path
 import threading
@@ -60,7 +59,7 @@ from .. import transport
 from ..bag import BagError, BagWriter
 from ..bag.cdr import decode_string
 from ..bag.errors import CdrError
-from ..bag.tracking import EPISODE_METADATA_PREFIX
+from ..bag.tracking import EPISODE_METADATA_PREFIX, truth_record
 from ..bag.writer import COMPRESSIONS
 
 __all__ = ['TOPICS', 'TRUTH_TOPIC', 'TrackingRecorder', 'default_output', 'main',
@@ -82,7 +81,6 @@ TRUTH_TOPIC = ('sim/truth', 'std_msgs/msg/String', 'latched')
 # history would drop the older of two unread latched samples.
 READER_DEPTH = 1000
 # Truth keys the tracking reader decodes as arrays under these names.
-_TRUTH_ALIASES = {'tracks': 'users', 'user_tracks': 'users'}
 
 DEFAULTS = {
     'output': '',
@@ -117,22 +115,9 @@ def default_output(bag_dir: bool, now=None) -> str:
 
 
 def truth_metadata(text: str):
-    """``(record name, {key: JSON text})`` for one /sim/truth message, or raise ValueError.
-
-    The message is a JSON object with an integer ``episode``; every other key is kept,
-    its value re-encoded as JSON text (MCAP metadata maps strings to strings).
-    """
-    truth = json.loads(text)
-    if not isinstance(truth, dict):
-        raise ValueError('/sim/truth is not a JSON object')
-    episode = truth.get('episode')
-    if isinstance(episode, bool) or not isinstance(episode, int) or episode < 0:
-        raise ValueError(f'/sim/truth has no episode id >= 0 (episode = {episode!r})')
-    data = {}
-    for key, value in truth.items():
-        if key == 'episode':
-            continue
-        data[_TRUTH_ALIASES.get(key, key)] = json.dumps(value, separators=(',', ':'))
+    """``(record name, {key: JSON text})`` for one /sim/truth message, or raise ValueError
+    (the record is ``bag.tracking.truth_record``'s, which readers decode the same way)."""
+    episode, data = truth_record(text)
     return f'{EPISODE_METADATA_PREFIX}{episode}', data
 
 

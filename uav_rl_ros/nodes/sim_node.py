@@ -27,6 +27,11 @@ policy_node that starts late or restarts, or a lost move, does not leave it stuc
 answers to copies it no longer needs are dropped, see ``common.LateCopies``). ``realtime`` ticks at
 ``slot_rate`` Hz and flies the newest move heard since the last tick, else hovers.
 
+sim_node owns time, as a simulator does: it publishes /clock (each slot's stamp), so
+the other nodes may run with ``use_sim_time:=true``; on sim_node itself that is refused.
+``frame_id``, ``retransmit_s`` and ``exit_when_done`` can be changed while it runs
+(``ros2 param set``); the others are read-only.
+
     sim_node --ros-args -p scenario:=two-stage -p episodes:=5 -p slot_rate:=0
 """
 
@@ -59,6 +64,10 @@ SERVICE_S = 0.05
 """Period of the lockstep housekeeping timer (start gate, retransmissions)."""
 EXIT_DELAY_S = 0.5
 """exit_when_done waits this long so the last samples reach their readers."""
+LIVE = ('frame_id', 'retransmit_s', 'exit_when_done')
+"""Parameters ``ros2 param set`` changes while sim_node runs; the rest are read-only."""
+CLOCK_SOURCE = ('sim_node is the simulation clock (it publishes /clock); set use_sim_time '
+                'on the other nodes')
 
 
 def check_parameters(v: dict):
@@ -93,7 +102,9 @@ class SimNode:
     def __init__(self, args=None):
         self.node = transport.create_node('sim_node', args)
         self.logger = self.node.logger
-        p = self.node.declare_parameters(DEFAULTS, validate=check_parameters)
+        self.node.refuse_sim_time(CLOCK_SOURCE)
+        p = self.node.declare_parameters(DEFAULTS, validate=check_parameters, live=LIVE,
+                                         on_change=self._on_parameters)
         self.params = p
         scn = load_scenario(p['scenario'])
         self.scenario = scn
@@ -113,7 +124,8 @@ class SimNode:
             'geometry_msgs/msg/PointStamped', 'geometry_msgs/msg/Point',
             'geometry_msgs/msg/Pose', 'geometry_msgs/msg/PoseStamped',
             'geometry_msgs/msg/Vector3', 'nav_msgs/msg/Path',
-            'visualization_msgs/msg/Marker', 'visualization_msgs/msg/MarkerArray')}
+            'visualization_msgs/msg/Marker', 'visualization_msgs/msg/MarkerArray',
+            'rosgraph_msgs/msg/Clock')}
         n = self.node
         # Per-slot data and commands: reliable, volatile, depth 10 (rclpy's default).
         self.pub_reward = n.create_publisher('std_msgs/msg/Float64', 'uav/reward',
@@ -130,6 +142,9 @@ class SimNode:
                                               'users/markers', transport.LATCHED)
         self.pub_truth = n.create_publisher('std_msgs/msg/String', 'sim/truth',
                                             transport.LATCHED)
+        # Simulated time: every slot's stamp, for nodes running with use_sim_time.
+        self.pub_clock = n.create_publisher('rosgraph_msgs/msg/Clock', '/clock',
+                                            transport.RELIABLE.with_depth(1))
         n.create_subscription('geometry_msgs/msg/Twist', 'uav/cmd_move', self.on_move,
                               transport.RELIABLE)
         self._poses = []
@@ -153,6 +168,14 @@ class SimNode:
                          f'{total} episodes; moves on {n.resolve_topic("uav/cmd_move")}')
 
     # -- callbacks ------------------------------------------------------------------------
+
+    def _on_parameters(self, changed: dict):
+        """``ros2 param set`` of a live parameter (already typed and validated)."""
+        self.frame_id = changed.get('frame_id', self.frame_id)
+        self.retransmit_s = changed.get('retransmit_s', self.retransmit_s)
+        self.exit_when_done = changed.get('exit_when_done', self.exit_when_done)
+        said = ', '.join(f'{k} = {v!r}' for k, v in changed.items())
+        self.logger.info(f'parameters set: {said}')
 
     @guarded('/uav/cmd_move')
     def on_move(self, msg):
@@ -253,7 +276,9 @@ class SimNode:
 
     def _publish_slot(self, s):
         m = self.m
-        header = m['std_msgs/msg/Header'](stamp=self._stamp(s), frame_id=self.frame_id)
+        stamp = self._stamp(s)
+        self.pub_clock.publish(m['rosgraph_msgs/msg/Clock'](clock=stamp))
+        header = m['std_msgs/msg/Header'](stamp=stamp, frame_id=self.frame_id)
         point = m['geometry_msgs/msg/Point'](x=s.position[0], y=s.position[1],
                                              z=float(self.scenario.channel.altitude))
         self.pub_reward.publish(m['std_msgs/msg/Float64'](data=s.reward))

@@ -97,6 +97,8 @@ class TrainerCore:
         self.updates_per_transition = self.cfg.updates_per_step / self.cfg.num_envs
         self._t0 = time.monotonic()
         self._wall0 = self.trainer.wall_s
+        self.announced_updates = 0      # updates of the last policy announced
+        self.flying_score = None        # validation score of the policy flying (None: unknown)
 
     @property
     def agent(self):
@@ -306,6 +308,52 @@ class TrainerCore:
     def unsaved(self) -> int:
         """Transitions taken since the last checkpoint."""
         return self.transitions - self.saved_at
+
+    def worth_announcing(self, flying=None) -> str | None:
+        """None if the policy just saved should replace the one flying, else why not.
+
+        A policy is announced only once it has learned something since the last one
+        (more updates), and, where the config's validation can score it, only if its
+        validation score is no worse than that of the policy flying: the last one
+        announced, or at first ``flying`` (a policy spec for ``policy_registry``, e.g.
+        ``'dpg'`` for the shipped default; None = no comparison).
+        """
+        updates = self.agent.updates
+        if updates <= self.announced_updates:
+            return (f'not announced: no updates since the last policy announced '
+                    f'({updates} updates; learning starts after '
+                    f'{self.cfg.learning_starts} transitions)')
+        tr = self.trainer
+        tr.validate()
+        score = tr.val_score
+        if math.isfinite(score):
+            if self.flying_score is None and flying is not None:
+                self.flying_score = self._score_of(flying)
+            bar = self.flying_score
+            if bar is not None and math.isfinite(bar) and score < bar:
+                return (f'not announced: validation score {score:.4f} is below that of '
+                        f'the policy flying ({bar:.4f})')
+            self.flying_score = score
+        self.announced_updates = updates
+        return None
+
+    def _score_of(self, spec: str) -> float:
+        """The validation score (as Trainer.validate computes it) of policy ``spec``."""
+        from ..evaluate import rollout
+        from ..learner.train import VAL_SEED
+        from ..policy_registry import make_policy, PolicySpecError
+
+        tr = self.trainer
+        margin = self.cfg.val_select == 'margin_es'
+        scores = []
+        for scn, (users, opt, es) in zip(tr.val_scns, tr._val):
+            try:
+                policy = make_policy(spec, scn)
+            except (PolicySpecError, ValueError):
+                return float('nan')
+            ratios = rollout(policy, scn, users, VAL_SEED).returns / opt
+            scores.append(ratios.mean() - es if margin else ratios.mean())
+        return float(np.min(scores) if margin else np.mean(scores))
 
     def checkpoint(self) -> Path:
         """Write checkpoint.safetensors (full) and policy.safetensors atomically.

@@ -17,8 +17,10 @@
 It assembles transitions from /uav/rss, /uav/cmd_move, /uav/reward and /uav/episode
 (:class:`~uav_rl_ros.nodes.trainer_core.TrainerCore`), updates the agent as it goes,
 writes ``checkpoint.safetensors`` (to resume) and ``policy.safetensors`` (to fly) to
-``out_dir`` every ``checkpoint_every_s`` seconds and at exit, and announces each policy
-file on /trainer/checkpoint, where policy_node picks it up. ``logs_dir`` pre-fills the
+``out_dir`` every ``checkpoint_every_s`` seconds and at exit, and announces a policy
+file on /trainer/checkpoint, where policy_node picks it up, only when it has learned
+something since the last one and its validation score is no worse than that of the
+policy flying (``flying_policy`` at first, then the last one announced). ``logs_dir`` pre-fills the
 replay buffer from MCAP tracking runs.
 
     trainer_node --ros-args -p out_dir:=runs/live -p checkpoint_every_s:=30.0
@@ -40,6 +42,7 @@ DEFAULTS = {
     'checkpoint_every_s': 60.0,
     'logs_dir': '',
     'resume': True,
+    'flying_policy': 'dpg',
 }
 
 
@@ -60,6 +63,10 @@ def check_parameters(v: dict):
         return "parameter 'out_dir' = '': must name a directory"
     if v['config'] and not os.path.isfile(v['config']):
         return f"parameter 'config' = {v['config']!r}: no such file"
+    if v['flying_policy'] and v['flying_policy'] != 'dpg' \
+            and not v['flying_policy'].startswith('dpg:'):
+        return (f"parameter 'flying_policy' = {v['flying_policy']!r}: use dpg (the shipped "
+                "policy), dpg:FILE or '' (no comparison)")
     if v['logs_dir'] and not os.path.exists(v['logs_dir']):
         return f"parameter 'logs_dir' = {v['logs_dir']!r}: no such file or directory"
     return None
@@ -103,7 +110,9 @@ class TrainerNode:
                               transport.LATCHED)
         n.create_timer(p['checkpoint_every_s'], self.on_timer)
         policy = self.core.out / 'policy.safetensors'
-        if self.core.resumed and policy.is_file():
+        self.flying_policy = p['flying_policy'] or None
+        if self.core.resumed and policy.is_file() and self.core.agent.updates > 0:
+            self.core.announced_updates = self.core.agent.updates
             self._announce(policy.resolve())
         self.logger.info(f'training config {config} into {self.core.out} (checkpoint every '
                          f'{p["checkpoint_every_s"]:g} s); replay {len(self.core.buffer)} '
@@ -136,7 +145,11 @@ class TrainerNode:
                          f'{core.trainer.episodes} episodes, {core.agent.updates} updates -> '
                          f'{path}')
         if announce:
-            self._announce(path)
+            why_not = core.worth_announcing(self.flying_policy)
+            if why_not:
+                self.logger.info(why_not)
+            else:
+                self._announce(path)
         return path
 
     def on_timer(self):

@@ -189,15 +189,32 @@ def run_node(main_fn, args: list[str] | None = None) -> int:
         print(f'{prog}: error: {exc}', file=sys.stderr)
         return 2
     except BaseException as exc:  # noqa: BLE001 -- filtered just below
-        if isinstance(exc, exit_exceptions) or type(exc).__name__ == 'ExternalShutdownException':
+        if (isinstance(exc, exit_exceptions) or _shutting_down()
+                or type(exc).__name__ == 'ExternalShutdownException'):
+            # Interrupted at any moment (even inside a publish or while building the
+            # node, when rclpy's context is already invalid): a quiet, clean exit.
             return 0
         raise
     finally:
         try:
-            if node is not None:
-                node.shutdown()
-            if _backend is not None:
-                _backend.try_shutdown()
+            _clean_up(node)
         finally:
             restore()
     return 0
+
+
+def _shutting_down() -> bool:
+    """SIGINT/SIGTERM (or, on rclpy, an external shutdown) asked this process to end."""
+    check = getattr(_backend, 'shutting_down', None)
+    return shutdown_event.is_set() or (check is not None and check())
+
+
+def _clean_up(node):
+    try:
+        if node is not None:
+            node.shutdown()
+        if _backend is not None:
+            _backend.try_shutdown()
+    except Exception:  # noqa: BLE001 -- re-raised unless the process is being stopped
+        if not _shutting_down():
+            raise

@@ -25,7 +25,7 @@ __all__ = [
     'QoS', 'RELIABLE', 'SENSOR', 'LATCHED', 'ParameterError', 'TransportError',
     'LoggerBase', 'StderrLogger', 'coerce_parameter', 'check_parameter_defaults',
     'resolve_parameters', 'shutdown_event', 'install_signal_handlers',
-    'normalize_type_name',
+    'normalize_type_name', 'ParameterStore', 'SEVERITY_LEVELS', 'parameter_type',
 ]
 
 # Set by SIGINT/SIGTERM under run_node; spin loops of the DDS backend watch it.
@@ -98,6 +98,8 @@ LATCHED = QoS(depth=1, reliable=True, transient_local=True)
 
 
 _SEVERITY = {'debug': 10, 'info': 20, 'warn': 30, 'error': 40, 'fatal': 50}
+SEVERITY_LEVELS = _SEVERITY
+"""rcutils severities as /rosout ``Log.level`` values."""
 
 
 class LoggerBase:
@@ -239,3 +241,80 @@ def resolve_parameters(defaults: dict, overrides: dict, validate=None) -> dict:
         if problem:
             raise ParameterError(str(problem))
     return values
+
+
+def parameter_type(default) -> int:
+    """The rcl_interfaces ParameterType of a declared default (3 = double, 9 =
+    string array, ...)."""
+    scalar = {'bool': 1, 'int': 2, 'float': 3, 'string': 4}
+    if isinstance(default, list):
+        return scalar[_kind_name(default[0]) if default else 'string'] + 5
+    return scalar[_kind_name(default)]
+
+
+class ParameterStore:
+    """Declared parameters of one node: typed values, which are read-only, validation.
+
+    Both backends keep their parameters here so that ``ros2 param set`` means the same
+    on each: a parameter not declared ``live`` is read-only (the set is refused with
+    the reason, as rclpy does for a read-only descriptor), a live one is typed like
+    its default, validated with its group's validator and then handed to the node's
+    ``on_change`` callback, which applies it.
+    """
+
+    def __init__(self):
+        self.defaults: dict[str, object] = {}
+        self.values: dict[str, object] = {}
+        self.live: set[str] = set()
+        self.descriptions: dict[str, str] = {}
+        self._groups: list[tuple[list[str], object, object]] = []
+
+    def declare(self, defaults: dict, overrides: dict, validate=None, live=(),
+                on_change=None, descriptions=None) -> dict:
+        defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}
+        already = [n for n in defaults if n in self.defaults]
+        if already:
+            raise ValueError(f'parameters already declared: {", ".join(already)}')
+        unknown = [n for n in live if n not in defaults]
+        if unknown:
+            raise ValueError(f'live parameters not declared: {", ".join(unknown)}')
+        values = resolve_parameters(defaults, overrides, validate)
+        self.defaults.update(defaults)
+        self.values.update(values)
+        self.live.update(live)
+        self.descriptions.update(descriptions or {})
+        self._groups.append((list(defaults), validate, on_change))
+        return dict(values)
+
+    def read_only(self, name: str) -> bool:
+        return name in self.defaults and name not in self.live
+
+    def check(self, changes: dict):
+        """None if ``changes`` (name -> value) can be applied, else the reason; the
+        values are typed in place (int -> float where a float is declared)."""
+        pending = dict(self.values)
+        for name, value in list(changes.items()):
+            if name not in self.defaults:
+                continue
+            if self.read_only(name):
+                return f'parameter {name!r} is read-only (it is used only at start)'
+            try:
+                pending[name] = changes[name] = coerce_parameter(
+                    name, self.defaults[name], value)
+            except ParameterError as exc:
+                return str(exc)
+        for names, validate, _ in self._groups:
+            if validate is not None and any(n in changes for n in names):
+                problem = validate({n: pending[n] for n in names})
+                if problem:
+                    return str(problem)
+        return None
+
+    def apply(self, changes: dict):
+        """Store checked ``changes`` and tell each group's ``on_change`` what changed."""
+        mine = {n: v for n, v in changes.items() if n in self.defaults}
+        self.values.update(mine)
+        for names, _, on_change in self._groups:
+            changed = {n: mine[n] for n in names if n in mine}
+            if changed and on_change is not None:
+                on_change(changed)

@@ -23,6 +23,13 @@ One DomainParticipant per process (domain ``ROS_DOMAIN_ID``, default 0). Each no
 its own WaitSet; ``spin`` blocks in it (woken by data, by the next timer deadline, or
 every 50 ms to notice signals) and runs callbacks in the calling thread. Samples taken
 in one wake-up are delivered in source-timestamp order across the node's topics.
+
+Like an rclpy node, each node serves the rcl_interfaces parameter services
+(``<node>/list_parameters``, ``get_parameters``, ``get_parameter_types``,
+``set_parameters``, ``set_parameters_atomically``, ``describe_parameters``) in
+rmw_cyclonedds' request/reply format, publishes its parameter changes on
+/parameter_events and its log lines on /rosout, so ``ros2 param``, ``ros2 topic echo
+/rosout`` and rqt work on it as on an rclpy node.
 """
 
 import atexit
@@ -41,18 +48,36 @@ from cyclonedds.topic import Topic
 from cyclonedds._clayer import ddspy_take, ddspy_write
 
 from . import cdr, msgs
-from .common import QoS, StderrLogger, TransportError, resolve_parameters
+from .common import (
+    ParameterError, ParameterStore, QoS, SEVERITY_LEVELS, StderrLogger, TransportError,
+    check_parameter_defaults, parameter_type)
 from .common import shutdown_event as _shutdown
 from .ros_args import parse_ros_args, validate_node_name
 
 __all__ = ['DdsNode', 'message_class', 'serialize', 'deserialize', 'try_shutdown',
-           'EXIT_EXCEPTIONS']
+           'shutting_down', 'EXIT_EXCEPTIONS']
 
 _ANY = SampleState.Any | ViewState.Any | InstanceState.Any
 _TAKE_BATCH = 64
 _MAX_WAIT_NS = 50_000_000      # wake at least this often so signals are noticed
 _MAX_BLOCKING_NS = 1_000_000_000  # reliable write blocking bound (rmw uses infinity)
 EXIT_EXCEPTIONS = (KeyboardInterrupt,)
+# rcl's QoS for /rosout (rcl_qos_profile_rosout_default, less its 10 s lifespan) and
+# for /parameter_events and services (rmw_qos_profile_parameter_events / services).
+ROSOUT_QOS = QoS(depth=1000, reliable=True, transient_local=True)
+PARAMETER_EVENTS_QOS = QoS(depth=1000, reliable=True, transient_local=False)
+SERVICE_QOS = QoS(depth=10, reliable=True, transient_local=False)
+_REPLY_WAIT_NS = 2_000_000_000   # how long a reply waits for the client's reader to match
+_PARAMETER_SERVICES = (
+    ('describe_parameters', 'rcl_interfaces/srv/DescribeParameters'),
+    ('get_parameter_types', 'rcl_interfaces/srv/GetParameterTypes'),
+    ('get_parameters', 'rcl_interfaces/srv/GetParameters'),
+    ('list_parameters', 'rcl_interfaces/srv/ListParameters'),
+    ('set_parameters', 'rcl_interfaces/srv/SetParameters'),
+    ('set_parameters_atomically', 'rcl_interfaces/srv/SetParametersAtomically'),
+)
+_SIM_TIME_REASON = ('simulated time needs the rclpy transport; this node runs on the Cyclone '
+                    'DDS binding (UAV_RL_TRANSPORT=dds or no rclpy)')
 
 
 def message_class(ros_type: str) -> type:
@@ -72,6 +97,10 @@ def deserialize(ros_type: str, data: bytes):
     return cdr.decode(message_class(ros_type), data)
 
 
+def shutting_down() -> bool:
+    return _shutdown.is_set()
+
+
 def _domain_id() -> int:
     text = os.environ.get('ROS_DOMAIN_ID', '').strip()
     if not text:
@@ -85,8 +114,9 @@ def _domain_id() -> int:
     return value
 
 
-def _endpoint_qos(qos: QoS, ros_type: str) -> Qos:
-    """rmw_cyclonedds' create_readwrite_qos for the knobs QoS carries."""
+def _endpoint_qos(qos: QoS, ros_type: str, user_data: str = '') -> Qos:
+    """rmw_cyclonedds' create_readwrite_qos for the knobs QoS carries; ``user_data``
+    goes before the type hash (``serviceid=...;`` for service endpoints)."""
     policies = [
         Policy.History.KeepLast(qos.depth),
         (Policy.Reliability.Reliable(max_blocking_time=_MAX_BLOCKING_NS) if qos.reliable
@@ -102,7 +132,9 @@ def _endpoint_qos(qos: QoS, ros_type: str) -> Qos:
             max_samples=-1, max_instances=-1, max_samples_per_instance=-1))
     type_hash = msgs.TYPE_HASHES.get(ros_type)
     if type_hash:
-        policies.append(Policy.Userdata(f'typehash={type_hash};'.encode()))
+        user_data += f'typehash={type_hash};'
+    if user_data:
+        policies.append(Policy.Userdata(user_data.encode()))
     return Qos(*policies)
 
 
@@ -128,6 +160,7 @@ class _Participant:
         self.gid = self.dp.guid.bytes
         self.topics: dict[str, tuple[Topic, type]] = {}
         self.nodes: list['DdsNode'] = []
+        self._services = 0
         info_type = 'rmw_dds_common/msg/ParticipantEntitiesInfo'
         info_topic = Topic(self.dp, 'ros_discovery_info', msgs.ParticipantEntitiesInfo)
         self.info_writer = DataWriter(self.dp, info_topic, qos=_endpoint_qos(
@@ -144,14 +177,18 @@ class _Participant:
         self.topics[dds_name] = (topic, cls)
         return topic
 
+    def next_service_id(self) -> str:
+        self._services += 1
+        return '.'.join(f'{b:x}' for b in self.gid[:12]) + f'.{self._services:x}'
+
     def announce(self):
         """Publish ParticipantEntitiesInfo for all live nodes (what rmw does)."""
         info = msgs.ParticipantEntitiesInfo(
             gid=msgs.Gid(self.gid),
             node_entities_info_seq=[msgs.NodeEntitiesInfo(
                 node_namespace=n.namespace, node_name=n.name,
-                reader_gid_seq=[msgs.Gid(s.gid) for s in n._subs],
-                writer_gid_seq=[msgs.Gid(p.gid) for p in n._pubs]) for n in self.nodes])
+                reader_gid_seq=[msgs.Gid(g) for g in n._reader_gids()],
+                writer_gid_seq=[msgs.Gid(g) for g in n._writer_gids()]) for n in self.nodes])
         _write(self.info_writer._ref, cdr.encode(info))
 
     def close(self):
@@ -306,6 +343,153 @@ class DdsTimer:
         return True
 
 
+def _user_data(endpoint, key: str):
+    """The ``key=value;`` entry of a discovered endpoint's USER_DATA, or None."""
+    for policy in endpoint.qos if endpoint is not None else ():
+        if isinstance(policy, Policy.Userdata):
+            for entry in bytes(policy.data).decode('utf-8', 'replace').split(';'):
+                name, _, value = entry.partition('=')
+                if name == key:
+                    return value
+    return None
+
+
+class DdsService:
+    """A service server in rmw_cyclonedds' format: requests on ``rq<name>Request``,
+    replies on ``rr<name>Reply``, each sample the request header (client id, sequence
+    number) followed by the request or reply fields. ``handler(request)`` returns the
+    reply (header fields are copied from the request)."""
+
+    def __init__(self, node: 'DdsNode', srv_type: str, name: str, handler):
+        self.srv_type = srv_type
+        self.name = name
+        self.handler = handler
+        self.request_type, self.reply_type = msgs.SERVICES[srv_type]
+        part = node._part
+        # rmw puts one id per service in the USER_DATA of both its endpoints, so that
+        # clients can tell which reply writer belongs to which request reader.
+        user_data = f'serviceid={part.next_service_id()};'
+        self._reader = DataReader(part.dp, part.topic(f'rq{name}Request', self.request_type),
+                                  qos=_endpoint_qos(SERVICE_QOS, '', user_data))
+        self.gid = self._reader.guid.bytes
+        self._writer = DataWriter(part.dp, part.topic(f'rr{name}Reply', self.reply_type),
+                                  qos=_endpoint_qos(SERVICE_QOS, '', user_data))
+        self._ref = self._reader._ref
+        self.writer_gid = self._writer.guid.bytes
+        self._condition = ReadCondition(
+            self._reader, SampleState.NotRead | ViewState.Any | InstanceState.Any)
+        self._waiting = []   # (deadline, client id, reply payload) for unmatched clients
+
+    def _take(self):
+        batch = ddspy_take(self._ref, _ANY, _TAKE_BATCH)
+        return [] if isinstance(batch, int) else [(d, i) for d, i in batch if i.valid_data]
+
+    def _client_id(self, publication_handle):
+        try:
+            return _user_data(self._reader.get_matched_publication_data(publication_handle),
+                              'clientid')
+        except Exception:  # noqa: BLE001 -- a writer gone in the meantime
+            return None
+
+    def _client_reader_matched(self, client_id) -> bool:
+        if client_id is None:          # a client without an id: rmw assumes all is well
+            return True
+        for handle in self._writer.get_matched_subscriptions():
+            try:
+                found = _user_data(self._writer.get_matched_subscription_data(handle),
+                                   'clientid')
+            except Exception:  # noqa: BLE001 -- a reader gone in the meantime
+                continue
+            if found == client_id:
+                return True
+        return False
+
+    def handle(self, logger) -> int:
+        """Answer every request waiting; returns how many were handled."""
+        handled = 0
+        for data, info in self._take():
+            try:
+                request = cdr.decode(self.request_type, data)
+                reply = self.handler(request)
+            except Exception as exc:  # noqa: BLE001 -- a bad request must not stop the node
+                logger.warn_throttled(f'service:{self.name}', 5.0,
+                                      f'{self.name}: bad request ({type(exc).__name__}: {exc})')
+                continue
+            reply.client_guid = request.client_guid
+            reply.sequence_number = request.sequence_number
+            payload = cdr.encode(reply)
+            client = self._client_id(info.publication_handle)
+            self._waiting.append((time.monotonic_ns() + _REPLY_WAIT_NS, client, payload))
+            handled += 1
+        self.flush()
+        return handled
+
+    def flush(self):
+        """Send the replies whose client reader is matched; drop those too old."""
+        now = time.monotonic_ns()
+        keep = []
+        for deadline, client, payload in self._waiting:
+            if self._client_reader_matched(client):
+                _write(self._writer._ref, payload)
+            elif now < deadline:
+                keep.append((deadline, client, payload))
+        self._waiting = keep
+
+    def _close(self):
+        _delete(self._condition)
+        _delete(self._reader)
+        _delete(self._writer)
+
+
+class DdsLogger(StderrLogger):
+    """rcutils' console format on stderr, and every line that passes the level on
+    /rosout as rcl_interfaces/msg/Log (with the caller's file, function and line)."""
+
+    def __init__(self, name: str, level, publish):
+        super().__init__(name, level)
+        self._publish = publish
+
+    def _emit(self, severity: str, msg: str):
+        if SEVERITY_LEVELS[severity] < self.level:
+            return
+        super()._emit(severity, msg)
+        frame = sys._getframe(1)
+        here = (os.path.realpath(__file__), os.path.realpath(
+            os.path.join(os.path.dirname(__file__), 'common.py')))
+        while frame is not None and os.path.realpath(frame.f_code.co_filename) in here:
+            frame = frame.f_back
+        where = (frame.f_code.co_filename, frame.f_code.co_name, frame.f_lineno) if frame \
+            else ('', '', 0)
+        try:
+            self._publish(SEVERITY_LEVELS[severity], msg, *where)
+        except Exception:  # noqa: BLE001 -- logging must never take a node down
+            pass
+
+
+def _reply(service: str) -> type:
+    return msgs.service_class(service, 'Response')
+
+
+def _to_value(value) -> 'msgs.ParameterValue':
+    """A plain parameter value as rcl_interfaces/msg/ParameterValue."""
+    kind = parameter_type(value)
+    field_name = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value',
+                  6: 'bool_array_value', 7: 'integer_array_value',
+                  8: 'double_array_value', 9: 'string_array_value'}[kind]
+    return msgs.ParameterValue(type=kind, **{field_name: list(value) if kind > 5 else value})
+
+
+def _from_value(v: 'msgs.ParameterValue'):
+    """rcl_interfaces/msg/ParameterValue as a plain value; ParameterError if not set."""
+    fields = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value',
+              5: 'byte_array_value', 6: 'bool_array_value', 7: 'integer_array_value',
+              8: 'double_array_value', 9: 'string_array_value'}
+    if v.type not in fields:
+        raise ParameterError('a declared parameter cannot be unset')
+    value = getattr(v, fields[v.type])
+    return list(value) if v.type >= 5 else value
+
+
 class DdsNode:
     """A ROS node on the DDS transport. Use ``transport.create_node`` to make one."""
 
@@ -324,39 +508,153 @@ class DdsNode:
                        else self.namespace[1:].replace('/', '.') + '.' + self.name)
         level = (self.ros_args.logger_levels.get(logger_name)
                  or self.ros_args.node_log_level(self.name))
-        self.logger = StderrLogger(logger_name, level)
-        self._param_values: dict[str, object] = {}
+        self.logger_name = logger_name
         self._pubs: list[DdsPublisher] = []
         self._subs: list[DdsSubscription] = []
         self._timers: list[DdsTimer] = []
+        self._services: list[DdsService] = []
         self._alive = True
         self._part = _get_participant()
         self._waitset = WaitSet(self._part.dp)
         self._wake = GuardCondition(self._part.dp)
         self._waitset.attach(self._wake)
         self._part.nodes.append(self)
+        # What every rclpy node has: /rosout, /parameter_events, the parameter services.
+        self._rosout = self._add_publisher('rcl_interfaces/msg/Log', '/rosout', ROSOUT_QOS)
+        self._parameter_events = self._add_publisher(
+            'rcl_interfaces/msg/ParameterEvent', '/parameter_events', PARAMETER_EVENTS_QOS)
+        self.logger = DdsLogger(logger_name, level, self._publish_log)
+        self._params = ParameterStore()
+        self._sim_time_reason = _SIM_TIME_REASON
+        self._declare({'use_sim_time': False}, self._check_sim_time, ('use_sim_time',), None,
+                      None)
+        for name, srv_type in _PARAMETER_SERVICES:
+            service = DdsService(self, srv_type, f'{self.fully_qualified_name}/{name}',
+                                 getattr(self, f'_srv_{name}'))
+            self._services.append(service)
+            self._waitset.attach(service._condition)
         self._part.announce()
         self.logger.info(f'transport: cyclonedds (ROS 2 wire compatible), domain '
                          f'{self._part.domain_id}')
 
     # --- parameters ------------------------------------------------------------------
 
-    def declare_parameters(self, defaults: dict, validate=None) -> dict:
-        already = [n for n in defaults if n in self._param_values]
-        if already:
-            raise ValueError(f'parameters already declared: {", ".join(already)}')
+    def declare_parameters(self, defaults: dict, validate=None, live=(), on_change=None,
+                           descriptions=None) -> dict:
+        """Declare, type and validate ``defaults`` (name -> default); names in ``live``
+        may be set while running (``on_change(changed)`` applies them), the others are
+        read-only. Returns the values in force."""
+        return self._declare(defaults, validate, live, on_change, descriptions)
+
+    def _declare(self, defaults, validate, live, on_change, descriptions):
+        defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}
+        check_parameter_defaults(defaults)
         overrides = self.ros_args.parameter_overrides(self.fully_qualified_name)
-        values = resolve_parameters(defaults, overrides, validate)
-        self._param_values.update(values)
+        values = self._params.declare(defaults, overrides, validate, live, on_change,
+                                      descriptions)
+        self._parameter_event(new=values)
         return dict(values)
+
+    def refuse_sim_time(self, reason: str):
+        """This node owns time: ``use_sim_time`` true is refused (now and when set)."""
+        self._sim_time_reason = reason
+
+    def _check_sim_time(self, values):
+        if values['use_sim_time']:
+            return f"parameter 'use_sim_time' = True: {self._sim_time_reason}"
+        return None
+
+    def _parameter_event(self, new=None, changed=None):
+        def params(values):
+            return [msgs.Parameter(name=n, value=_to_value(v)) for n, v in (values or {}).items()]
+        ns = self.now_ns()
+        try:
+            self._parameter_events.publish(msgs.ParameterEvent(
+                stamp=msgs.Time(sec=ns // 10**9, nanosec=ns % 10**9),
+                node=self.fully_qualified_name, new_parameters=params(new),
+                changed_parameters=params(changed)))
+        except TransportError:  # noqa: PERF203 -- an event nobody can take is no error
+            pass
+
+    def _publish_log(self, level, text, file, function, line):
+        ns = self.now_ns()
+        self._rosout.publish(msgs.Log(
+            stamp=msgs.Time(sec=ns // 10**9, nanosec=ns % 10**9), level=level,
+            name=self.logger_name, msg=text, file=file, function=function, line=line))
+
+    def _set(self, changes: dict) -> str | None:
+        """Check and apply ``changes`` all together; the reason when refused."""
+        unknown = [n for n in changes if n not in self._params.defaults]
+        if unknown:
+            return f'parameter {unknown[0]!r} is not declared'
+        problem = self._params.check(changes)
+        if problem is None:
+            self._params.apply(changes)
+            self._parameter_event(changed=changes)
+        return problem
+
+    def _srv_list_parameters(self, request):
+        names = sorted(self._params.defaults)
+        if request.prefixes:
+            names = [n for n in names if any(n == p or n.startswith(p + '.')
+                                             for p in request.prefixes)]
+        if request.depth:
+            names = [n for n in names if n.count('.') < request.depth]
+        return _reply('ListParameters')(result=msgs.ListParametersResult(names=names))
+
+    def _srv_get_parameters(self, request):
+        return _reply('GetParameters')(values=[
+            _to_value(self._params.values[n]) if n in self._params.values
+            else msgs.ParameterValue() for n in request.names])
+
+    def _srv_get_parameter_types(self, request):
+        return _reply('GetParameterTypes')(types=bytes(
+            parameter_type(self._params.values[n]) if n in self._params.values else 0
+            for n in request.names))
+
+    def _srv_describe_parameters(self, request):
+        out = []
+        for n in request.names:
+            if n not in self._params.values:
+                out.append(msgs.ParameterDescriptor(name=n))
+                continue
+            out.append(msgs.ParameterDescriptor(
+                name=n, type=parameter_type(self._params.values[n]),
+                description=self._params.descriptions.get(n, ''),
+                read_only=self._params.read_only(n)))
+        return _reply('DescribeParameters')(descriptors=out)
+
+    def _srv_set_parameters(self, request):
+        return _reply('SetParameters')(results=[
+            self._try_set([p]) for p in request.parameters])
+
+    def _srv_set_parameters_atomically(self, request):
+        return _reply('SetParametersAtomically')(result=self._try_set(request.parameters))
+
+    def _try_set(self, parameters) -> 'msgs.SetParametersResult':
+        try:
+            problem = self._set({p.name: _from_value(p.value) for p in parameters})
+        except ParameterError as exc:
+            problem = str(exc)
+        return msgs.SetParametersResult(successful=problem is None, reason=problem or '')
+
+    def _reader_gids(self):
+        return [s.gid for s in self._subs] + [s.gid for s in self._services]
+
+    def _writer_gids(self):
+        return [p.gid for p in self._pubs] + [s.writer_gid for s in self._services]
 
     # --- endpoints -------------------------------------------------------------------
 
     def create_publisher(self, ros_type: str, topic: str, qos: QoS) -> DdsPublisher:
         self._check_alive()
+        pub = self._add_publisher(ros_type, topic, qos)
+        self._part.announce()
+        return pub
+
+    def _add_publisher(self, ros_type: str, topic: str, qos: QoS) -> DdsPublisher:
         pub = DdsPublisher(self, ros_type, topic, qos)
         self._pubs.append(pub)
-        self._part.announce()
         return pub
 
     def create_subscription(self, ros_type: str, topic: str, callback, qos: QoS,
@@ -412,6 +710,8 @@ class DdsNode:
         self._waitset.wait(wait_ns)
         self._wake.take()
         ran = 0
+        for service in self._services:
+            ran += service.handle(self.logger)
         ready = []
         for sub in list(self._subs):
             for stamp, data in sub._take():
@@ -443,15 +743,15 @@ class DdsNode:
         part = self._part
         if self in part.nodes:
             part.nodes.remove(self)
-        for sub in self._subs:
+        for reader in self._subs + self._services:
             try:
-                self._waitset.detach(sub._condition)
+                self._waitset.detach(reader._condition)
             except Exception:  # noqa: BLE001 -- teardown
                 pass
-            sub._close()
+            reader._close()
         for pub in self._pubs:
             pub._close()
-        self._subs, self._pubs, self._timers = [], [], []
+        self._subs, self._pubs, self._timers, self._services = [], [], [], []
         _delete(self._waitset)
         _delete(self._wake)
         try:

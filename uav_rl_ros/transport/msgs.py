@@ -27,6 +27,7 @@ them with rosbags.
 """
 
 from dataclasses import dataclass, field
+import types
 
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl import types as t
@@ -35,8 +36,8 @@ from . import cdr
 from .common import normalize_type_name
 
 __all__ = [
-    'TYPES', 'TYPE_HASHES', 'dds_type_name', 'serialize', 'deserialize', 'ros_type_name',
-    'normalize_type_name',
+    'TYPES', 'TYPE_HASHES', 'SERVICES', 'dds_type_name', 'serialize', 'deserialize',
+    'ros_type_name', 'normalize_type_name',
 ]
 
 
@@ -254,6 +255,145 @@ class ParticipantEntitiesInfo(
     node_entities_info_seq: t.sequence[NodeEntitiesInfo] = field(default_factory=list)
 
 
+# --- rosgraph_msgs, rcl_interfaces (the clock, logging and parameter API) --------------
+
+@dataclass
+class Clock(IdlStruct, typename='rosgraph_msgs::msg::dds_::Clock_'):
+    clock: Time = field(default_factory=Time)
+
+
+@dataclass
+class Log(IdlStruct, typename='rcl_interfaces::msg::dds_::Log_'):
+    DEBUG = 10
+    INFO = 20
+    WARN = 30
+    ERROR = 40
+    FATAL = 50
+    stamp: Time = field(default_factory=Time)
+    level: t.uint8 = 0
+    name: str = ''
+    msg: str = ''
+    file: str = ''
+    function: str = ''
+    line: t.uint32 = 0
+
+
+@dataclass
+class ParameterValue(IdlStruct, typename='rcl_interfaces::msg::dds_::ParameterValue_'):
+    type: t.uint8 = 0
+    bool_value: bool = False
+    integer_value: t.int64 = 0
+    double_value: t.float64 = 0.0
+    string_value: str = ''
+    byte_array_value: t.sequence[t.uint8] = field(default_factory=bytes)
+    bool_array_value: t.sequence[bool] = field(default_factory=list)
+    integer_array_value: t.sequence[t.int64] = field(default_factory=list)
+    double_array_value: t.sequence[t.float64] = field(default_factory=list)
+    string_array_value: t.sequence[str] = field(default_factory=list)
+
+
+@dataclass
+class Parameter(IdlStruct, typename='rcl_interfaces::msg::dds_::Parameter_'):
+    name: str = ''
+    value: ParameterValue = field(default_factory=ParameterValue)
+
+
+@dataclass
+class ParameterEvent(IdlStruct, typename='rcl_interfaces::msg::dds_::ParameterEvent_'):
+    stamp: Time = field(default_factory=Time)
+    node: str = ''
+    new_parameters: t.sequence[Parameter] = field(default_factory=list)
+    changed_parameters: t.sequence[Parameter] = field(default_factory=list)
+    deleted_parameters: t.sequence[Parameter] = field(default_factory=list)
+
+
+@dataclass
+class FloatingPointRange(IdlStruct, typename='rcl_interfaces::msg::dds_::FloatingPointRange_'):
+    from_value: t.float64 = 0.0
+    to_value: t.float64 = 0.0
+    step: t.float64 = 0.0
+
+
+@dataclass
+class IntegerRange(IdlStruct, typename='rcl_interfaces::msg::dds_::IntegerRange_'):
+    from_value: t.int64 = 0
+    to_value: t.int64 = 0
+    step: t.uint64 = 0
+
+
+@dataclass
+class ParameterDescriptor(IdlStruct,
+                          typename='rcl_interfaces::msg::dds_::ParameterDescriptor_'):
+    name: str = ''
+    type: t.uint8 = 0
+    description: str = ''
+    additional_constraints: str = ''
+    read_only: bool = False
+    dynamic_typing: bool = False
+    floating_point_range: t.sequence[FloatingPointRange, 1] = field(default_factory=list)
+    integer_range: t.sequence[IntegerRange, 1] = field(default_factory=list)
+
+
+@dataclass
+class SetParametersResult(IdlStruct,
+                          typename='rcl_interfaces::msg::dds_::SetParametersResult_'):
+    successful: bool = False
+    reason: str = ''
+
+
+@dataclass
+class ListParametersResult(IdlStruct,
+                           typename='rcl_interfaces::msg::dds_::ListParametersResult_'):
+    names: t.sequence[str] = field(default_factory=list)
+    prefixes: t.sequence[str] = field(default_factory=list)
+
+
+# Service requests and replies as rmw_cyclonedds puts them on the wire: the request
+# header (the client's 64-bit id and the request's sequence number) and then the
+# fields of the .srv half. Topics: rq/<service>Request and rr/<service>Reply.
+
+def _service_half(service: str, half: str, fields: dict) -> type:
+    """``rcl_interfaces/srv/<service>`` request or response (``half``) with the request
+    header first; ``fields``: name -> (annotation, default factory)."""
+    annotations = {'client_guid': t.uint64, 'sequence_number': t.int64}
+    annotations.update({name: ann for name, (ann, _) in fields.items()})
+    defaults = {'client_guid': 0, 'sequence_number': 0}
+    defaults.update({name: field(default_factory=make) for name, (_, make) in fields.items()})
+
+    def body(namespace):
+        namespace['__annotations__'] = annotations
+        namespace.update(defaults)
+    cls = types.new_class(f'{service}_{half}', (IdlStruct,),
+                          {'typename': f'rcl_interfaces::srv::dds_::{service}_{half}_'}, body)
+    return dataclass(cls)
+
+
+_NAMES = {'names': (t.sequence[str], list)}
+_PARAMETERS = {'parameters': (t.sequence[Parameter], list)}
+SERVICES: dict[str, tuple[type, type]] = {
+    f'rcl_interfaces/srv/{service}': (_service_half(service, 'Request', request),
+                                      _service_half(service, 'Response', response))
+    for service, request, response in (
+        ('ListParameters', {'prefixes': (t.sequence[str], list), 'depth': (t.uint64, int)},
+         {'result': (ListParametersResult, ListParametersResult)}),
+        ('GetParameters', _NAMES, {'values': (t.sequence[ParameterValue], list)}),
+        ('GetParameterTypes', _NAMES, {'types': (t.sequence[t.uint8], bytes)}),
+        ('SetParameters', _PARAMETERS, {'results': (t.sequence[SetParametersResult], list)}),
+        ('SetParametersAtomically', _PARAMETERS,
+         {'result': (SetParametersResult, SetParametersResult)}),
+        ('DescribeParameters', _NAMES,
+         {'descriptors': (t.sequence[ParameterDescriptor], list)}),
+    )
+}
+"""Service type -> (request, reply) wire classes, request header included."""
+
+
+def service_class(service: str, half: str) -> type:
+    """The wire class of ``rcl_interfaces/srv/<service>`` ``half`` ('Request'/'Response')."""
+    request, response = SERVICES[f'rcl_interfaces/srv/{service}']
+    return request if half == 'Request' else response
+
+
 # --- registry ------------------------------------------------------------------------
 
 def ros_type_name(cls: type) -> str:
@@ -266,7 +406,9 @@ TYPES: dict[str, type] = {ros_type_name(c): c for c in (
     Time, Duration, Header, Float64, String, ColorRGBA, MultiArrayDimension,
     MultiArrayLayout, Float64MultiArray, Vector3, Twist, Point, Quaternion, Pose,
     PoseStamped, PointStamped, Path, CompressedImage, UVCoordinate, MeshFile, Marker,
-    MarkerArray, Gid, NodeEntitiesInfo, ParticipantEntitiesInfo,
+    MarkerArray, Gid, NodeEntitiesInfo, ParticipantEntitiesInfo, Clock, Log, ParameterValue,
+    Parameter, ParameterEvent, FloatingPointRange, IntegerRange, ParameterDescriptor,
+    SetParametersResult, ListParametersResult,
 )}
 
 # RIHS01 type description hashes (Jazzy), as rmw advertises them in USER_DATA
@@ -292,12 +434,32 @@ TYPE_HASHES: dict[str, str] = {
         'RIHS01_cc12fe83e4c02719f1ce8070bfd14aecd40f75a96696a67a2a1f37f7dbb0765d',
     'nav_msgs/msg/Path':
         'RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b',
+    'rcl_interfaces/msg/FloatingPointRange':
+        'RIHS01_e6af23a23c177fee5f3075c8b1e435162a9b63c863d78c06017460b49684262d',
+    'rcl_interfaces/msg/IntegerRange':
+        'RIHS01_f7b7fdc0f65f07702e099218e13288c3963bcb9345bde78b560e6cd19800fc5a',
+    'rcl_interfaces/msg/ListParametersResult':
+        'RIHS01_237ae3428413dcbcfb452b510c42355f3a2b021dc091afa3e18526d57022f1cd',
+    'rcl_interfaces/msg/Log':
+        'RIHS01_e28ce254ca8abc06abf92773b74602cdbf116ed34fbaf294fb9f81da9f318eac',
+    'rcl_interfaces/msg/Parameter':
+        'RIHS01_ddfe6442cffc462317adb5c92536a7b6dd55858c5c3e1e328165a6b73c2831af',
+    'rcl_interfaces/msg/ParameterDescriptor':
+        'RIHS01_52175dbfda6c51153101d33d2a9da05743f66f02d5ab2ca9ec4709b46b73d704',
+    'rcl_interfaces/msg/ParameterEvent':
+        'RIHS01_043e627780fcad87a22d225bc2a037361dba713fca6a6b9f4b869a5aa0393204',
+    'rcl_interfaces/msg/ParameterValue':
+        'RIHS01_115fc089a387e23c7ecd3525c9189c379109119d6ab82e8dfbde0fdf6a7f9b68',
+    'rcl_interfaces/msg/SetParametersResult':
+        'RIHS01_cfcc0fb0371ee5159b403960ef4300f8f9d2f1fd6117c8666b7f9654d528a9b1',
     'rmw_dds_common/msg/Gid':
         'RIHS01_a8e2f2bd4b156011c7ed7618c1db625ac341c2dc3ff09b8dd107f33f20dcec07',
     'rmw_dds_common/msg/NodeEntitiesInfo':
         'RIHS01_8ecbfcad87fa92b9c1458f525b5faf5bf7cab9427a92524d72a394112992b5ab',
     'rmw_dds_common/msg/ParticipantEntitiesInfo':
         'RIHS01_e725f4a506958c79f95dd693b965722c57b19cd18e7eff984f49561b93dc985d',
+    'rosgraph_msgs/msg/Clock':
+        'RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564',
     'sensor_msgs/msg/CompressedImage':
         'RIHS01_15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a',
     'std_msgs/msg/ColorRGBA':

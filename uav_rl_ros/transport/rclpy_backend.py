@@ -16,33 +16,41 @@
 with the same surface as the DDS backend. ``transport/__init__`` imports it only when
 rclpy is importable; nothing else in the package touches rclpy.
 
-Parameters are declared with dynamic typing so that rclpy applies ``-p`` and params-file
-overrides of any type, and this module then types them exactly as the DDS backend does
-(ints promoted where a float is declared, anything else mismatched is a ParameterError).
-The same validator runs again in an on-set-parameters callback, so ``ros2 param set``
-cannot install a value the node would have refused at start. The dict returned by
-``declare_parameters`` is a snapshot; later accepted changes are not pushed to it.
+Parameters are declared statically typed, with a ``ParameterDescriptor`` that says
+whether they are read-only: overrides (``-p``, params files) are read from the node's
+overrides and typed exactly as the DDS backend types them (ints promoted where a float
+is declared, anything else mismatched is a ParameterError), then declared with that
+value. ``ros2 param set`` of a read-only parameter is refused by rclpy with the reason;
+a live one is typed (an int is promoted to a float before rclpy checks the type),
+checked by the node's validator in an on-set callback and handed to the node's
+``on_change`` after it is set. The same ``ParameterStore`` does this on the DDS backend.
+
+Logging: rclpy binds a severity to the line that calls its logger, so the wrapper's
+file is registered as an rclpy-internal caller: the node's own call site is what rclpy
+sees (and what /rosout reports as file and line).
 """
 
 import importlib
+import os
 import sys
 
 import rclpy
 import rclpy.utilities
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
+import rclpy.impl.rcutils_logger as _rcutils_logger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
 from .common import (
-    LoggerBase, ParameterError, QoS, TransportError, check_parameter_defaults,
-    coerce_parameter, normalize_type_name, resolve_parameters)
+    LoggerBase, ParameterError, ParameterStore, QoS, TransportError,
+    check_parameter_defaults, normalize_type_name, shutdown_event)
 from .ros_args import parse_ros_args, validate_node_name
 
 __all__ = ['RclpyNode', 'message_class', 'serialize', 'deserialize', 'try_shutdown',
-           'EXIT_EXCEPTIONS']
+           'shutting_down', 'EXIT_EXCEPTIONS']
 
 EXIT_EXCEPTIONS = (KeyboardInterrupt, ExternalShutdownException)
 
@@ -70,6 +78,19 @@ def try_shutdown():
     rclpy.try_shutdown()
 
 
+def shutting_down() -> bool:
+    """True once SIGINT/SIGTERM or an external shutdown invalidated the context; what
+    a node does then (publish, create_publisher) may raise, and means nothing."""
+    return shutdown_event.is_set() or not rclpy.ok()
+
+
+# rclpy's logger skips frames of its "internal callers" to find the call site; the
+# wrapper below forwards from one line per severity, so register it as one of them
+# (rclpy keeps entries added by third parties, see rcutils_logger._find_caller).
+for _path in (__file__, os.path.join(os.path.dirname(__file__), 'common.py')):
+    _rcutils_logger._internal_callers.append(os.path.realpath(_path))
+
+
 def _profile(qos: QoS) -> QoSProfile:
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
@@ -88,22 +109,32 @@ def _plain(value):
     return value
 
 
-def _same_typed(a, b) -> bool:
-    if isinstance(a, list) and isinstance(b, list):
-        return len(a) == len(b) and all(type(x) is type(y) for x, y in zip(a, b))
-    return type(a) is type(b)
-
-
 class RclpyLogger(LoggerBase):
+    """The node's rclpy logger behind the transport's logger front end."""
+
     def __init__(self, logger):
         super().__init__()
         self._logger = logger
 
+    def debug(self, msg: str):
+        self._logger.debug(msg)
+
+    def info(self, msg: str):
+        self._logger.info(msg)
+
+    def warning(self, msg: str):
+        self._logger.warning(msg)
+
+    warn = warning
+
+    def error(self, msg: str):
+        self._logger.error(msg)
+
+    def fatal(self, msg: str):
+        self._logger.fatal(msg)
+
     def _emit(self, severity: str, msg: str):
-        method = {'debug': self._logger.debug, 'info': self._logger.info,
-                  'warn': self._logger.warning, 'error': self._logger.error,
-                  'fatal': self._logger.fatal}[severity]
-        method(msg)
+        getattr(self, 'warning' if severity == 'warn' else severity)(msg)
 
 
 class RclpyPublisher:
@@ -167,10 +198,12 @@ class RclpyNode:
         self.fully_qualified_name = self._node.get_fully_qualified_name()
         self.non_ros_args = list(self.ros_args.non_ros_args)
         self.logger = RclpyLogger(self._node.get_logger())
-        self._defaults: dict[str, object] = {}
-        self._groups: list[tuple[list[str], object]] = []
-        self._param_values: dict[str, object] = {}
-        self._on_set_added = False
+        self._params = ParameterStore()
+        self._sim_time_refusal = None
+        self._declaring = False
+        self._node.add_pre_set_parameters_callback(self._promote_ints)
+        self._node.add_on_set_parameters_callback(self._on_set_parameters)
+        self._node.add_post_set_parameters_callback(self._post_set_parameters)
         self._alive = True
         try:
             domain = self._node.context.get_domain_id()
@@ -181,51 +214,76 @@ class RclpyNode:
 
     # --- parameters ------------------------------------------------------------------
 
-    def declare_parameters(self, defaults: dict, validate=None) -> dict:
+    def declare_parameters(self, defaults: dict, validate=None, live=(), on_change=None,
+                           descriptions=None) -> dict:
+        """Declare, type and validate ``defaults`` (name -> default); names in ``live``
+        may be set while running (``on_change(changed)`` applies them), the others are
+        read-only. Returns the values in force."""
         defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}
         check_parameter_defaults(defaults)
-        already = [n for n in defaults if n in self._defaults]
-        if already:
-            raise ValueError(f'parameters already declared: {", ".join(already)}')
-        given = {}
-        for name, default in defaults.items():
-            param = self._node.declare_parameter(
-                name, default, ParameterDescriptor(dynamic_typing=True))
-            given[name] = _plain(param.value)
-        values = resolve_parameters(defaults, given, validate)
-        # Store promoted values (int -> float) so `ros2 param get` shows the real type.
-        promoted = [Parameter(n, value=v) for n, v in values.items()
-                    if not _same_typed(v, given[n])]
-        if promoted:
-            self._node.set_parameters(promoted)
-        self._defaults.update(defaults)
-        self._groups.append((list(defaults), validate))
-        self._param_values.update(values)
-        if not self._on_set_added:
-            self._node.add_on_set_parameters_callback(self._on_set_parameters)
-            self._on_set_added = True
+        overrides = getattr(self._node, '_parameter_overrides', {})
+        given = {n: _plain(overrides[n].value) for n in defaults
+                 if n in overrides and overrides[n].type_ != Parameter.Type.NOT_SET}
+        values = self._params.declare(defaults, given, validate, live, on_change,
+                                      descriptions)
+        self._declaring = True   # rclpy runs the on-set callbacks for declarations too
+        try:
+            for name, value in values.items():
+                self._declare_one(name, value, (descriptions or {}).get(name, ''))
+        finally:
+            self._declaring = False
         return dict(values)
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        pending = dict(self._param_values)
+    def _declare_one(self, name, value, description):
+        descriptor = ParameterDescriptor(
+            name=name, description=description, read_only=name not in self._params.live)
+        if isinstance(value, list) and not value:
+            descriptor.dynamic_typing = True   # an empty list has no element type
+        self._node.declare_parameter(name, value, descriptor, ignore_override=True)
+
+    def refuse_sim_time(self, reason: str):
+        """This node owns time: ``use_sim_time`` true is refused (now and when set)."""
+        self._sim_time_refusal = reason
+        if self._node.get_parameter('use_sim_time').value:
+            raise ParameterError(f"parameter 'use_sim_time' = True: {reason}")
+
+    def _promote_ints(self, params):
+        """An int set on a float parameter becomes that float (as at start)."""
+        out = []
         for p in params:
-            if p.name not in self._defaults:
-                continue
-            if p.type_ == Parameter.Type.NOT_SET:
-                return SetParametersResult(successful=False,
-                                           reason=f'parameter {p.name!r} cannot be unset')
-            try:
-                pending[p.name] = coerce_parameter(p.name, self._defaults[p.name],
-                                                   _plain(p.value))
-            except ParameterError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-        for names, validate in self._groups:
-            if validate is not None:
-                problem = validate({n: pending[n] for n in names})
-                if problem:
-                    return SetParametersResult(successful=False, reason=str(problem))
-        self._param_values = pending
-        return SetParametersResult(successful=True)
+            default = self._params.defaults.get(p.name)
+            if isinstance(default, float) and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            elif (isinstance(default, list) and default and isinstance(default[0], float)
+                  and p.type_ == Parameter.Type.INTEGER_ARRAY):
+                p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
+            out.append(p)
+        return out
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        if self._declaring:
+            return SetParametersResult(successful=True)
+        if self._sim_time_refusal:
+            for p in params:
+                if p.name == 'use_sim_time' and p.value:
+                    return SetParametersResult(
+                        successful=False,
+                        reason=f"parameter 'use_sim_time' = True: {self._sim_time_refusal}")
+        changes = {p.name: _plain(p.value) for p in params if p.name in self._params.defaults}
+        if not changes:
+            return SetParametersResult(successful=True)
+        if any(p.type_ == Parameter.Type.NOT_SET for p in params if p.name in changes):
+            return SetParametersResult(successful=False, reason='a declared parameter '
+                                       'cannot be unset')
+        problem = self._params.check(changes)
+        return SetParametersResult(successful=problem is None, reason=problem or '')
+
+    def _post_set_parameters(self, params):
+        if self._declaring:
+            return
+        changes = {p.name: _plain(p.value) for p in params if p.name in self._params.defaults}
+        if changes and self._params.check(changes) is None:
+            self._params.apply(changes)
 
     # --- endpoints -------------------------------------------------------------------
 
