@@ -260,12 +260,16 @@ def test_optimum_on_a_shadowed_channel_is_the_sca_trajectory_scored_on_the_truth
     js, trajs = optimal_returns(scn, users)
     plain = replace(scn, channel=ChannelParams())
     for i in range(2):
+        draw = users.channel.select(slice(i, i + 1))
         j_sca, q_sca = optimal_episode(plain, users.tracks[i], users.powers[i], start=users.starts[i])
-        np.testing.assert_allclose(trajs[i], q_sca)
         np.testing.assert_array_equal(trajs[i, 0], users.starts[i])
-        truth = channel.large_scale_return(q_sca, users.tracks[i], users.powers[i], scn.channel,
-                                           users.channel.select(slice(i, i + 1)))
-        assert js[i] == pytest.approx(truth) and js[i] != pytest.approx(j_sca, rel=1e-3)
+        sca_on_truth = channel.large_scale_return(q_sca, users.tracks[i], users.powers[i], scn.channel, draw)
+        # The yardstick: the better of the SCA trajectory and the best hover point of the true map,
+        # each scored on the true channel; its J is the J of the trajectory it returns.
+        assert js[i] >= sca_on_truth and sca_on_truth != pytest.approx(j_sca, rel=1e-3)
+        assert js[i] == pytest.approx(channel.large_scale_return(trajs[i], users.tracks[i], users.powers[i],
+                                                                 scn.channel, draw))
+        np.testing.assert_array_equal(optimal_returns(scn, users)[0], js)     # the cached answer
     # The cache is keyed by the start: two starts, two entries.
     k0 = _truth_key(scn, users.tracks[0], users.powers[0], users.starts[0])
     assert k0 != _truth_key(scn, users.tracks[0], users.powers[0], users.starts[1])

@@ -295,6 +295,9 @@ def shadowing_std_normal(q: np.ndarray, wavenumbers: np.ndarray, phases: np.ndar
     lead = q.shape[:-1]
     if rows is None:
         rows = np.arange(phases.shape[0]).reshape(lead) if lead else np.array(0)
+    rows = np.asarray(rows)
+    if rows.size and np.all(rows == rows.flat[0]):
+        rows = rows.flat[0]             # one episode (a map, a trajectory): broadcast, do not gather
     kx, ky = wavenumbers[rows, ..., 0], wavenumbers[rows, ..., 1]     # (..., K, M)
     arg = kx * q[..., 0, None, None]
     arg += ky * q[..., 1, None, None]

@@ -22,9 +22,10 @@ The yardstick is the SCA optimum of the paper's problem (1) with full knowledge 
 users and of the large-scale channel, from the episode's own start. Where the episode's
 large-scale channel is more than the SCA models (correlated shadowing, LoS excess loss),
 the SCA is solved on the paper's path loss p gamma0 / d^beta and its trajectory is then
-flown through the episode's true large-scale channel: the optimal return is the J of that
-trajectory there (`optimal_episode`). The ratio is then J_policy / J_true(q*_pathloss): a
-policy that exploits the shadowing can exceed 1. J always counts the large-scale rate
+flown through the episode's true large-scale channel; with static users a second candidate
+flies at V to the best point of the true map (2 m grid) and hovers, and the better J of the
+two is the optimal return (`optimal_episode`). It is a lower bound on the true optimum, not
+the optimum: a policy that exploits the shadowing better can exceed 1. J always counts the large-scale rate
 (`sim.BatchedSim.true_rate`), never the fading or noise of the readings.
 Optimal trajectories are cached on disk by the hash of the truth the SCA sees.
 """
@@ -133,7 +134,9 @@ def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray, 
     scenario's), cached on disk by the hash of that truth. J is its objective where the
     episode's large-scale channel is the paper's; otherwise (correlated shadowing, LoS
     excess loss) J is that trajectory's return on the episode's true large-scale channel,
-    `draw` being this one episode's draw (N = 1).
+    `draw` being this one episode's draw (N = 1), or, with static users, the return of the
+    best hover point of the true map (`_best_hover`) where that is higher; the trajectory
+    returned is the one whose J is returned.
     """
     from .optimal import solve_optimal
 
@@ -165,7 +168,64 @@ def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray, 
                 pass
     if not scenario.channel.is_paper_large_scale:
         objective = large_scale_return(traj, tracks, powers, scenario.channel, draw)
+        if np.all(tracks == tracks[:1]):
+            objective, traj = _cached(path, _channel_key(scenario, draw), lambda: max(
+                (objective, traj), _best_hover(scenario, tracks, powers, start, draw), key=lambda c: c[0]))
     return objective, traj
+
+
+def _channel_key(scenario: Scenario, draw) -> str:
+    h = hashlib.sha256(json.dumps(scenario.to_dict()["channel"], sort_keys=True).encode())
+    for a in (() if draw is None else (draw.wavenumbers, draw.phases, draw.los_u)):
+        if a is not None:
+            h.update(np.ascontiguousarray(a, np.float64).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _cached(path: Path | None, key: str, compute):
+    """(J, trajectory) from the cache entry `path` + key, else computed and stored."""
+    if path is None:
+        return compute()
+    path = path.with_name(f"{path.stem}-{key}.npz")
+    try:
+        with np.load(path) as z:
+            return float(z["objective"]), z["trajectory"]
+    except (OSError, ValueError, KeyError):
+        pass
+    objective, traj = compute()
+    try:
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+        np.savez(tmp, objective=objective, trajectory=traj)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+    return objective, traj
+
+
+HOVER_GRID_M = 2.0
+"""Spacing of the grid on which `_best_hover` looks for the best point of the true map, metres."""
+
+
+def _best_hover(scenario: Scenario, tracks, powers, start, draw):
+    """(J, trajectory): fly at V to the best point of the episode's true large-scale map, hover there.
+
+    The SCA cannot see a shadowing field; with static users the true optimum is mostly a
+    hover over the best spot of the true map, so this feasible trajectory with full
+    knowledge is a second candidate for the yardstick (the better of the two is kept).
+    """
+    from .channel import large_scale_gain, rate_terms
+    from .optimal import _pursue
+
+    (x0, x1), (y0, y1) = scenario.area
+    xs = np.arange(x0, x1 + 1e-9, HOVER_GRID_M)
+    ys = np.arange(y0, y1 + 1e-9, HOVER_GRID_M)
+    q = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
+    w = np.broadcast_to(tracks[0], (len(q),) + tracks.shape[1:])
+    rate = rate_terms(large_scale_gain(q, w, powers, scenario.channel, draw, np.zeros(len(q), int)),
+                      scenario.channel).sum(-1)
+    best = q[int(np.argmax(rate))]
+    traj = _pursue(np.asarray(start, float), np.broadcast_to(best, (scenario.horizon, 2)), scenario.max_step)
+    return large_scale_return(traj, tracks, powers, scenario.channel, draw), traj
 
 
 def optimal_returns(scenario: Scenario, users: UserDraw, progress=None) -> tuple[np.ndarray, np.ndarray]:
