@@ -54,11 +54,11 @@ BEST_STEPS = 5.0        # 'pooled_best': the way back to the best point is clipp
 FIT_MEMORY = 12         # 'robust' / es_filtered: slots of (position, log R) in the rate fit
 FIT_FORGET = 0.85       # weight of a point per slot of age: recent slots count most
 FIT_SHORT = 4           # points of the fit on clean readings (plain es's memory)
-NOISE_LOG = 0.02        # per-slot noise std of log R above which the fit averages over FIT_MEMORY
+PRED_DECAY = 0.8        # running mean of each fit's squared one-slot-ahead prediction error
 JUMP_LOG = float(np.log(2.0))   # log R changed by more than any V-metre move can: the users moved
 ES_GAIN = 400.0         # Newton-like step V-capped: z = gain * |grad log R| (settles near the peak)
 ES_DITHER = 0.2         # rad, alternating either side of the ascent direction (keeps the fit 2-D)
-ES_T_HALF = 1.0         # t-statistic of the fitted gradient at which es_filtered takes half its step
+ES_T_HALF = 0.5         # t-statistic of the fitted gradient at which es_filtered takes half its step
 
 
 def total_power_db(rss_dbw: np.ndarray) -> np.ndarray:
@@ -106,6 +106,7 @@ class DifferenceWindow:
         self.d_log_rate = np.zeros((n, self.window))
         self.best_log_rate = np.full(n, -np.inf)
         self.best_rate_pos = np.zeros((n, 2))
+        self.pred_err = np.zeros((n, 2))            # running squared errors: short fit, long fit
         if reward is not None:
             self._push_rate(np.asarray(reward, float).reshape(n))
 
@@ -113,14 +114,26 @@ class DifferenceWindow:
         lr = np.log(np.maximum(reward, 1e-300))
         had = self.rate_count > 0
         step = np.where(had, lr - self.log_rate[:, 0], 0.0)
+        small = had & (np.abs(step) <= JUMP_LOG)     # a jump says nothing about either fit
+        if small.any():
+            before = self.pred_err.copy()
+            self._predict_errors(lr)
+            self.pred_err = np.where(small[:, None], self.pred_err, before)
+        jumped = had & (np.abs(step) > JUMP_LOG)
+        if jumped.any():
+            # A level change (users moved, a link turned LoS/NLoS): move the older points by the
+            # jump less what the fitted slope predicts for this move, so the series stays
+            # continuous and the slope it carries is kept.
+            g = self.rate_fit()[0]
+            expected = np.einsum("ni,ni->n", g, self.position - self.rate_pos[:, 0])
+            self.log_rate += np.where(jumped, step - expected, 0.0)[:, None]
         self.d_log_rate = np.roll(self.d_log_rate, 1, axis=1)
         self.d_log_rate[:, 0] = np.clip(step, -JUMP_LOG, JUMP_LOG)
         self.rate_pos = np.roll(self.rate_pos, 1, axis=1)
         self.log_rate = np.roll(self.log_rate, 1, axis=1)
         self.rate_pos[:, 0] = self.position
         self.log_rate[:, 0] = lr
-        jumped = had & (np.abs(step) > JUMP_LOG)
-        self.rate_count = np.where(jumped, 1, np.minimum(self.rate_count + 1, FIT_MEMORY))
+        self.rate_count = np.minimum(self.rate_count + 1, FIT_MEMORY)
         better = jumped | (lr > self.best_log_rate)
         self.best_log_rate = np.where(better, lr, self.best_log_rate)
         self.best_rate_pos = np.where(better[:, None], self.position, self.best_rate_pos)
@@ -222,22 +235,8 @@ class DifferenceWindow:
             parts += [(gap * DB_SCALE)[:, None], back]
         return np.concatenate(parts, axis=1), phi
 
-    def rate_fit(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Weighted least-squares fit log R ~ c + g . q over the rate ring (FIT_FORGET per slot of age).
-
-        Returns (g per metre (N, 2), t-statistic of |g| (N,), residual std of log R (N,),
-        collinearity in [0, 1] (N,), valid (N,)). The t-statistic is how many standard errors
-        the fitted slope is from zero along its own direction: large on a clean channel, near 1
-        where the readings are mostly noise, so a step can be scaled by the evidence.
-        """
-        n = self.rate_count
-        age = np.arange(FIT_MEMORY)
-        inside = age[None, :] < n[:, None]
-        # Clean readings: the last FIT_SHORT points, as plain es (a longer memory only lags);
-        # noisy ones: every point, the older down-weighted, to average the noise out.
-        noisy = self.rate_noise() > NOISE_LOG
-        w = np.where(noisy[:, None], FIT_FORGET ** age[None, :], (age < FIT_SHORT)[None, :] * 1.0) * inside
-        n = np.minimum(n, np.where(noisy, FIT_MEMORY, FIT_SHORT))
+    def _wls(self, w: np.ndarray, n: np.ndarray):
+        """Weighted least squares of log R ~ c + g . q over the rate ring with weights w (N, M)."""
         wsum = np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
         p, y = self.rate_pos, np.where(w > 0, self.log_rate, 0.0)
         pc = p - (w[..., None] * p).sum(axis=1, keepdims=True) / wsum[..., None]
@@ -247,9 +246,61 @@ class DifferenceWindow:
         a_inv = np.linalg.inv(a + ridge)
         g = np.einsum("nij,nj->ni", a_inv, np.einsum("nm,nmi,nm->ni", w, pc, yc))
         res = (yc - np.einsum("nmi,ni->nm", pc, g)) * (w > 0)
+        return g, a, a_inv, res, wsum[:, 0]
+
+    def _fit_weights(self, long: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Weights (N, M) and point counts (N,) of the short (`long` False) or long fit, per episode.
+
+        Short: the last FIT_SHORT points, as plain es (a longer memory only lags on a clean or
+        changing map). Long: every point, the older down-weighted by FIT_FORGET, to average out
+        reading noise.
+        """
+        age = np.arange(FIT_MEMORY)
+        inside = age[None, :] < self.rate_count[:, None]
+        w = np.where(long[:, None], FIT_FORGET ** age[None, :], (age < FIT_SHORT)[None, :] * 1.0) * inside
+        return w, np.minimum(self.rate_count, np.where(long, FIT_MEMORY, FIT_SHORT))
+
+    def long_fit_better(self) -> np.ndarray:
+        """(N,) True where the long fit has predicted the next reading better than the short one.
+
+        Each slot both fits predict log R where the UAV arrives, before they see it; the one with
+        the smaller running squared error is used. White reading noise favours the long fit,
+        a map that is rugged (shadowing, LoS edges) or moving (mobile users) the short one --
+        a choice the readings make, not a threshold.
+        """
+        return self.pred_err[:, 1] < self.pred_err[:, 0]
+
+    def _predict_errors(self, lr: np.ndarray) -> None:
+        """Update the running prediction errors of both fits with the new reading log R = lr."""
+        errs = []
+        for long in (False, True):
+            w, n = self._fit_weights(np.full(self.num_envs, long))
+            g, _, _, _, wsum = self._wls(w, n)
+            y = np.where(w > 0, self.log_rate, 0.0)
+            pm = (w[..., None] * self.rate_pos).sum(axis=1) / wsum[:, None]
+            ym = (w * y).sum(axis=1) / wsum
+            pred = ym + np.einsum("ni,ni->n", g, self.position - pm)
+            errs.append(np.where(n >= 3, (lr - pred) ** 2, np.nan))
+        e = np.stack(errs, -1)
+        ok = np.isfinite(e).all(axis=1)
+        self.pred_err = np.where(ok[:, None], PRED_DECAY * self.pred_err + (1 - PRED_DECAY) * np.nan_to_num(e),
+                                 self.pred_err)
+
+    def rate_fit(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Weighted least-squares fit log R ~ c + g . q over the rate ring.
+
+        Returns (g per metre (N, 2), t-statistic of |g| (N,), residual std of log R (N,),
+        collinearity in [0, 1] (N,), valid (N,)). The t-statistic is how many standard errors
+        the fitted slope is from zero along its own direction: large on a clean channel, near 1
+        where the readings are mostly noise, so a step can be scaled by the evidence.
+        """
+        w, n = self._fit_weights(self.long_fit_better())
+        g, a, a_inv, res, wsum = self._wls(w, n)
         dof = np.maximum(n - 3, 1)
-        var = (w * res * res).sum(axis=1) / wsum[:, 0] * n / dof
+        var = (w * res * res).sum(axis=1) / wsum * n / dof
         # Sandwich covariance of g for weights that are not precisions: A^-1 (sum w^2 pc pc^T) A^-1 var.
+        p = self.rate_pos
+        pc = p - (w[..., None] * p).sum(axis=1, keepdims=True) / np.maximum(wsum, 1e-12)[:, None, None]
         b = np.einsum("nm,nmi,nmj->nij", w * w, pc, pc)
         cov = np.einsum("nij,njk,nkl->nil", a_inv, b, a_inv) * var[:, None, None]
         gn = np.linalg.norm(g, axis=-1)
@@ -266,14 +317,18 @@ class DifferenceWindow:
     def rate_noise(self) -> np.ndarray:
         """(N,) robust estimate of the per-slot noise std of log R in the rate ring.
 
-        From the second differences along the path (a smooth log R has tiny ones, V^2 times
-        its curvature), by their median absolute value: a 2-D gradient does not bias it much
-        and one outlier (a jump) cannot inflate it. Zero before four points.
+        The plane fitted through every point is taken out first (the dither makes the path
+        zig-zag, so a slope alone has second differences along it); what is left are the
+        map's curvature (V^2 times it, small) and the noise. Their second differences'
+        median absolute value estimates the noise; one outlier (a jump) cannot inflate it.
+        Zero before five points.
         """
-        y = self.log_rate
-        d2 = y[:, :-2] - 2.0 * y[:, 1:-1] + y[:, 2:]                    # (N, FIT_MEMORY - 2)
-        ok = np.arange(FIT_MEMORY - 2)[None, :] < (self.rate_count - 2)[:, None]
-        enough = ok.sum(axis=1) >= 2
+        n = self.rate_count
+        inside = (np.arange(FIT_MEMORY)[None, :] < n[:, None]) * 1.0
+        _, _, _, e, _ = self._wls(inside, n)
+        d2 = e[:, :-2] - 2.0 * e[:, 1:-1] + e[:, 2:]                    # (N, FIT_MEMORY - 2)
+        ok = np.arange(FIT_MEMORY - 2)[None, :] < (n - 2)[:, None]
+        enough = (ok.sum(axis=1) >= 3)
         a = np.where(ok, np.abs(d2), np.nan)
         a[~enough] = 0.0                    # nanmedian of an all-NaN row warns
         return np.where(enough, np.nanmedian(a, axis=1) / 0.6745 / np.sqrt(6.0), 0.0)
@@ -297,7 +352,7 @@ class DifferenceWindow:
         return z, frame, np.full(self.num_envs, sign * ES_DITHER)
 
     def robust_state(self, horizon: int, max_step: float, probe_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """((N, 3L + 13) state, (N,) frame angle): the rate-based egocentric state (see module doc)."""
+        """((N, 3L + 15) state, (N,) frame angle): the rate-based egocentric state (see module doc)."""
         n = self.num_envs
         fit = self.rate_fit()
         g, t, sd, collinear, valid = fit
@@ -319,6 +374,8 @@ class DifferenceWindow:
             (np.log10(np.maximum(np.linalg.norm(g, axis=-1), 1e-5)) + 2.0)[:, None],
             (np.log10(np.clip(t, 0.1, 1e3)) - 1.0)[:, None],
             (np.log10(np.maximum(sd, 1e-4)) + 2.0)[:, None],
+            (np.log10(np.maximum(self.rate_noise(), 1e-4)) + 2.0)[:, None],
+            self.long_fit_better()[:, None].astype(float),
             collinear[:, None],
             valid[:, None].astype(float),
             (self.rate_count / FIT_MEMORY)[:, None],
@@ -357,7 +414,7 @@ def state_dim(kind: str, window: int, num_users: int) -> int:
     if kind == "paper":
         return window * num_users
     if kind == "robust":
-        return 3 * window + 13
+        return 3 * window + 15
     return 4 * window + 8 + (3 if kind == "pooled_best" else 0)
 
 

@@ -75,6 +75,9 @@ class Scenario:
     the area), 'uniform' (whole area) or 'explicit' (`positions`)."""
     region: tuple = ((80.0, 100.0), (80.0, 100.0))
     cluster_size: float = 20.0
+    clusters: int = 1
+    """placement 'cluster': how many cluster_size squares, each placed uniformly in the area;
+    every user joins one of them at random (`users: {cluster: 15, clusters: 3}`)."""
     positions: tuple | None = None
     """Explicit user positions, K x 2, metres (placement 'explicit')."""
     powers: tuple | float = 1.0
@@ -145,7 +148,7 @@ def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
 _TOP_KEYS = {"name", "description", "area", "users", "start", "horizon", "window", "max_step",
              "altitude", "path_loss_exponent", "ref_gain_db", "noise_power_db", "bounds",
              "channel", "mobility"}
-_USER_KEYS = {"count", "region", "cluster", "uniform", "positions", "powers"}
+_USER_KEYS = {"count", "region", "cluster", "clusters", "uniform", "positions", "powers"}
 _CHANNEL_KEYS = {"shadowing_std_db", "shadowing", "los", "fading", "rician_k_db", "fading_samples",
                  "rss_noise_std_db", "rate_noise_std_rel"}
 _SHADOWING_KEYS = {"model", "std_db", "decorrelation_m"}
@@ -269,6 +272,10 @@ def scenario_from_dict(data: dict) -> Scenario:
             kw["cluster_size"] = _num(users["cluster"], "users.cluster", lo=0)
             if kw["cluster_size"] > min(a[1] - a[0] for a in area):
                 raise ScenarioError(f"scenario field 'users.cluster': {kw['cluster_size']} m does not fit the area")
+            if "clusters" in users:
+                kw["clusters"] = _num(users["clusters"], "users.clusters", lo=1, hi=100, integer=True)
+        elif "clusters" in users:
+            raise ScenarioError("scenario field 'users.clusters': needs users.cluster (the size of each, metres)")
         elif users.get("uniform"):
             kw["placement"] = "uniform"
         elif "region" in users:
@@ -440,7 +447,10 @@ def draw_users(scn: Scenario, n: int, rng: np.random.Generator) -> UserDraw:
         w0 = np.broadcast_to(np.array(scn.positions, float), (n, k, 2)).copy()
     elif scn.placement == "cluster":
         c = scn.cluster_size
-        corner = _uniform_in(((area[0, 0], area[0, 1] - c), (area[1, 0], area[1, 1] - c)), (n, 1), rng)
+        corner = _uniform_in(((area[0, 0], area[0, 1] - c), (area[1, 0], area[1, 1] - c)), (n, scn.clusters), rng)
+        if scn.clusters > 1:
+            # (one cluster draws exactly what it always drew)
+            corner = np.take_along_axis(corner, rng.integers(0, scn.clusters, (n, k))[..., None], axis=1)
         w0 = corner + c * rng.random((n, k, 2))
     elif scn.placement == "uniform":
         w0 = _uniform_in(scn.area, (n, k), rng)

@@ -42,6 +42,7 @@ def family_dict(rng: np.random.Generator) -> dict:
     layout = rng.choice(["cluster", "region", "uniform"], p=[0.5, 0.3, 0.2])
     if layout == "cluster":
         users["cluster"] = float(rng.uniform(5.0, 40.0))
+        users["clusters"] = int(rng.choice([1, 1, 2, 3]))
     elif layout == "region":
         users["region"] = _box(rng, float(rng.uniform(5.0, 40.0)))
     else:
@@ -58,10 +59,24 @@ def family_dict(rng: np.random.Generator) -> dict:
         mobility = {"model": "two_stage", "switch_slot": int(rng.integers(20, 60)),
                     "region": _box(rng, float(rng.uniform(10.0, 30.0)))}
     channel: dict = {}
+    if rng.random() < 0.25:
+        channel["fading"] = "rayleigh"
+        channel["fading_samples"] = int(np.round(np.exp(rng.uniform(np.log(5.0), np.log(200.0)))))
+    if rng.random() < 0.2:
+        channel["rate_noise_std_rel"] = float(rng.uniform(0.0, 0.1))
+    if rng.random() < 0.25:
+        channel["shadowing"] = {"model": "correlated", "std_db": float(rng.uniform(2.0, 8.0)),
+                                "decorrelation_m": float(rng.uniform(10.0, 60.0))}
+    if rng.random() < 0.25:
+        channel["los"] = {"model": str(rng.choice(["mean_excess", "realised"])),
+                          "environment": str(rng.choice(["suburban", "urban", "dense_urban", "high_rise"]))}
+    if rng.random() < 0.3:
+        channel["rss_noise_std_db"] = float(rng.uniform(0.0, 3.0))
+    start = "uniform" if rng.random() < 0.5 else [float(v) for v in rng.uniform(0.0, 100.0, 2)]
     return {
         "name": "family",
         "area": AREA,
-        "start": [float(v) for v in rng.uniform(0.0, 100.0, 2)],
+        "start": start,
         "horizon": int(rng.integers(40, 161)),
         "max_step": 2.0,
         "altitude": float(rng.uniform(20.0, 110.0)),

@@ -1,0 +1,214 @@
+# Copyright 2026 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The robustness suite: the shipped default off its training map, beside every baseline.
+
+    python bench/bench_robust.py [--episodes 100] [--seed 1] [--policy dpg] [--only NAME ...]
+                                 [--out docs/robust.json]
+
+Each case is a scenario (a built-in one with fields changed, or one of the 8 symmetries
+of the square applied to a paper scenario's start and users). For each, the users of
+`--episodes` seeded episodes are drawn once, their SCA optima solved once, and dpg, es,
+es_filtered, oracle, hover and random fly exactly those episodes. It prints one markdown
+row per case (mean and p05 of J / J optimal, and the paired dpg - es_filtered mean with
+its standard error) and writes everything to JSON.
+
+The suite is a sample of the class the default is trained on (learner/family.py), not
+the list it was tuned on: every case says why it is in it.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from uav_rl_ros.baselines import make_baseline
+from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
+from uav_rl_ros.learner.agent import load_dpg_policy
+from uav_rl_ros.scenarios import ScenarioError, UserDraw, config_dir, scenario_from_dict
+
+POLICIES = ("dpg", "es", "es_filtered", "oracle", "hover", "random")
+SIDE = 100.0     # the paper's square area; the symmetries map [0, 100]^2 onto itself
+
+# The 8 symmetries of the square about its centre, as maps of (x, y) in [0, SIDE]^2.
+SYMMETRIES = {
+    "identity": lambda x, y: (x, y),
+    "rot90": lambda x, y: (SIDE - y, x),
+    "rot180": lambda x, y: (SIDE - x, SIDE - y),
+    "rot270": lambda x, y: (y, SIDE - x),
+    "mirror_x": lambda x, y: (SIDE - x, y),          # about the vertical centre line
+    "mirror_y": lambda x, y: (x, SIDE - y),          # about the horizontal centre line
+    "diagonal": lambda x, y: (y, x),
+    "antidiagonal": lambda x, y: (SIDE - y, SIDE - x),
+}
+
+
+def base(name: str) -> dict:
+    return yaml.safe_load((config_dir() / f"scenario_{name}.yaml").read_text())
+
+
+def merge(d: dict, over: dict) -> dict:
+    out = copy.deepcopy(d)
+    if "shadowing" in over.get("channel", {}):
+        out.get("channel", {}).pop("shadowing_std_db", None)   # the i.i.d. option; one of the two
+    for k, v in over.items():
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def case(name, why, scenario, symmetry=None, counts=None):
+    return {"name": name, "why": why, "scenario": scenario, "symmetry": symmetry, "counts": counts}
+
+
+def suite() -> list[dict]:
+    het, anyw = base("heterogeneous"), base("anywhere")
+    cases = []
+    for paper in ("homogeneous", "heterogeneous", "two-stage"):
+        for sym in SYMMETRIES:
+            cases.append(case(f"{paper}/{sym}", "the physics is the same under every symmetry of the map; "
+                              "a policy that learned 'fly north-east' is not", base(paper), sym))
+    cases += [
+        case("start_anywhere", "any start with users anywhere: no preferred heading to learn",
+             merge(anyw, {"start": "uniform"})),
+        *[case(f"K{k}", "the state must not depend on how many users share the channel",
+               merge(anyw, {"users": {"count": k}})) for k in (1, 5, 15, 50, 100)],
+        case("K_varies", "K changes between episodes (blocks of K = 1, 5, 15, 50, 100)", anyw,
+             counts=[1, 5, 15, 50, 100]),
+        *[case(f"spread{s}dB", "unknown, unequal powers pull the optimum off the centroid",
+               merge(anyw, {"users": {"powers": {"low_db": -s, "high_db": 0.0}}})) for s in (0, 10, 20)],
+        *[case(f"clusters{c}", "several groups: the optimum lies between them, not on one",
+               merge(anyw, {"users": {"clusters": c, "cluster": 15}})) for c in (2, 3)],
+        *[case(f"waypoint{v}", "users that keep moving: the peak drifts during the episode",
+               merge(anyw, {"mobility": {"model": "random_waypoint", "speed": v, "pause": 5}})) for v in (0.5, 1.0)],
+        *[case(f"rss_noise{s}dB", "RSS readings with receiver error: the policy must filter, not amplify",
+               merge(het, {"channel": {"rss_noise_std_db": s}})) for s in (0.5, 1.0, 3.0)],
+        *[case(f"shadow{s}dB_{d}m", "spatially correlated shadowing: a rugged map with local peaks",
+               merge(het, {"channel": {"shadowing": {"model": "correlated", "std_db": s, "decorrelation_m": d}}}))
+          for s in (4, 8) for d in (20, 50)],
+        *[case(f"los_{env}", "elevation-dependent LoS probability: the gain is no longer a power of distance",
+               merge(het, {"channel": {"los": {"model": "realised", "environment": env}}}))
+          for env in ("suburban", "urban", "dense_urban", "high_rise")],
+        *[case(f"fading_M{m}", "Rayleigh fading averaged over M pilots: reading noise as a receiver has it",
+               merge(het, {"channel": {"fading": "rayleigh", "fading_samples": m}})) for m in (10, 100)],
+        *[case(f"altitude{h}", "a flatter map: smaller gradients, slower to find the peak",
+               merge(het, {"altitude": h})) for h in (50, 100)],
+        *[case(f"pathloss{b}", "a steeper path loss: a different shape of the map",
+               merge(het, {"path_loss_exponent": b})) for b in (2.5, 3.0)],
+        *[case(f"horizon{t}", "a shorter or longer mission than the paper's 75 slots",
+               merge(het, {"horizon": t})) for t in (50, 150)],
+    ]
+    return cases
+
+
+def map_users(users: UserDraw, sym) -> UserDraw:
+    x, y = sym(users.tracks[..., 0], users.tracks[..., 1])
+    return UserDraw(np.stack([x, y], -1), users.powers, *([users.starts] if hasattr(users, "starts") else []))
+
+
+def make(policy: str, scn, spec: str):
+    if policy == "dpg":
+        return load_dpg_policy(spec.partition(":")[2] or None, scn)
+    return make_baseline(policy, scn, seed=0)
+
+
+def run_case(c: dict, episodes: int, seed: int, spec: str, opt_cache: dict) -> dict:
+    from dataclasses import replace
+
+    data = dict(c["scenario"], name=c["name"])
+    counts = c["counts"] or [None]
+    per = {p: [] for p in POLICIES}
+    opts = []
+    blocks = np.array_split(np.arange(episodes), len(counts))
+    for k, idx in zip(counts, blocks):
+        scn = scenario_from_dict(merge(data, {"users": {"count": k}}) if k else data)
+        users = eval_users(scn, len(idx), seed + (k or 0))
+        key = (json.dumps(c["scenario"], sort_keys=True), k)
+        if key not in opt_cache:
+            opt_cache[key] = optimal_returns(scn, users)[0]
+        opt = opt_cache[key]     # an isometry of the map leaves every optimum unchanged
+        if c["symmetry"]:
+            sym = SYMMETRIES[c["symmetry"]]
+            users = map_users(users, sym)
+            scn = replace(scn, start=tuple(float(v) for v in sym(*scn.start)))
+        for p in POLICIES:
+            per[p].append(rollout(make(p, scn, spec), scn, users, seed).returns / opt)
+        opts.append(opt)
+    ratios = {p: np.concatenate(v) for p, v in per.items()}
+    d = ratios["dpg"] - ratios["es_filtered"]
+    row = {"case": c["name"], "why": c["why"], "episodes": int(d.size),
+           "optimal_mean_return": float(np.concatenate(opts).mean()),
+           "dpg_minus_es_filtered": float(d.mean()), "dpg_minus_es_filtered_se": float(d.std(ddof=1) / np.sqrt(d.size)),
+           "dpg_minus_es": float((ratios["dpg"] - ratios["es"]).mean())}
+    for p, r in ratios.items():
+        row[p] = {"mean": float(r.mean()), "p05": float(np.percentile(r, 5))}
+    return row
+
+
+def verdict(row: dict) -> str:
+    d, se = row["dpg_minus_es_filtered"], row["dpg_minus_es_filtered_se"]
+    return "above" if d > se else ("tie" if d >= -se else "BELOW")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--policy", default="dpg", help="the learned policy: dpg (shipped default) or dpg:PATH")
+    ap.add_argument("--only", nargs="*", help="case names, or prefixes ending in '/' or '*'")
+    ap.add_argument("--out", default="docs/robust.json")
+    a = ap.parse_args(argv)
+    if a.episodes < 2 or a.seed < 0:
+        print(f"bench_robust: --episodes must be >= 2 and --seed >= 0, got {a.episodes}, {a.seed}", file=sys.stderr)
+        return 2
+    cases = suite()
+    if a.only:
+        cases = [c for c in cases if any(c["name"] == o or (o.endswith(("/", "*")) and c["name"].startswith(o.rstrip("*")))
+                                          for o in a.only)]
+    rows, skipped, cache = [], [], {}
+    print(f"{len(cases)} cases, {a.episodes} episodes each, seed {a.seed}, policy {a.policy}")
+    print("| case | dpg | es | es_filtered | oracle | hover | random | dpg - es_filtered (s.e.) | |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    t0 = time.perf_counter()
+    for c in cases:
+        try:
+            row = run_case(c, a.episodes, a.seed, a.policy, cache)
+        except ScenarioError as e:
+            skipped.append({"case": c["name"], "why": str(e)})
+            print(f"| {c['name']} | skipped: {e} |", flush=True)
+            continue
+        rows.append(row)
+        cells = " | ".join(f"{row[p]['mean']:.3f} ({row[p]['p05']:.3f})" for p in POLICIES)
+        print(f"| {c['name']} | {cells} | {row['dpg_minus_es_filtered']:+.4f} "
+              f"({row['dpg_minus_es_filtered_se']:.4f}) | {verdict(row)} |", flush=True)
+    below = [r["case"] for r in rows if verdict(r) == "BELOW"]
+    summary = {"cases": len(rows), "skipped": len(skipped), "below_es_filtered": below,
+               "wall_s": round(time.perf_counter() - t0, 1)}
+    print(f"\n{len(rows)} cases run, {len(skipped)} skipped; dpg below es_filtered (beyond one s.e.) on: "
+          f"{', '.join(below) or 'none'}")
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"episodes": a.episodes, "seed": a.seed, "policy": a.policy, "summary": summary,
+                               "rows": rows, "skipped": skipped}, indent=1))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
