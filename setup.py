@@ -33,21 +33,25 @@ setup(
     ],
     python_requires='>=3.10',
     install_requires=[
+        # What the package imports. torch: any build >= 2.2 (a CPU wheel is enough; a
+        # CPU-only torch==2.13.0 already installed satisfies this, so pip pulls no CUDA torch).
         'numpy>=1.26',
         'pyyaml>=6',
         'cvxpy>=1.5',
         'gymnasium>=1.0',
         'torch>=2.2',
         'safetensors>=0.4',
-        'mcap>=1.2',
-        'mcap-ros2-support>=0.5',
         'cyclonedds>=0.10',
         'matplotlib>=3.7',
-        'tqdm>=4.60',
+        'zstandard>=0.21',     # bag/: zstd chunks (rosbag2's default MCAP compression)
+        'lz4>=4',              # bag/: lz4 chunks
+        'tqdm>=4.60',          # progress bars (progress.py, only on a terminal)
     ],
     extras_require={
-        'test': ['pytest>=7', 'hypothesis>=6', 'rosbags>=0.10', 'pytest-timeout>=2'],
-        'bench': ['stable-baselines3>=2.3'],
+        # mcap, mcap_ros2 and rosbags read our files back in the interop tests; SB3 trains on the env.
+        'test': ['pytest>=7', 'pytest-timeout>=2', 'hypothesis>=6', 'rosbags>=0.10', 'mcap>=1.2',
+                 'mcap-ros2-support>=0.5', 'stable-baselines3>=2.3'],
+        'bench': ['stable-baselines3>=2.3', 'mcap>=1.2', 'mcap-ros2-support>=0.5', 'rosbags>=0.10'],
     },
     zip_safe=True,
     maintainer='uav_rl_ros maintainers',

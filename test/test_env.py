@@ -16,15 +16,21 @@
 the reward, termination at T and a short Stable-Baselines3 TD3 run on them."""
 from __future__ import annotations
 
+import subprocess
+import sys
 import warnings
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from gymnasium.wrappers.vector import RecordEpisodeStatistics
 
 from uav_rl_ros import channel
-from uav_rl_ros.env import UavTrackingEnv, UavTrackingVectorEnv
+from uav_rl_ros.env import ENV_ID, UavTrackingEnv, UavTrackingVectorEnv, to_sb3
 from uav_rl_ros.features import DifferenceWindow
+from uav_rl_ros.scenarios import load_scenario
 
 L = 4
 TIME_LEFT = 4 * L + 3          # index of 1 - t/T in the pooled state (features.pooled_state)
@@ -68,7 +74,7 @@ def test_single_env_terminates_at_horizon_and_never_truncates():
 @pytest.mark.parametrize("state", ["pooled", "paper"])
 def test_vector_env_steps_and_autoresets(state):
     n = 5
-    env = UavTrackingVectorEnv(n, "anywhere", state=state, window=L)
+    env = UavTrackingVectorEnv(n, "anywhere", state=state, window=L, autoreset_mode="SameStep")
     obs, _ = env.reset(seed=7)
     assert obs.shape == (n,) + env.single_observation_space.shape
     assert env.observation_space.contains(obs)
@@ -80,8 +86,10 @@ def test_vector_env_steps_and_autoresets(state):
         assert obs.shape == (n,) + env.single_observation_space.shape and reward.shape == (n,)
         assert not trunc.any()
         assert term.all() == (t == T) and term.any() == (t == T)
-    # Same-step autoreset: the final observation is in info, the returned one starts a new episode.
-    assert info["_final_obs"].all()
+    # Same-step autoreset: the final observation is in info (one per env, as SyncVectorEnv gives it),
+    # the returned one starts a new episode.
+    assert info["_final_obs"].all() and info["_final_info"].all()
+    info["final_obs"] = np.stack(info["final_obs"])
     assert env.core.sim.t == 0
     assert not np.array_equal(env.core.sim.users.tracks, first_users)
     if state == "pooled":
@@ -96,13 +104,13 @@ def test_vector_env_steps_and_autoresets(state):
 
 def fly_diagonal(scenario: dict, state: str):
     """Fly along y = x at full step (world heading 45 degrees, whatever the egocentric frame)."""
-    env = UavTrackingVectorEnv(1, scenario, state=state, window=L)
+    env = UavTrackingVectorEnv(1, scenario, state=state, window=L, autoreset_mode="SameStep")
     obs, _ = env.reset(seed=0)
     seen, rewards = [obs.copy()], []
     for _ in range(env.core.scenario.horizon):
         a = np.pi / 4 - env.core.frame
         obs, reward, term, _, info = env.step(np.stack([np.cos(a), np.sin(a)], -1).astype(np.float32))
-        seen.append(info["final_obs"].copy() if term.all() else obs.copy())
+        seen.append(np.stack(info["final_obs"]) if term.all() else obs.copy())
         rewards.append(reward.copy())
     return np.stack(seen), np.stack(rewards)
 
@@ -190,3 +198,138 @@ def test_sb3_td3_learns_on_env():
 def test_unknown_state_is_refused_by_name():
     with pytest.raises(ValueError, match="'pooled_worst'"):
         UavTrackingEnv("heterogeneous", state="pooled_worst")
+
+
+# ---------------------------------------------------------------------------- gymnasium conformance
+
+def test_make_and_make_vec_need_no_manual_import(tmp_path):
+    """`module:id` as gymnasium documents it, in a fresh interpreter that never imported uav_rl_ros."""
+    code = (
+        "import gymnasium as gym\n"
+        "env = gym.make('uav_rl_ros.env:uav_rl_ros/Tracking-v0', scenario='homogeneous')\n"
+        "vec = gym.make_vec('uav_rl_ros.env:uav_rl_ros/Tracking-v0', num_envs=16,\n"
+        "                   vectorization_mode='vector_entry_point', scenario='homogeneous')\n"
+        "print(type(env.unwrapped).__name__, type(vec).__name__, vec.num_envs, vec.reset(seed=1)[0].shape)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[:3] == ["UavTrackingEnv", "UavTrackingVectorEnv", "16"]
+
+
+def _run(env, actions):
+    out = [env.reset(seed=3)]
+    for a in actions:
+        out.append(env.step(a))
+    return out
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_autoreset_is_what_sync_vector_env_does(mode):
+    """Step for step against gymnasium's own SyncVectorEnv over the single env, across an episode end."""
+    n, scn = 3, "homogeneous"
+    ours = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", scenario=scn,
+                        window=L, autoreset_mode=mode)
+    sync = SyncVectorEnv([lambda: UavTrackingEnv(scn, window=L)] * n, autoreset_mode=mode)
+    assert ours.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] == mode
+    assert ours.observation_space == sync.observation_space and ours.action_space == sync.action_space
+    T = load_scenario(scn).horizon
+    actions = np.random.default_rng(0).uniform(-1, 1, (T + 3, n, 2)).astype(np.float32)
+    a, b = _run(ours, actions), _run(sync, actions)
+    for t, (x, y) in enumerate(zip(a[1:], b[1:]), start=1):
+        obs_x, rew_x, term_x, trunc_x, info_x = x
+        obs_y, rew_y, term_y, trunc_y, info_y = y
+        assert obs_x.shape == obs_y.shape and obs_x.dtype == obs_y.dtype
+        assert rew_x.dtype == rew_y.dtype
+        assert np.array_equal(term_x, term_y) and np.array_equal(trunc_x, trunc_y), t
+        assert np.array_equal(rew_x == 0, rew_y == 0), t       # the NEXT_STEP reset step pays nothing
+        assert sorted(info_x) == sorted(info_y), t
+        if "final_info" in info_x:
+            assert sorted(info_x["final_info"]) == sorted(info_y["final_info"])
+            assert info_x["final_obs"].dtype == info_y["final_obs"].dtype == object
+        assert np.array_equal(obs_x[:, TIME_LEFT], obs_y[:, TIME_LEFT]), t
+    assert a[T][2].all() and (mode == AutoresetMode.SAME_STEP or not a[T + 1][2].any())
+
+
+def test_gymnasium_episode_statistics_see_whole_episodes():
+    """gymnasium's own RecordEpisodeStatistics relies on the autoreset mode: returns and lengths add up."""
+    n = 4
+    env = RecordEpisodeStatistics(UavTrackingVectorEnv(n, "homogeneous"))
+    T = env.unwrapped.core.scenario.horizon
+    env.reset(seed=5)
+    total = np.zeros(n)
+    for _ in range(T):
+        _, reward, term, _, info = env.step(np.ones((n, 2), np.float32))
+        total += reward
+    assert term.all() and np.allclose(info["episode"]["r"], total) and np.all(info["episode"]["l"] == T)
+    env.step(np.ones((n, 2), np.float32))
+    assert env.unwrapped.core.sim.t == 0
+
+
+def test_all_episodes_restart_together_or_not_at_all():
+    env = UavTrackingVectorEnv(3, "homogeneous", autoreset_mode="Disabled")
+    env.reset(seed=1, options={"reset_mask": np.ones(3, bool)})
+    with pytest.raises(ValueError, match="reset_mask"):
+        env.reset(options={"reset_mask": np.array([True, False, True])})
+    for _ in range(env.core.scenario.horizon):
+        env.step(np.zeros((3, 2), np.float32))
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros((3, 2), np.float32))
+
+
+@pytest.mark.parametrize("window", [0, -2, 2.5, "3", True])
+def test_invalid_window_is_refused_by_name(window):
+    with pytest.raises(ValueError, match=r"^window .*: must be an integer >= 1$"):
+        gym.make(ENV_ID, window=window)
+    with pytest.raises(ValueError, match=r"^window "):
+        UavTrackingVectorEnv(2, window=window)
+
+
+def test_invalid_arguments_are_named():
+    for kwargs, name in (({"num_envs": 0}, "num_envs"), ({"rss_unit": "dbm"}, "rss_unit"),
+                         ({"render_mode": "ansi"}, "render_mode"), ({"autoreset_mode": "often"}, "autoreset_mode")):
+        with pytest.raises(ValueError, match=f"^{name} "):
+            UavTrackingVectorEnv(**{"num_envs": 2, **kwargs})
+
+
+def test_rgb_array_render_is_the_trajectory_plot():
+    env = gym.make(ENV_ID, scenario="two-stage", render_mode="rgb_array")
+    env.reset(seed=2)
+    first = env.render()
+    for _ in range(10):
+        env.step(np.array([1.0, 0.0], np.float32))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3 and frame.shape == first.shape
+    assert frame.std() > 10                   # a drawing, not a blank canvas
+    assert not np.array_equal(frame, first)   # the flown path shows
+    vec = UavTrackingVectorEnv(4, "two-stage", render_mode="rgb_array")
+    vec.reset(seed=2)
+    assert vec.render().shape == first.shape
+    plain = gym.make(ENV_ID)
+    plain.reset(seed=0)
+    assert plain.render() is None
+
+
+def test_human_render_needs_a_display(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(ValueError, match="render_mode 'human' needs a display"):
+        gym.make(ENV_ID, render_mode="human")
+
+
+def test_sb3_trains_on_the_batched_env():
+    """Stable-Baselines3 TD3, a few hundred steps on 8 batched episodes through to_sb3, and on the single env."""
+    sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 is in the test extra")
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    vec = UavTrackingVectorEnv(8, "homogeneous")
+    venv = to_sb3(vec)
+    venv.seed(4)
+    model = sb3.TD3("MlpPolicy", venv, learning_starts=64, train_freq=1, gradient_steps=1, batch_size=32,
+                    policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu")
+    T = vec.core.scenario.horizon
+    model.learn(total_timesteps=8 * (T + 5))
+    assert model.num_timesteps >= 8 * (T + 5)
+    buf = model.replay_buffer
+    assert buf.size() * 8 >= 8 * T and buf.dones[:buf.size()].any()   # whole episodes, ends marked
+    assert model.logger.name_to_value["train/n_updates"] > 0 or model._n_updates > 0
+    single = UavTrackingEnv("homogeneous")
+    sb3_check_env(single, warn=True)

@@ -15,71 +15,144 @@
 """Gymnasium environments over the batched simulator.
 
 The observation is the agent's view only -- the state vector of `features.py` built
-from RSS differences and the UAV's own moves -- never user positions. The action is
-a point u in [-1, 1]^2: step V * min(|u| / 0.8, 1), heading atan2(u_y, u_x) (no 0/2pi seam),
-measured in the state's egocentric frame (features.py) for the pooled states.
-The reward is the slot's sum rate R_t. The horizon T ends an episode with
-`terminated=True`, because time is part of the observation: J is a finite-horizon
-return, so nothing should be bootstrapped past slot T.
+from RSS differences, the observed sum rate and the UAV's own moves -- never user
+positions. The action is a point u in [-1, 1]^2: step V * min(|u| / 0.8, 1), heading
+atan2(u_y, u_x) (no 0/2pi seam), measured in the state's egocentric frame (features.py)
+for the pooled and robust states. The reward is the slot's observed sum rate R_t. The
+horizon T ends an episode with `terminated=True`, because time is part of the
+observation: J is a finite-horizon return, so nothing should be bootstrapped past slot T.
 
-    import gymnasium as gym, uav_rl_ros.env
-    env = gym.make("uav_rl_ros/Tracking-v0", scenario="heterogeneous")
+    import gymnasium as gym
+    env = gym.make("uav_rl_ros.env:uav_rl_ros/Tracking-v0", scenario="heterogeneous")
+    envs = gym.make_vec("uav_rl_ros.env:uav_rl_ros/Tracking-v0", num_envs=256,
+                        vectorization_mode="vector_entry_point")   # one numpy step for all 256
+
+(`module:id` makes gymnasium import this module, which registers the id; gymnasium 1.x
+loads no plugins by entry point.) `render_mode="rgb_array"` returns the demo's trajectory
+plot (the UAV so far, the users, the start) as an (H, W, 3) uint8 array; `"human"` shows
+it in a window where a display exists. `to_sb3(vector_env)` hands the batched env to
+Stable-Baselines3 as its own VecEnv.
 """
 from __future__ import annotations
+
+import os
+import tempfile
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from .features import STATES, DifferenceWindow, state_dim
+from .features import STATES, DifferenceWindow, probe_angle, state_dim
 from .learner.networks import to_move
 from .scenarios import Scenario, draw_users, load_scenario
 from .sim import BatchedSim
+
+ENV_ID = "uav_rl_ros/Tracking-v0"
+RENDER_MODES = ["rgb_array", "human"]
+RSS_UNITS = ("db", "linear")
 
 
 def _obs_space(state: str, window: int, k: int) -> spaces.Box:
     return spaces.Box(-np.inf, np.inf, (state_dim(state, window, k),), np.float32)
 
 
-class _Core:
-    """Shared by both envs: sim + difference window + state builder."""
+def _check_int(name: str, value, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"{name} {value!r}: must be an integer >= {low}")
+    return int(value)
 
-    def __init__(self, scenario, num_envs, state, window, rss_unit):
+
+def _check_render_mode(mode):
+    if mode is not None and mode not in RENDER_MODES:
+        raise ValueError(f"render_mode {mode!r}: must be one of {', '.join(RENDER_MODES)} or None")
+    if mode == "human" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise ValueError("render_mode 'human' needs a display (DISPLAY and WAYLAND_DISPLAY are unset); "
+                         "use render_mode='rgb_array'")
+    return mode
+
+
+class _Core:
+    """Shared by both envs: sim + difference window + state builder (+ the drawing)."""
+
+    def __init__(self, scenario, num_envs, state, window, rss_unit, render_mode=None):
         if state not in STATES:
             raise ValueError(f"state {state!r}: must be one of {', '.join(STATES)}")
+        if rss_unit not in RSS_UNITS:
+            raise ValueError(f"rss_unit {rss_unit!r}: must be one of {', '.join(RSS_UNITS)}")
         self.scenario: Scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        self.num_envs, self.state, self.rss_unit = num_envs, state, rss_unit
-        self.window = window or self.scenario.window
-        self.sim = BatchedSim(self.scenario, num_envs)
+        self.num_envs = _check_int("num_envs", num_envs, 1)
+        self.state, self.rss_unit = state, rss_unit
+        self.window = self.scenario.window if window is None else _check_int("window", window, 1)
+        self.render_mode = _check_render_mode(render_mode)
+        self.sim = BatchedSim(self.scenario, self.num_envs)
         self.win = DifferenceWindow(self.window)
+        self._figure = None
 
     def reset(self, rng: np.random.Generator) -> np.ndarray:
         self.sim.rng = rng
         obs = self.sim.reset(draw_users(self.scenario, self.num_envs, rng))
-        self.win.reset(obs.rss_dbw)
+        self.start = obs.start
+        self.win.reset(obs.rss_dbw, obs.reward)
+        self.flown = [self.sim.q[0].copy()]   # episode 0's positions, for render()
         return self.observe()
 
     def observe(self) -> np.ndarray:
-        s, self.frame = self.win.state(self.state, self.scenario.horizon, self.scenario.max_step, self.rss_unit)
+        probe = probe_angle(self.start, self.win.position, self.scenario.area)
+        s, self.frame = self.win.state(self.state, self.scenario.horizon, self.scenario.max_step,
+                                       self.rss_unit, probe_angle=probe)
         return s.astype(np.float32)
 
     def step(self, u: np.ndarray):
         u = np.nan_to_num(np.asarray(u, float).reshape(self.num_envs, 2), nan=0.0, posinf=1.0, neginf=-1.0)
         z, th = to_move(np.clip(u, -1.0, 1.0), "disc", self.scenario.max_step)
         obs = self.sim.step(z, th + self.frame)
-        self.win.push(obs.rss_dbw, obs.last_move)
+        self.win.push(obs.rss_dbw, obs.last_move, obs.reward)
+        self.flown.append(self.sim.q[0].copy())
         return self.observe(), obs.reward.astype(np.float64), self.sim.done
+
+    def render(self):
+        """Episode 0 so far, drawn as the demo draws a trajectory: (H, W, 3) uint8, or shown."""
+        if self.render_mode is None:
+            return None
+        import matplotlib.image as mpimg
+
+        from .plots import trajectory_figure
+
+        scn, sim = self.scenario, self.sim
+        tracks = sim.users.tracks[0, :sim.t + 1]
+        with tempfile.TemporaryDirectory(prefix="uav_rl_render_") as tmp:
+            png = trajectory_figure(os.path.join(tmp, "frame.png"), f"{scn.name}: slot {sim.t} of {scn.horizon}",
+                                    {"uav": np.asarray(self.flown)}, tracks, tuple(self.start[0]), scn.area)
+            frame = (mpimg.imread(png)[..., :3] * 255).round().astype(np.uint8)
+        if self.render_mode == "rgb_array":
+            return frame
+        import matplotlib.pyplot as plt
+        if self._figure is None or not plt.fignum_exists(self._figure.number):
+            self._figure = plt.figure(f"uav_rl_ros {scn.name}")
+        self._figure.clf()
+        ax = self._figure.add_axes([0, 0, 1, 1])
+        ax.imshow(frame)
+        ax.axis("off")
+        plt.pause(0.001)
+        return None
+
+    def close(self):
+        if self._figure is not None:
+            import matplotlib.pyplot as plt
+            plt.close(self._figure)
+            self._figure = None
 
 
 class UavTrackingEnv(gym.Env):
     """One episode at a time (what Stable-Baselines3 and most libraries expect)."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": RENDER_MODES, "render_fps": 4}
 
     def __init__(self, scenario="heterogeneous", state: str = "pooled", window: int | None = None,
-                 rss_unit: str = "db"):
-        self.core = _Core(scenario, 1, state, window, rss_unit)
+                 rss_unit: str = "db", render_mode: str | None = None):
+        self.core = _Core(scenario, 1, state, window, rss_unit, render_mode)
+        self.render_mode = render_mode
         self.observation_space = _obs_space(state, self.core.window, self.core.scenario.num_users)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
 
@@ -92,36 +165,138 @@ class UavTrackingEnv(gym.Env):
         info = {"position": self.core.sim.q[0].copy()} if done else {}
         return obs[0], float(reward[0]), bool(done), False, info
 
+    def render(self):
+        return self.core.render()
+
+    def close(self):
+        self.core.close()
+
 
 class UavTrackingVectorEnv(VectorEnv):
-    """N episodes stepped at once by the batched simulator (same-step autoreset)."""
+    """N episodes stepped at once by the batched simulator.
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+    Autoreset follows gymnasium's `AutoresetMode` as SyncVectorEnv implements it, with the
+    same infos: NEXT_STEP (the default) returns an episode's last observation with
+    terminated=True and restarts on the next step(), whose actions are ignored (reward 0,
+    terminated=truncated=False); SAME_STEP restarts at once, the last observation and info
+    under 'final_obs'/'final_info'; DISABLED leaves reset() to the caller. All N episodes
+    share the horizon, so they end, and restart, together.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": RENDER_MODES, "render_fps": 4}
 
     def __init__(self, num_envs: int = 8, scenario="heterogeneous", state: str = "pooled",
-                 window: int | None = None, rss_unit: str = "db"):
-        self.core = _Core(scenario, num_envs, state, window, rss_unit)
-        self.num_envs = num_envs
+                 window: int | None = None, rss_unit: str = "db", render_mode: str | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP):
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode {autoreset_mode!r}: must be one of "
+                             f"{', '.join(m.value for m in AutoresetMode)}") from None
+        self.core = _Core(scenario, num_envs, state, window, rss_unit, render_mode)
+        self.num_envs = self.core.num_envs
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.single_observation_space = _obs_space(state, self.core.window, self.core.scenario.num_users)
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
-        self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
         self._rng = np.random.default_rng()
+        self._ended = False
 
     def reset(self, *, seed=None, options=None):
         if seed is not None:
+            if not isinstance(seed, (int, np.integer)):
+                raise ValueError(f"seed {seed!r}: the batched env takes one integer seed for all "
+                                 f"{self.num_envs} episodes")
             self._rng = np.random.default_rng(seed)
+        mask = (options or {}).get("reset_mask")
+        if mask is not None and not np.all(mask):
+            raise ValueError("reset_mask: the batched simulator restarts all episodes together; "
+                             "pass no mask or an all-True one")
+        self._ended = False
         return self.core.reset(self._rng), {}
 
+    def _batched(self, info: dict) -> dict:
+        out = {}
+        for i in range(self.num_envs):
+            out = self._add_info(out, {k: v[i] for k, v in info.items()}, i)
+        return out
+
     def step(self, actions):
+        n, mode = self.num_envs, self.metadata["autoreset_mode"]
+        if self._ended:
+            if mode != AutoresetMode.NEXT_STEP:
+                raise RuntimeError("the episodes are over: call reset() (autoreset_mode DISABLED)")
+            self._ended = False
+            return self.core.reset(self._rng), np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), {}
         obs, reward, done = self.core.step(actions)
-        n = self.num_envs
-        term = np.full(n, done)
-        infos = {}
-        if done:
-            infos = {"final_obs": obs, "_final_obs": term.copy()}
+        infos = self._batched({"position": self.core.sim.q.copy()}) if done else {}
+        if done and mode == AutoresetMode.SAME_STEP:
+            final_info = [{"position": q} for q in infos["position"]]
+            infos = self._batched({"final_obs": obs, "final_info": final_info})
             obs = self.core.reset(self._rng)
-        return obs, reward, term, np.zeros(n, bool), infos
+        else:
+            self._ended = done
+        return obs, reward, np.full(n, done), np.zeros(n, bool), infos
+
+    def render(self):
+        return self.core.render()
+
+    def close_extras(self, **kwargs):
+        self.core.close()
 
 
-gym.register("uav_rl_ros/Tracking-v0", entry_point="uav_rl_ros.env:UavTrackingEnv")
+def to_sb3(env: UavTrackingVectorEnv):
+    """The batched env as a Stable-Baselines3 VecEnv (SB3 resets itself: its autoreset)."""
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+    class _Sb3VecEnv(VecEnv):
+        def __init__(self):
+            super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+            self._actions = None
+            self._seed = None
+
+        def reset(self):
+            obs, _ = env.reset(seed=self._seed)
+            self._seed = None
+            return obs
+
+        def step_async(self, actions):
+            self._actions = actions
+
+        def step_wait(self):
+            obs, reward, term, trunc, _ = env.step(self._actions)
+            done = term | trunc
+            infos = [{} for _ in range(env.num_envs)]
+            if done.any():   # SB3's convention: the last observation in the info, the new one returned
+                for i, info in enumerate(infos):
+                    info["terminal_observation"] = obs[i]
+                    info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+                obs, _ = env.reset()
+            return obs, reward.astype(np.float32), done, infos
+
+        def seed(self, seed=None):
+            self._seed = seed
+            return [seed] * env.num_envs
+
+        def close(self):
+            env.close()
+
+        def get_attr(self, attr_name, indices=None):
+            return [getattr(env, attr_name)] * len(self._get_indices(indices))
+
+        def set_attr(self, attr_name, value, indices=None):
+            setattr(env, attr_name, value)
+
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            return [getattr(env, method_name)(*args, **kwargs)] * len(self._get_indices(indices))
+
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False] * len(self._get_indices(indices))
+
+    return _Sb3VecEnv()
+
+
+gym.register(ENV_ID, entry_point="uav_rl_ros.env:UavTrackingEnv",
+             vector_entry_point="uav_rl_ros.env:UavTrackingVectorEnv")
