@@ -27,7 +27,7 @@ import pytest
 from uav_rl_ros.bag import open_bag
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.learner.logs import simulate_to_bag
-from uav_rl_ros.nodes.replay_node import FAST_DEPTH, publisher_qos
+from uav_rl_ros.nodes.replay_node import FAST_DEPTH, contract_qos, publisher_qos
 from uav_rl_ros.scenarios import load_scenario
 from uav_rl_ros.transport.testing import loopback_env
 
@@ -193,3 +193,17 @@ def test_publisher_qos_follows_the_recording():
     assert publisher_qos(sensor, fast=True).depth == FAST_DEPTH
     q = publisher_qos([], fast=False)
     assert (q.reliable, q.transient_local, q.depth) == (True, False, 10)
+
+
+def test_a_bag_without_recorded_qos_gets_the_contracts_qos_for_contract_topics():
+    """rosbags writes no offered_qos_profiles: latched contract topics must stay latched."""
+    path = contract_qos("/uav2/uav/path", "nav_msgs/msg/Path")
+    assert publisher_qos(path, fast=False).transient_local
+    assert publisher_qos(contract_qos("/uav/episode", "std_msgs/msg/String"), fast=False).depth == 1
+    assert publisher_qos(contract_qos("/sim/truth", "std_msgs/msg/String"), fast=False).transient_local
+    rss = publisher_qos(contract_qos("/uav/rss", "std_msgs/msg/Float64MultiArray"), fast=False)
+    assert rss.reliable and not rss.transient_local and rss.depth == 10
+    # Outside the contract (another name, or the right name with another type): rosbag2's default.
+    assert contract_qos("/chatter", "std_msgs/msg/String") == []
+    assert contract_qos("/uav/path", "std_msgs/msg/String") == []
+    assert not publisher_qos([], fast=False).transient_local

@@ -43,7 +43,9 @@ import time
 
 from .. import transport
 from ..bag import BagError, open_bag
+from ..bag.qos import PROFILES
 from ..transport.common import shutdown_event
+from .recorder_node import TOPICS, TRUTH_TOPIC
 
 __all__ = ['ReplayNode', 'main', 'publisher_qos']
 
@@ -55,6 +57,21 @@ DEFAULTS = {'bag': '', 'rate': 1.0, 'loop': False, 'delay': 1.0, 'wait_subscribe
 FAST_DEPTH = 1000
 _LINGER_S = 0.5  # after the last message: let reliable deliveries finish
 _TICK_S = 0.05
+_WAIT_WARN_S = 5.0  # wait_subscribers: say again which topics still lack subscribers
+# The topic contract (msg_docs/topics.md): name (under any namespace) -> (type, QoS profile).
+CONTRACT = {rel: (ros_type, profile) for rel, ros_type, profile in TOPICS + (TRUTH_TOPIC,)}
+CONTRACT['trainer/checkpoint'] = ('std_msgs/msg/String', 'latched')
+
+
+def contract_qos(name: str, ros_type: str) -> list:
+    """The contract's offered profile of a recorded topic, [] for a topic outside it.
+
+    Matched by the name's tail (``/uav2/uav/path`` is ``uav/path`` under ``/uav2``) and the type.
+    """
+    for rel, (want_type, profile) in CONTRACT.items():
+        if (name == '/' + rel or name.endswith('/' + rel)) and ros_type == want_type:
+            return [dict(PROFILES[profile])]
+    return []
 
 
 def _check(values):
@@ -101,6 +118,7 @@ class ReplayNode:
                 f"parameter 'topics': {unknown[0]!r} is not in {p['bag']} (topics: "
                 f"{', '.join(sorted(self.bag.topics))})")
         self.publishers = {}
+        from_contract = []
         for name, info in sorted(self.bag.topics.items()):
             if only and name not in only:
                 continue
@@ -108,9 +126,18 @@ class ReplayNode:
                 self.logger.warning(f'{name}: message encoding {info.message_encoding!r} '
                                     'is not CDR; skipped')
                 continue
+            offered = info.qos
+            if not offered:
+                # No recorded QoS (a bag written by rosbags, say): the contract's for its topics,
+                # else what `ros2 bag play` uses, the default profile (reliable, volatile, 10).
+                offered = contract_qos(name, info.type)
+                if offered:
+                    q = offered[0]
+                    from_contract.append(
+                        f"{name} ({q['reliability']}, {q['durability']}, depth {q['depth']})")
             try:
                 self.publishers[name] = self.node.create_publisher(
-                    info.type, name.lstrip('/'), publisher_qos(info.qos, self.rate == 0))
+                    info.type, name.lstrip('/'), publisher_qos(offered, self.rate == 0))
             except (transport.TransportError, ValueError) as err:
                 self.logger.warning(f'{name}: cannot publish {info.type} ({err}); skipped')
         if not self.publishers:
@@ -118,6 +145,11 @@ class ReplayNode:
             raise transport.ParameterError(
                 f"parameter 'bag' = {p['bag']!r}: no topic this transport can publish "
                 f"(topics: {', '.join(sorted(self.bag.topics)) or 'none'})")
+        if from_contract:
+            self.logger.info(f'{len(from_contract)} topics have no recorded QoS: offering '
+                             'the topic contract\'s (msg_docs/topics.md), e.g. '
+                             f'{from_contract[0]}; any other topic without one gets the '
+                             'default profile (reliable, volatile, depth 10)')
         self.published = 0
         count = sum(self.bag.topics[n].count for n in self.publishers)
         pace = 'as fast as possible' if self.rate == 0 else f'at {self.rate:g}x'
@@ -141,16 +173,25 @@ class ReplayNode:
             self.node.spin_once(min(left, _TICK_S))
 
     def _wait_for_subscribers(self) -> bool:
-        logged = False
+        began = time.monotonic()
+        said = None
         while True:
-            short = [n for n, pub in self.publishers.items()
-                     if pub.get_subscription_count() < self.wait_subscribers]
+            short = {n: pub.get_subscription_count() for n, pub in self.publishers.items()
+                     if pub.get_subscription_count() < self.wait_subscribers}
             if not short:
                 return True
-            if not logged:
-                logged = True
+            if said is None:
+                said = time.monotonic()
                 self.logger.info(f'waiting for {self.wait_subscribers} subscriber(s) on '
-                                 f'{len(short)} topics, e.g. {short[0]}')
+                                 f'{len(short)} topics, e.g. {next(iter(short))}')
+            elif time.monotonic() - said >= _WAIT_WARN_S:
+                said = time.monotonic()
+                counts = ', '.join(f'{n} ({c})' for n, c in list(short.items())[:4])
+                more = ' ...' if len(short) > 4 else ''
+                self.logger.warning(
+                    f'still waiting after {said - began:.0f} s for {self.wait_subscribers} '
+                    f'subscriber(s) on {len(short)} topics: {counts}{more}; a subscriber '
+                    'whose QoS does not match the offered one is never counted')
             if not self._wait_until(time.monotonic() + _TICK_S):
                 return False
 
