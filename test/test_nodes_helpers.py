@@ -83,9 +83,11 @@ def fly(sim_core, policy_core, max_slots: int = 100_000):
     return returns, moves
 
 
-def write_tracking_bag(path, scenario, seed: int, episodes: int, moves) -> Path:
+def write_tracking_bag(path, scenario, seed: int, episodes: int, moves,
+                       truth_topic: bool = False) -> Path:
     """A rosbag2 MCAP of a lockstep run as sim_node and policy_node put it on the topics:
-    SimCore's slots with ``moves`` (z, theta) flown in order."""
+    SimCore's slots with ``moves`` (z, theta) flown in order. ``truth_topic``: record
+    /sim/truth as a topic too, as ``ros2 bag record -a`` does (no metadata records)."""
     import json
 
     from uav_rl_ros.bag import writer as bag
@@ -101,6 +103,8 @@ def write_tracking_bag(path, scenario, seed: int, episodes: int, moves) -> Path:
                                   ('/uav/cmd_move', 'geometry_msgs/msg/Twist', 'reliable'),
                                   ('/uav/episode', 'std_msgs/msg/String', 'latched')):
             w.add_topic(name, ros_type, q)
+        if truth_topic:
+            w.add_topic('/sim/truth', 'std_msgs/msg/String', 'latched')
 
         def put(topic, data):
             clock[0] += 1000
@@ -114,6 +118,8 @@ def write_tracking_bag(path, scenario, seed: int, episodes: int, moves) -> Path:
                     s = e.payload
                     put('/uav/reward', bag.encode_float64(s.reward))
                     put('/uav/rss', bag.encode_rss(s.episode, s.slot, np.array(s.rss_dbw)))
+                elif e.kind == 'truth' and truth_topic:
+                    put('/sim/truth', bag.encode_string(e.payload))
 
         record(sim.begin_episode())
         for z, th in moves:

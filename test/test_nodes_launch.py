@@ -102,7 +102,7 @@ def test_bad_override_is_one_line(bad, fragment):
 def test_launch_file_starts_the_three_executables_with_their_params():
     tree = ast.parse(LAUNCH_FILE.read_text())
     names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
-    assert {"LaunchDescription", "Node", "Shutdown", "OpaqueFunction"} <= names
+    assert {"LaunchDescription", "Node", "Shutdown", "OpaqueFunction", "OnProcessExit"} <= names
     consts = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)}
     assert {"sim_node", "policy_node", "trainer_node", "uav_rl_ros"} <= consts
     setup = (REPO / "setup.py").read_text()
@@ -112,23 +112,43 @@ def test_launch_file_starts_the_three_executables_with_their_params():
     compile(LAUNCH_FILE.read_text(), str(LAUNCH_FILE), "exec")
 
 
-def test_launch_file_builds_under_ros():
+def _launch_module():
     pytest.importorskip("launch_ros", reason="ROS 2 launch is not installed here")
     pytest.importorskip("ament_index_python", reason="ROS 2 launch is not installed here")
     import importlib.util
 
-    from launch import LaunchContext, LaunchDescription
-
     spec = importlib.util.spec_from_file_location("tracking_launch", LAUNCH_FILE)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    return module
+
+
+def test_launch_file_builds_under_ros():
+    module = _launch_module()
+    from launch import LaunchContext, LaunchDescription
+    from launch_ros.actions import Node
+
     desc = module.generate_launch_description()
     assert isinstance(desc, LaunchDescription)
     context = LaunchContext()
     for entity in desc.entities[:-1]:
         entity.visit(context)
-    nodes = desc.entities[-1].execute(context)
+    nodes = [a for a in desc.entities[-1].execute(context) if isinstance(a, Node)]
     assert [n.node_executable for n in nodes] == ["sim_node", "policy_node"]
+
+
+def test_a_failing_sim_node_fails_the_ros_launch():
+    """Issue 12 item 8: sim_node exiting 2 ends the launch with an error (ros2 launch
+    exits 1); exiting 0 shuts it down cleanly."""
+    module = _launch_module()
+    from types import SimpleNamespace
+
+    from launch.actions import Shutdown
+
+    with pytest.raises(module.EssentialNodeFailed, match="sim_node exited with code 2"):
+        module._sim_node_exited(SimpleNamespace(returncode=2), None)
+    actions = module._sim_node_exited(SimpleNamespace(returncode=0), None)
+    assert [type(a) for a in actions] == [Shutdown]
 
 
 def test_launch_with_trainer_starts_and_stops_all_three(tmp_path):

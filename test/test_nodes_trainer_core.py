@@ -338,3 +338,35 @@ def test_late_moves_even_across_an_episode_boundary_give_the_same_buffer(tmp_pat
         assert log.warnings == [] and core.transitions == 12
         for x, y in zip(_buffer(ref.buffer), _buffer(core.buffer)):
             np.testing.assert_array_equal(x, y)
+
+
+def test_only_a_policy_that_learned_and_validates_no_worse_is_announced(tmp_path):
+    """Issue 12 item 6: a checkpoint with 0 updates (before learning_starts) is not
+    announced; after updates it is, unless its validation score is below that of the
+    policy flying; with no new updates since the last announcement it is not again."""
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    core = TrainerCore(_cfg(learning_starts=8, batch_size=4, updates_per_step=1.0), tmp_path,
+                       resume=False)
+    _fly(SimCore(scn, 0, 1), core, _moves(3))
+    core.checkpoint()
+    assert core.agent.updates == 0
+    assert "no updates" in core.worth_announcing(flying=None)
+    _fly(SimCore(scn, 1, 1), core, _moves(6, seed=1))
+    assert core.agent.updates > 0
+    core.flying_score = 1e9                   # a policy flying that nothing can beat
+    assert "below that of the policy flying" in core.worth_announcing(flying=None)
+    core.flying_score = -1e9
+    assert core.worth_announcing(flying=None) is None
+    assert core.flying_score == core.trainer.val_score     # the new one is now flying
+    assert "no updates since the last" in core.worth_announcing(flying=None)
+
+
+def test_the_shipped_policy_is_the_first_bar(tmp_path):
+    """With ``flying='dpg'`` the first candidate is compared with the shipped policy's
+    validation score, computed as Trainer.validate scores its own agent."""
+    core = TrainerCore(_cfg(), tmp_path, resume=False)
+    core.trainer.validate()
+    shipped = core._score_of("dpg")
+    assert np.isfinite(shipped)
+    # the trainer's untrained agent is far below the shipped policy
+    assert core.trainer.val_score < shipped

@@ -270,7 +270,9 @@ class ParameterStore:
         self._groups: list[tuple[list[str], object, object]] = []
 
     def declare(self, defaults: dict, overrides: dict, validate=None, live=(),
-                on_change=None, descriptions=None) -> dict:
+                on_change=None, descriptions=None, validate_now: bool = True) -> dict:
+        """Declare ``defaults`` with ``overrides`` applied; ``validate`` runs now (unless
+        ``validate_now`` is false) and on every set."""
         defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}
         already = [n for n in defaults if n in self.defaults]
         if already:
@@ -278,7 +280,7 @@ class ParameterStore:
         unknown = [n for n in live if n not in defaults]
         if unknown:
             raise ValueError(f'live parameters not declared: {", ".join(unknown)}')
-        values = resolve_parameters(defaults, overrides, validate)
+        values = resolve_parameters(defaults, overrides, validate if validate_now else None)
         self.defaults.update(defaults)
         self.values.update(values)
         self.live.update(live)

@@ -526,8 +526,10 @@ class DdsNode:
         self.logger = DdsLogger(logger_name, level, self._publish_log)
         self._params = ParameterStore()
         self._sim_time_reason = _SIM_TIME_REASON
-        self._declare({'use_sim_time': False}, self._check_sim_time, ('use_sim_time',), None,
-                      None)
+        # Checked when the node declares its own parameters (after refuse_sim_time).
+        self._params.declare({'use_sim_time': False},
+                             self.ros_args.parameter_overrides(self.fully_qualified_name),
+                             self._check_sim_time, ('use_sim_time',), validate_now=False)
         for name, srv_type in _PARAMETER_SERVICES:
             service = DdsService(self, srv_type, f'{self.fully_qualified_name}/{name}',
                                  getattr(self, f'_srv_{name}'))
@@ -547,6 +549,9 @@ class DdsNode:
         return self._declare(defaults, validate, live, on_change, descriptions)
 
     def _declare(self, defaults, validate, live, on_change, descriptions):
+        problem = self._check_sim_time(self._params.values)
+        if problem:
+            raise ParameterError(problem)
         defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}
         check_parameter_defaults(defaults)
         overrides = self.ros_args.parameter_overrides(self.fully_qualified_name)
