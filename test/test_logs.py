@@ -25,7 +25,7 @@ import pytest
 from uav_rl_ros.bag import BagWriter, cdr, read_tracking_run
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.evaluate import eval_users
-from uav_rl_ros.features import DifferenceWindow
+from uav_rl_ros.features import DifferenceWindow, probe_angle
 from uav_rl_ros.learner import networks
 from uav_rl_ros.learner.agent import build_state
 from uav_rl_ros.learner.config import ConfigError, TrainConfig
@@ -73,8 +73,12 @@ def _fly_and_record(cfg, path, seed=0):
     obs = sim.reset()
     reward0 = obs.reward.copy()
     win = DifferenceWindow(cfg.window)
-    win.reset(obs.rss_dbw)
-    s, frame = build_state(win, cfg, T, V)
+    win.reset(obs.rss_dbw, obs.reward)
+
+    def state():
+        return build_state(win, cfg, T, V, probe_angle(np.asarray(scn.start, float), win.position, scn.area))
+
+    s, frame = state()
     rng = np.random.default_rng(seed)
     live = []
     rss, moves, rewards, poses = [obs.rss_dbw], [], [], [sim.q.copy()]
@@ -84,8 +88,8 @@ def _fly_and_record(cfg, path, seed=0):
         heading = th + frame
         prev_reward = obs.reward
         obs = sim.step(z, heading)
-        win.push(obs.rss_dbw, obs.last_move)
-        s2, frame = build_state(win, cfg, T, V)
+        win.push(obs.rss_dbw, obs.last_move, obs.reward)
+        s2, frame = state()
         if not (cfg.random_warmup and t < cfg.window):
             live.append((s, u, learning_reward(cfg, obs.reward, prev_reward), s2, np.full(N, float(t == T - 1))))
         # policy_node sends the heading in [0, 2 pi).

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..features import DifferenceWindow
+from ..features import DifferenceWindow, probe_angle
 from .agent import build_state
 from .dpg import learning_reward
 from .config import ConfigError
@@ -85,16 +85,24 @@ def episode_arrays(ep, max_step_default: float = 2.0):
 
 
 def transitions(cfg, state_dim: int, rss: np.ndarray, moves: np.ndarray, reward: np.ndarray,
-                horizon: int, max_step: float, complete: np.ndarray, reward0: np.ndarray | None = None):
+                horizon: int, max_step: float, complete: np.ndarray, reward0: np.ndarray | None = None,
+                start=(10.0, 10.0), area=((0.0, 100.0), (0.0, 100.0))):
     """Batched rebuild: rss (N, n, K), moves (N, n-1, 2), reward (N, n-1) -> buffer arrays.
 
-    reward0 (N,): R_0 at q_0 where recorded (NaN where not), the previous reward of slot 1.
+    reward0 (N,): R_0 at q_0 where recorded (NaN where not), the previous reward of slot 1
+    (and the first point of the 'robust' state's rate fit). start ((2,) or (N, 2)) and area:
+    where the UAV began and flies, for the 'robust' state's first probe towards the centre.
     """
     N, n, _ = rss.shape
     first_prev = reward[:, 0] if reward0 is None else np.where(np.isfinite(reward0), reward0, reward[:, 0])
     win = DifferenceWindow(cfg.window)
-    win.reset(rss[:, 0])
-    s, frame = build_state(win, cfg, horizon, max_step)
+    win.reset(rss[:, 0], first_prev)
+    start = np.broadcast_to(np.asarray(start, float), (N, 2))
+
+    def state():
+        return build_state(win, cfg, horizon, max_step, probe_angle(start, win.position, area))
+
+    s, frame = state()
     out_s, out_a, out_r, out_s2, out_d = [], [], [], [], []
     # The live learner stores no transition of the random warm-up moves (footnote 2).
     warm = cfg.window if cfg.random_warmup else 0
@@ -102,8 +110,8 @@ def transitions(cfg, state_dim: int, rss: np.ndarray, moves: np.ndarray, reward:
         z = np.clip(moves[:, t, 0], 0.0, max_step)
         th = moves[:, t, 1]
         a = move_to_action(z, th, frame, cfg.action, max_step)
-        win.push(rss[:, t + 1], np.stack([z * np.cos(th), z * np.sin(th)], -1))
-        s2, frame = build_state(win, cfg, horizon, max_step)
+        win.push(rss[:, t + 1], np.stack([z * np.cos(th), z * np.sin(th)], -1), reward[:, t])
+        s2, frame = state()
         if t >= warm:
             out_s.append(s)
             out_a.append(a)
@@ -155,7 +163,12 @@ def fill_buffer_from_logs(trainer, path) -> int:
             # R_0, the /uav/reward before slot 0's /uav/rss, where the reader provides it.
             r0 = getattr(ep, "reward0", None)
             r0 = float(r0) if isinstance(r0, (int, float, np.floating)) else np.nan
-            groups[(rss.shape, horizon, v)].append((rss, moves, reward, bool(ep.complete), r0))
+            # Where the UAV began (its own position, not hidden): the start event's, else /uav/pose.
+            start = (ep.start_event or {}).get("start")
+            if not (isinstance(start, list) and len(start) == 2):
+                start = ep.pose[0] if np.isfinite(ep.pose[0]).all() else (10.0, 10.0)
+            groups[(rss.shape, horizon, v)].append((rss, moves, reward, bool(ep.complete), r0,
+                                                    np.asarray(start, float)))
     added = 0
     for (shape, horizon, v), eps in groups.items():
         if cfg.state == "paper" and shape[1] * cfg.window > trainer.state_dim:
@@ -167,8 +180,9 @@ def fill_buffer_from_logs(trainer, path) -> int:
             reward = np.stack([e[2] for e in chunk])
             complete = np.array([e[3] for e in chunk])
             reward0 = np.array([e[4] for e in chunk])
+            starts = np.stack([e[5] for e in chunk])
             S, A, R, S2, D = transitions(cfg, trainer.state_dim, rss, moves, reward, horizon, v, complete,
-                                         reward0)
+                                         reward0, starts)
             trainer.buffer.add(S, A, R, S2, D)
             added += len(R)
     if skipped:
