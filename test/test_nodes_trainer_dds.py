@@ -37,7 +37,9 @@ def test_trainer_learns_live_announces_and_resumes(tmp_path):
         val_episodes=2)))
     out = tmp_path / "run"
     trainer_args = ["--ros-args", "-p", f"config:={config}", "-p", f"out_dir:={out}",
-                    "-p", "checkpoint_every_s:=0.5"]
+                    "-p", "checkpoint_every_s:=0.5",
+                    # no bar: this short run is not meant to beat a trained policy
+                    "-p", "flying_policy:=''"]
     procs = []
     try:
         trainer = NodeProc("trainer_node", trainer_args, env)
@@ -106,7 +108,8 @@ def test_trainer_node_assembles_the_wire_stream_and_announces(tmp_path, monkeypa
                "cmd": w.writer("rt/uav/cmd_move", "Twist")}
     trainer = NodeProc("trainer_node", ["--ros-args", "-p", f"config:={config}",
                                         "-p", f"out_dir:={tmp_path / 'run'}",
-                                        "-p", "checkpoint_every_s:=0.3"], env)
+                                        "-p", "checkpoint_every_s:=0.3",
+                                        "-p", "flying_policy:=''"], env)
     try:
         trainer.wait_line("training config")
         wait_for(lambda: all(matched(x) for x in [announced, *writers.values()]),

@@ -161,7 +161,8 @@ def test_foreign_bag_publishes_what_the_transport_knows(nodes, tmp_path):
     play = nodes.start("replay_node", "-p", f"bag:={talker}", "-p", "rate:=0.0", "-p", "delay:=0.0", name="talker")
     assert play.wait(60) == 0, play.log.read_text()
     log = play.log.read_text()
-    assert "/rosout: cannot publish rcl_interfaces/msg/Log" in log and "published 10 messages" in log
+    # /chatter and /rosout (rcl_interfaces/msg/Log is a type every node publishes now)
+    assert "cannot publish" not in log and "published 20 messages" in log
     nav = SHARED / "nav2_turtlebot.mcap"
     play = nodes.start("replay_node", "-p", f"bag:={nav}", name="nav")
     assert play.wait(60) == 2
