@@ -14,7 +14,8 @@ state: robust                        # observed sum rate and own moves only, ego
 window: 4
 action: disc
 actor_base: es                       # action = filtered es move + learned correction
-residual_scale: 0.5
+residual_scale: 1.0                  # es step x 0.5 .. x 2
+residual_penalty: 0.1                # stay near es where it does not pay to leave it
 random_warmup: false
 actor_init: random                   # (the residual's last layer starts at zero: it flies es_filtered)
 feature: none

@@ -45,7 +45,7 @@ def _hover_slot(traj: np.ndarray, tol_m: float = 1e-3) -> int:
 
 
 def _run_optimal(args: argparse.Namespace) -> int:
-    from ..evaluate import eval_users
+    from ..evaluate import eval_users, optimal_episode
     from ..optimal import OptimalSolveError, solve_optimal
 
     scn: Scenario = args.scenario
@@ -53,14 +53,20 @@ def _run_optimal(args: argparse.Namespace) -> int:
     tracks, powers = users.tracks[0], users.powers[0]
     static = bool(np.all(tracks == tracks[:1]))
     ch = scn.channel
+    start = users.start_points(scn)[0]          # the episode's own start (start: uniform draws one)
     try:
-        res = solve_optimal(tracks[0] if static else tracks, powers, scn.start, scn.horizon, scn.max_step,
+        res = solve_optimal(tracks[0] if static else tracks, powers, start, scn.horizon, scn.max_step,
                             ch.altitude, ch.path_loss_exponent, ch.snr_ref)
     except OptimalSolveError as e:
         raise _solve_error(e) from None
+    objective = float(res.objective)
+    if not ch.is_paper_large_scale:
+        # The SCA sees path loss only; the yardstick is scored on the episode's true channel.
+        draw = users.channel.select(slice(0, 1)) if users.channel is not None else None
+        objective, _ = optimal_episode(scn, tracks, powers, start=start, draw=draw)
     hover = res.trajectory[-1]
     out = {
-        "scenario": scn.name, "seed": args.seed, "objective": float(res.objective),
+        "scenario": scn.name, "seed": args.seed, "objective": objective, "start": [float(v) for v in start],
         "iterations": int(res.iterations), "status": str(res.status), "solve_time_s": float(res.solve_time_s),
         "hover_point": [float(hover[0]), float(hover[1])], "hover_slot": _hover_slot(res.trajectory),
         "horizon": scn.horizon, "max_step": scn.max_step,
@@ -72,7 +78,8 @@ def _run_optimal(args: argparse.Namespace) -> int:
         return 0
     print(f"optimal trajectory, scenario {scn.name}, seed {args.seed} "
           f"(K = {powers.size} users, T = {scn.horizon}, V = {scn.max_step:g} m)")
-    print(f"  J           {res.objective:.6f} bit/s/Hz summed over {scn.horizon} slots")
+    print(f"  J           {objective:.6f} bit/s/Hz summed over {scn.horizon} slots"
+          + ("" if ch.is_paper_large_scale else " (on the episode's true channel; see docs/channels.md)"))
     print(f"  iterations  {res.iterations}")
     print(f"  status      {res.status}")
     print(f"  solve time  {res.solve_time_s:.3f} s")

@@ -97,11 +97,13 @@ class TrainConfig:
     """'random' (plain initialisation) or 'forward' (the initial policy flies along the
     egocentric frame's ascent direction at full step; 'pooled' state with 'disc' action)."""
     actor_base: str = "none"
-    """'none' (the actor's output is the action) or 'es' (the action is the filtered
-    extremum-seeking move plus a learned correction of at most residual_scale; 'robust' state
-    and 'disc' action only; see networks.Actor)."""
-    residual_scale: float = 0.5
-    """actor_base 'es': the largest correction the actor can add, in normalised action units."""
+    """'none' (the actor's output is the action) or 'es' (the actor scales the step and the
+    dither of the filtered extremum-seeking move; 'robust' state and 'disc' action only; see
+    networks.Actor)."""
+    residual_scale: float = 1.0
+    """actor_base 'es': log2 of the largest factor the actor may scale es's step by (1: 0.5x to 2x)."""
+    residual_penalty: float = 0.0
+    """actor_base 'es': weight of |gains|^2 in the actor loss (a trust region around es_filtered)."""
     twin_critic: bool = True
     """TD3's clipped double-Q (two critics, the target takes the minimum)."""
     # -- optimisation
@@ -218,7 +220,7 @@ class TrainConfig:
         for name in ("exploration_noise", "target_noise", "target_noise_clip", "grad_clip", "time_budget_min",
                      "learning_starts", "updates_per_step", "val_every_s", "val_every_episodes", "input_scale",
                      "exploration_noise_final", "noise_decay_episodes", "critic_warmup", "disc_penalty",
-                     "residual_scale"):
+                     "residual_scale", "residual_penalty"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(name, "must be a finite number >= 0")

@@ -113,6 +113,9 @@ class DPGAgent(nn.Module):
             f = self.feature(s)
             mu = self.actor(f)
             actor_loss = -self.critics[0](f, mu).mean()
+            if cfg.residual_penalty > 0 and self.actor.residual_scale > 0:
+                # A trust region around es_filtered: change its gains only where the critic says it pays.
+                actor_loss = actor_loss + cfg.residual_penalty * self.actor.net(f).square().sum(-1).mean()
             if cfg.disc_penalty > 0 and cfg.action in DISC_ACTIONS:
                 actor_loss = actor_loss + cfg.disc_penalty * torch.relu(mu.norm(dim=-1) - DISC_FULL).square().mean()
             self.actor_opt.zero_grad(set_to_none=True)

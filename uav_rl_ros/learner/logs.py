@@ -244,7 +244,7 @@ def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, blo
             obs = sim.reset()
             policy.reset(n)
             rew0 = obs.reward.copy()
-            rss, rew, mv, traj = [obs.rss_dbw], [], [], [sim.q.copy()]
+            rss, rew, mv, traj, true = [obs.rss_dbw], [], [], [sim.q.copy()], []
             while not sim.done:
                 truth_now = sim.user_positions() if policy.needs_truth else None
                 z, th = policy.act(obs, truth_now)
@@ -253,18 +253,22 @@ def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, blo
                 mv.append(np.stack([z, th], -1))
                 rss.append(obs.rss_dbw)
                 rew.append(obs.reward)
+                true.append(sim.true_rate)       # what J counts (the readings may be noisy)
                 traj.append(sim.q.copy())
             rss, rew, mv, traj = np.stack(rss, 1), np.stack(rew, 1), np.stack(mv, 1), np.stack(traj, 1)
+            true = np.stack(true, 1)
             scn_dict = scn.to_dict()
             for i in range(n):
                 ep = done + i
-                J = float(rew[i].sum())
+                J = float(true[i].sum())
+                start = [float(v) for v in sim.start[i]]
                 head = {"episode": ep, "slot": 0, "horizon": T, "num_users": K}
-                w.write("/uav/episode", encode_string(json.dumps({"event": "start", **head, "max_step": V})), t_ns)
+                w.write("/uav/episode", encode_string(json.dumps({"event": "start", **head, "max_step": V,
+                                                                  "start": start})), t_ns)
                 if truth:
                     w.add_metadata(f"uav_rl_ros.episode.{ep}", {
                         "scenario": json.dumps(scn_dict), "channel": json.dumps(scn_dict["channel"]),
-                        "start": json.dumps(list(scn.start)), "users": json.dumps(users.tracks[i].tolist()),
+                        "start": json.dumps(start), "users": json.dumps(users.tracks[i].tolist()),
                         "powers": json.dumps(users.powers[i].tolist())})
                 for t in range(T + 1):
                     base = t_ns + t * period
@@ -278,7 +282,7 @@ def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, blo
                 end = {"event": "end", **head, "slot": T, "return": J}
                 w.write("/uav/episode", encode_string(json.dumps(end)), t_ns + T * period + 5000)
                 t_ns += (T + 1) * period
-            for key, arr in (("returns", rew.sum(1)), ("rewards", rew), ("moves", mv), ("rss", rss),
+            for key, arr in (("returns", true.sum(1)), ("rewards", rew), ("moves", mv), ("rss", rss),
                              ("trajectories", traj)):
                 out[key].append(arr)
             done += n

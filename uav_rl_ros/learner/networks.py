@@ -61,12 +61,16 @@ class FeatureNet(nn.Module):
 
 
 class Actor(nn.Module):
-    """mu: the action from the features; with `residual_scale` > 0, a learned correction.
+    """mu: the action from the features; with `residual_scale` > 0, a learned correction of es.
 
-    Residual form (actor_base 'es'): mu(s) = u_es(s) + residual_scale * tanh(net(s)), where
-    u_es is the filtered extremum-seeking move carried in the state's last two entries. The
-    last layer starts at zero, so the untrained policy flies exactly es_filtered and DPG
-    only moves it where the critic says a different move is worth more.
+    Residual form (actor_base 'es'): the state's last two entries are the filtered
+    extremum-seeking move u_es in 'disc' units (a step r_es = |u_es| and a dither angle
+    a_es off the ascent direction). The network's two outputs g in (-1, 1) scale them: the
+    step by 2^(residual_scale g_0) (capped at a full step), the dither by 1 + g_1 (none to
+    twice). The last layer starts at zero, so the untrained policy flies exactly
+    es_filtered, and DPG can only make it bolder, more careful, straighter or wider --
+    never a move es would not consider, which keeps a correction learned on one map from
+    doing harm on another.
     """
 
     def __init__(self, in_dim: int, hidden: list[int], action: str, residual_scale: float = 0.0):
@@ -80,9 +84,17 @@ class Actor(nn.Module):
                 self.net[-2].bias.zero_()
 
     def forward(self, f: torch.Tensor) -> torch.Tensor:
-        if self.residual_scale > 0:
-            return f[..., -2:] + self.residual_scale * self.net(f)
-        return self.net(f)
+        if self.residual_scale <= 0:
+            return self.net(f)
+        return self.from_gains(f, self.net(f))
+
+    def from_gains(self, f: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """The 'disc' action of gains g (..., 2) applied to the es move carried in f."""
+        ux, uy = f[..., -2], f[..., -1]
+        r = torch.sqrt(ux * ux + uy * uy) * torch.exp2(self.residual_scale * g[..., 0])
+        r = torch.clamp(r, max=DISC_FULL)
+        a = torch.atan2(uy, ux) * (1.0 + g[..., 1])
+        return torch.stack([r * torch.cos(a), r * torch.sin(a)], -1)
 
 
 class Critic(nn.Module):

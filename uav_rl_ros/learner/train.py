@@ -57,7 +57,7 @@ def _relocate(users: UserDraw, scn: Scenario, rng: np.random.Generator) -> UserD
     fresh = draw_users(scn, n, rng)
     tracks = users.tracks.copy()
     tracks[:, switch:] = fresh.tracks[:, switch:]
-    return UserDraw(tracks, users.powers)
+    return replace(users, tracks=tracks)         # keeps the starts and the channel draw
 
 
 class Trainer:
