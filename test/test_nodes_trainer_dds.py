@@ -132,7 +132,8 @@ def test_trainer_node_assembles_the_wire_stream_and_announces(tmp_path, monkeypa
         for t in range(10):
             writers["cmd"].write(w.twist(1.5, 0.4))
             publish(core.step(1.5, 0.4), poison_slot=2 if t >= 5 else None)
-        got = wait_for(lambda: take(announced, 10), what="an announcement")
+        # the first announcement waits for a validation (optimal returns of the val set)
+        got = wait_for(lambda: take(announced, 10), timeout=120, what="an announcement")
         path = got[-1].data
         assert path == str((tmp_path / "run" / "policy.safetensors").resolve())
         trainer.wait_line("non-finite /uav/reward nan")
