@@ -42,24 +42,10 @@ import yaml
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.learner.agent import load_dpg_policy
-from uav_rl_ros.scenarios import ScenarioError, UserDraw, config_dir, scenario_from_dict
+from uav_rl_ros.scenarios import ScenarioError, config_dir, scenario_from_dict
+from uav_rl_ros.symmetry import SYMMETRIES, map_episode
 
 POLICIES = ("dpg", "es", "es_filtered", "oracle", "hover", "random")
-SIDE = 100.0     # the paper's square area; the symmetries map [0, 100]^2 onto itself
-
-# The 8 symmetries of the square about its centre, as maps of (x, y) in [0, SIDE]^2.
-SYMMETRIES = {
-    "identity": lambda x, y: (x, y),
-    "rot90": lambda x, y: (SIDE - y, x),
-    "rot180": lambda x, y: (SIDE - x, SIDE - y),
-    "rot270": lambda x, y: (y, SIDE - x),
-    "mirror_x": lambda x, y: (SIDE - x, y),          # about the vertical centre line
-    "mirror_y": lambda x, y: (x, SIDE - y),          # about the horizontal centre line
-    "diagonal": lambda x, y: (y, x),
-    "antidiagonal": lambda x, y: (SIDE - y, SIDE - x),
-}
-
-
 def base(name: str) -> dict:
     return yaml.safe_load((config_dir() / f"scenario_{name}.yaml").read_text())
 
@@ -117,11 +103,6 @@ def suite() -> list[dict]:
     return cases
 
 
-def map_users(users: UserDraw, sym) -> UserDraw:
-    x, y = sym(users.tracks[..., 0], users.tracks[..., 1])
-    return UserDraw(np.stack([x, y], -1), users.powers, *([users.starts] if hasattr(users, "starts") else []))
-
-
 def make(policy: str, scn, spec: str):
     if policy == "dpg":
         return load_dpg_policy(spec.partition(":")[2] or None, scn)
@@ -129,8 +110,6 @@ def make(policy: str, scn, spec: str):
 
 
 def run_case(c: dict, episodes: int, seed: int, spec: str, opt_cache: dict) -> dict:
-    from dataclasses import replace
-
     data = dict(c["scenario"], name=c["name"])
     counts = c["counts"] or [None]
     per = {p: [] for p in POLICIES}
@@ -144,9 +123,7 @@ def run_case(c: dict, episodes: int, seed: int, spec: str, opt_cache: dict) -> d
             opt_cache[key] = optimal_returns(scn, users)[0]
         opt = opt_cache[key]     # an isometry of the map leaves every optimum unchanged
         if c["symmetry"]:
-            sym = SYMMETRIES[c["symmetry"]]
-            users = map_users(users, sym)
-            scn = replace(scn, start=tuple(float(v) for v in sym(*scn.start)))
+            scn, users = map_episode(c["symmetry"], scn, users)
         for p in POLICIES:
             per[p].append(rollout(make(p, scn, spec), scn, users, seed).returns / opt)
         opts.append(opt)

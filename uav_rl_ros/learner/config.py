@@ -60,8 +60,9 @@ class TrainConfig:
     of their p05s (model selection then balances the scenarios)."""
     val_select: str = "mean"
     """Which validation keeps policy.safetensors: 'mean' (the highest validation ratio) or
-    'margin_es' (the highest worst-scenario margin of the mean ratio over the es baseline
-    flown on the same validation users)."""
+    'margin_es' (the highest worst-scenario margin of the ratio over the val_baseline flown on
+    the same validation users, paired per episode, plus its standard error: a tie within one
+    standard error counts as a tie, as in bench/bench_robust.py)."""
     val_episodes: int = 32
     """Episodes in the validation set (their optimal returns are solved once)."""
     val_every_episodes: int = 1024

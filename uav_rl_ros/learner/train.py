@@ -220,8 +220,8 @@ class Trainer:
                 users = eval_users(scn, self.cfg.val_episodes, VAL_SEED)
                 opt = optimal_returns(scn, users)[0]
                 base = make_baseline(self.cfg.val_baseline, scn)
-                es = (rollout(base, scn, users, VAL_SEED).returns / opt).mean() if margin else 0.0
-                self._val.append((users, opt, float(es)))
+                es = rollout(base, scn, users, VAL_SEED).returns / opt if margin else np.zeros(len(opt))
+                self._val.append((users, opt, es))
         means, p05s, margins = [], [], []
         for scn, (users, opt, es) in zip(self.val_scns, self._val):
             if self.state_dim != state_dim(self.cfg.state, self.cfg.window, scn.num_users):
@@ -231,7 +231,10 @@ class Trainer:
             ratios = rollout(pol, scn, users, VAL_SEED).returns / opt
             means.append(ratios.mean())
             p05s.append(np.percentile(ratios, 5))
-            margins.append(ratios.mean() - es)
+            # Paired over the same episodes; a margin within one standard error of zero is a tie,
+            # so a scenario whose readings are noise cannot decide the selection on its own.
+            d = ratios - es
+            margins.append(d.mean() + (d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else 0.0))
         self.val_score = float(np.min(margins) if margin else np.mean(means))
         return float(np.mean(means)), float(np.min(p05s))
 
