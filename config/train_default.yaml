@@ -38,11 +38,11 @@ updates_per_step: 2
 num_envs: 32
 exploration_noise: 0.15
 exploration_noise_final: 0.03
-noise_decay_episodes: 8000
+noise_decay_episodes: 12000
 reward_transform: log_diff
 reward_scale: 10.0
 grad_clip: 10.0
-episodes: 10000
+episodes: 16000
 time_budget_min: 0
 seed: 0
 torch_threads: 1

@@ -107,7 +107,14 @@ class DifferenceWindow:
         self.best_log_rate = np.full(n, -np.inf)
         self.best_rate_pos = np.zeros((n, 2))
         self.pred_err = np.zeros((n, 2))            # running squared errors: short fit, long fit
+        self.handedness = np.ones(n)
         if reward is not None:
+            # Which side the dither starts on, per episode: a coin flipped by the first reading
+            # (its sixth decimal), so no side of the map is preferred on average -- the mirror
+            # image of an episode flies like it, not like the same episode -- and a node and a
+            # batched rollout that read the same R_0 make the same choice.
+            frac = np.mod(np.asarray(reward, float).reshape(n) * 1e6, 1.0)
+            self.handedness = np.where(frac < 0.5, 1.0, -1.0)
             self._push_rate(np.asarray(reward, float).reshape(n))
 
     def _push_rate(self, reward: np.ndarray) -> None:
@@ -348,8 +355,8 @@ class DifferenceWindow:
         tf = np.where(np.isinf(t), 1e6, t)
         shrink = tf * tf / (tf * tf + ES_T_HALF ** 2)
         z = np.where(valid, np.minimum(max_step, ES_GAIN * gn * shrink), max_step)
-        sign = 1.0 if self.slot % 2 == 0 else -1.0
-        return z, frame, np.full(self.num_envs, sign * ES_DITHER)
+        sign = self.handedness * (1.0 if self.slot % 2 == 0 else -1.0)
+        return z, frame, sign * ES_DITHER
 
     def robust_state(self, horizon: int, max_step: float, probe_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """((N, 3L + 15) state, (N,) frame angle): the rate-based egocentric state (see module doc)."""
