@@ -221,6 +221,26 @@ def test_bag_directory_reads_back_through_rosbags(tmp_path):
         assert ours.topics['/uav/rss'].count == 10
 
 
+AWKWARD = {'yes': 'no', 'colon': 'a: b # c', 'quote': "it's \"q\"", 'number': '1e-3',
+           'null': 'null', 'tilde': '~', 'hex': '0x1F', 'empty': '', 'lines': 'one\ntwo\n',
+           'tab': '\tx', 'unicode': 'caf\u00e9 \u2192 \u65e5', 'key with spaces': '- [x]',
+           '-lead': '&anchor *ref !tag %p @a `b'}
+
+
+def test_metadata_yaml_round_trips_awkward_strings(tmp_path):
+    """metadata.yaml is what yaml.safe_dump writes: any string comes back as itself."""
+    bag = tmp_path / 'odd'
+    messages = _sample_messages(n_slots=2)
+    _write(bag, messages, bag_dir=True, custom_data=AWKWARD)
+    text = (bag / 'metadata.yaml').read_text(encoding='utf-8')
+    info = yaml.safe_load(text)['rosbag2_bagfile_information']
+    assert info['custom_data'] == AWKWARD
+    with Reader(bag) as reader:
+        assert reader.ros_distro == 'jazzy' and reader.message_count == len(messages)
+    with open_bag(bag) as ours:
+        assert ours.bag_metadata['custom_data'] == AWKWARD
+
+
 def test_chunks_are_flushed_by_time_at_low_rates(tmp_path):
     path = tmp_path / 'slow.mcap'
     writer = BagWriter(path, flush_interval_s=0.2)

@@ -31,13 +31,14 @@ writing thread, to bound what a power loss takes without stalling the hot path.
 The CDR encoders of the tracking types are re-exported here from ``cdr``.
 """
 
-import json
 import os
 from pathlib import Path
 import struct
 import threading
 import time
 import zlib
+
+import yaml
 
 from . import qos as qosmod
 from ._mcap import (
@@ -286,7 +287,7 @@ class BagWriter:
                 self._closed = True
                 os.close(self._fd)
         if self.bag_dir is not None:
-            text = 'rosbag2_bagfile_information:\n' + _indent(self._bag_metadata_yaml(), 2)
+            text = _dump_yaml({'rosbag2_bagfile_information': self._bag_metadata()})
             tmp = self.bag_dir / 'metadata.yaml.tmp'
             tmp.write_text(text, encoding='utf-8')
             tmp.replace(self.bag_dir / 'metadata.yaml')
@@ -393,7 +394,7 @@ class BagWriter:
                 except OSError:
                     pass
 
-    def _bag_metadata_yaml(self):
+    def _bag_metadata(self):
         duration = (self._end - self._start) if self._message_count else 0
         start = self._start if self._message_count else _UNSET_START
         topics = []
@@ -422,12 +423,12 @@ class BagWriter:
             'custom_data': self._custom_data or None,
             'ros_distro': ROS_DISTRO,
         }
-        return _yaml(meta)
+        return meta
 
     def _finish(self):
         self._add_metadata_locked(
             'rosbag2', pack_str('rosbag2') + pack_map(
-                {'serialized_metadata': self._bag_metadata_yaml()}))
+                {'serialized_metadata': _dump_yaml(self._bag_metadata())}))
         self._write_out(record(OP_DATA_END, U32.pack(self._crc)))
 
         summary_start = self._pos
@@ -468,50 +469,10 @@ class BagWriter:
         os.fsync(self._fd)
 
 
-# -- a small YAML emitter in yaml-cpp's block style (what rosbag2 writes)
+def _dump_yaml(value) -> str:
+    """Block-style YAML in the bag's key order, as rosbag2 (yaml-cpp) writes it.
 
-_PLAIN_OK = frozenset('abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_./-')
-_YAML_WORDS = {'true', 'false', 'null', 'yes', 'no', 'on', 'off', '~', 'y', 'n'}
-
-
-def _scalar(value):
-    if value is None:
-        return '~'
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, int):
-        return str(value)
-    text = str(value)
-    plain = (text and set(text) <= _PLAIN_OK and text.lower() not in _YAML_WORDS
-             and not text[0] in '-.' and not text[0].isdigit())
-    return text if plain else json.dumps(text)
-
-
-def _yaml(value, indent=0):
-    pad = ' ' * indent
-    lines = []
-    if isinstance(value, dict):
-        for key, item in value.items():
-            if isinstance(item, dict) and item:
-                lines.append(f'{pad}{key}:')
-                lines.append(_yaml(item, indent + 2))
-            elif isinstance(item, list) and item:
-                lines.append(f'{pad}{key}:')
-                lines.append(_yaml(item, indent + 2))
-            elif isinstance(item, (dict, list)):
-                lines.append(f'{pad}{key}: {"{}" if isinstance(item, dict) else "[]"}')
-            else:
-                lines.append(f'{pad}{key}: {_scalar(item)}')
-    else:
-        for item in value:
-            if isinstance(item, (dict, list)) and item:
-                body = _yaml(item, indent + 2)
-                lines.append(f'{pad}- {body[indent + 2:]}')
-            else:
-                lines.append(f'{pad}- {_scalar(item)}')
-    return '\n'.join(lines)
-
-
-def _indent(text, n):
-    pad = ' ' * n
-    return ''.join(pad + line + '\n' for line in text.splitlines())
+    Lines are not folded, so a QoS string stays one quoted scalar per line.
+    """
+    return yaml.safe_dump(value, sort_keys=False, default_flow_style=False,
+                          allow_unicode=True, width=float('inf'))
