@@ -127,15 +127,20 @@ def _moves(n, seed=0):
     return list(zip(rng.uniform(0, 2, n).tolist(), rng.uniform(0, 6.28, n).tolist()))
 
 
+ROBUST = dict(state="robust", actor_base="es", actor_init="random")
+"""The shipped default's state: built from the observed rate, so it waits for /uav/reward."""
+
+
+@pytest.mark.parametrize("state", [{}, ROBUST], ids=["pooled", "robust"])
 @pytest.mark.parametrize("order", [dict(reward_first=False), dict(late=True),
                                    dict(late=True, reward_first=False)])
-def test_reward_or_move_after_the_rss_gives_the_same_buffer(tmp_path, order):
+def test_reward_or_move_after_the_rss_gives_the_same_buffer(tmp_path, order, state):
     """Across publishers the order is not guaranteed: the reward of slot t may come after
     its rss, the move answering slot t after the rss of slot t+1."""
     scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
     log = Log()
-    a = TrainerCore(_cfg(), tmp_path / "a", resume=False)
-    b = TrainerCore(_cfg(), tmp_path / "b", resume=False, warn=log.warn)
+    a = TrainerCore(_cfg(**state), tmp_path / "a", resume=False)
+    b = TrainerCore(_cfg(**state), tmp_path / "b", resume=False, warn=log.warn)
     moves = _moves(12)
     _fly(SimCore(scn, 1, 2), a, moves)
     _fly(SimCore(scn, 1, 2), b, moves, **order)
@@ -253,8 +258,9 @@ def test_learns_checkpoints_and_resumes(tmp_path):
         TrainerCore(_cfg(hidden=[8]), tmp_path, resume=True)
 
 
-@pytest.mark.parametrize("transform", ["linear", "log_diff"])
-def test_live_assembly_agrees_with_the_learner_reading_a_recorded_run(tmp_path, transform):
+@pytest.mark.parametrize("transform, state", [("linear", {}), ("log_diff", {}), ("log_diff", ROBUST)],
+                         ids=["linear", "log_diff", "robust"])
+def test_live_assembly_agrees_with_the_learner_reading_a_recorded_run(tmp_path, transform, state):
     """The same stream, once live through TrainerCore and once recorded as a rosbag2 MCAP
     and read back by learner.logs.fill_buffer_from_logs (what trainer_node's logs_dir
     does), gives the same transitions -- shaped rewards too, whose first one needs the
@@ -264,10 +270,10 @@ def test_live_assembly_agrees_with_the_learner_reading_a_recorded_run(tmp_path, 
 
     scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
     moves = _moves(12, seed=3)
-    live = TrainerCore(_cfg(reward_transform=transform), tmp_path / "live", resume=False)
+    live = TrainerCore(_cfg(reward_transform=transform, **state), tmp_path / "live", resume=False)
     _fly(SimCore(scn, 4, 2), live, moves)
     path = write_tracking_bag(tmp_path / "logs" / "run.mcap", scn, 4, 2, moves)
-    logged = TrainerCore(_cfg(reward_transform=transform), tmp_path / "logged", resume=False)
+    logged = TrainerCore(_cfg(reward_transform=transform, **state), tmp_path / "logged", resume=False)
     assert fill_buffer_from_logs(logged.trainer, path.parent) == 12
     a, b = _buffer(live.buffer), _buffer(logged.buffer)
     order = np.lexsort(a[0].T[::-1])   # the reader may group episodes differently

@@ -145,6 +145,18 @@ class DifferenceWindow:
         self.best_log_rate = np.where(better, lr, self.best_log_rate)
         self.best_rate_pos = np.where(better[:, None], self.position, self.best_rate_pos)
 
+    def add_rate(self, reward: np.ndarray) -> None:
+        """The observed sum rate of the current slot, when it arrives after that slot's RSS.
+
+        reset(rss) or push(rss, move) without a reward, then add_rate(R): the same window
+        as reset(rss, R) or push(rss, move, R) (trainer_node hears the two on two topics).
+        """
+        reward = np.asarray(reward, float).reshape(self.num_envs)
+        if self.slot == 0:
+            self._reset_rate(self.num_envs, reward)
+        else:
+            self._push_rate(reward)
+
     def push(self, rss_dbw: np.ndarray, move_xy: np.ndarray, reward: np.ndarray | None = None) -> None:
         """Slot t: the RSS (and observed sum rate) after the move `move_xy` (metres) that the UAV flew."""
         total = total_power_db(rss_dbw)

@@ -41,7 +41,7 @@ import time
 import numpy as np
 
 from .common import BadMessage, LateCopies, parse_rss, RssSample
-from ..features import DifferenceWindow
+from ..features import RATE_STATES, DifferenceWindow, probe_angle
 from ..learner.agent import build_state
 from ..learner.checkpoint import save_checkpoint
 from ..learner.dpg import learning_reward
@@ -76,6 +76,8 @@ class TrainerCore:
         self.resumed = self.trainer.try_resume() if resume else False
         self.horizon = None
         self.max_step = 2.0
+        self.start = np.array([10.0, 10.0])         # until a start event says otherwise
+        self.area = ((0.0, 100.0), (0.0, 100.0))
         self.window = DifferenceWindow(self.cfg.window)
         self._cur = None        # (episode, slot, padded state, frame angle) of the last rss
         self._action = None     # (u, (dx, dy)) answering self._cur
@@ -97,6 +99,10 @@ class TrainerCore:
         self.updates_per_transition = self.cfg.updates_per_step / self.cfg.num_envs
         self._t0 = time.monotonic()
         self._wall0 = self.trainer.wall_s
+        # A state built from the observed rate ('robust') needs the slot's /uav/reward: its
+        # state (and frame) wait for it, and so does turning a move heard meanwhile into u.
+        self._rate_state = self.cfg.state in RATE_STATES
+        self._early_move = None     # (z, theta) heard before the state it answers was built
         self.announced_updates = 0      # updates of the last policy announced
         self.flying_score = None        # validation score of the policy flying (None: unknown)
 
@@ -113,6 +119,10 @@ class TrainerCore:
     def on_episode(self, event: dict):
         if event.get('event') != 'start':
             return
+        start = event.get('start')
+        if (isinstance(start, list) and len(start) == 2
+                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in start)):
+            self.start = np.array(start, float)    # where the UAV begins: its first probe
         horizon, max_step = event.get('horizon'), event.get('max_step')
         if isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1:
             self.horizon = horizon
@@ -167,6 +177,12 @@ class TrainerCore:
         if self._cur is None or self._action is not None or self._cur[1] >= self.horizon:
             return
         self.late.taken(step, heading, self._copies.get(self._cur[:2], 1))
+        if self._cur[3] is None:                    # its state waits for the slot's reward
+            self._early_move = (step, heading)
+            return
+        self._set_action(step, heading)
+
+    def _set_action(self, step: float, heading: float):
         z, th = sanitize_move(np.array([step], float), np.array([heading], float),
                               self.max_step)
         u = move_to_action(z, th, np.array([self._cur[3]]), self.cfg.action, self.max_step)
@@ -193,7 +209,8 @@ class TrainerCore:
     # -- assembly -------------------------------------------------------------------------
 
     def _state(self):
-        s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step)
+        probe = probe_angle(self.start, self.window.position, self.area)
+        s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step, probe)
         s = np.asarray(s, np.float32)
         dim = self.trainer.state_dim
         if s.shape[1] > dim:
@@ -241,11 +258,12 @@ class TrainerCore:
                       f'episode {s.episode} skipped')
             return
         self.window.reset(s.rss_dbw[None, :])
-        state, frame = self._state()
-        if state is None:
+        state, frame = (None, None) if self._rate_state else self._state()
+        if state is None and not self._rate_state:
             self.warn('rss_users', f'{s.num_users} users do not fit a network built for '
                       f'state size {self.trainer.state_dim}: episode skipped')
             return
+        self._early_move = None
         self._cur = (s.episode, s.slot, state, frame)
         self._return = 0.0
         self._prev_reward = 0.0
@@ -268,7 +286,7 @@ class TrainerCore:
             return
         u, move_xy = self._action
         self.window.push(s.rss_dbw[None, :], move_xy[None, :])
-        state2, frame2 = self._state()
+        state2, frame2 = (None, None) if self._rate_state else self._state()
         terminal = float(s.slot >= self.horizon)
         self._open = (self._cur[2], u, state2, terminal)
         self._cur = (s.episode, s.slot, state2, frame2)
@@ -278,6 +296,22 @@ class TrainerCore:
     def _assign(self, r: float):
         """R of the current slot: the base at slot 0, else completes the open transition."""
         self._need_reward = False
+        if self._rate_state and self._cur is not None and self._cur[2] is None:
+            # The rate-built state of this slot, now that its reward is in.
+            self.window.add_rate(np.array([r]))
+            state, frame = self._state()
+            self._cur = self._cur[:2] + (state, frame)
+            if self._open is not None:
+                self._open = self._open[:2] + (state,) + self._open[3:]
+            if self._early_move is not None:
+                move, self._early_move = self._early_move, None
+                self._finish_reward(r)
+                if self._cur is not None:
+                    self._set_action(*move)
+                return
+        self._finish_reward(r)
+
+    def _finish_reward(self, r: float):
         if self._open is None:
             self._prev_reward = r
             return
