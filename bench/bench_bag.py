@@ -20,6 +20,11 @@ Prints, as medians of ``--repeats`` runs:
 - read: /uav/rss messages per second read and decoded, one by one
   (Bag.messages + decode_rss) and in bulk (Bag.read_topics +
   decode_float64_multiarray_rows);
+- versus other readers: read and decode every message of a tracking run of
+  ``--compare-episodes`` (300 x 75 slots: about 91,000 messages) with ``read_topics`` and
+  the bulk decoders, with the ``mcap`` library without decoding, with ``mcap_ros2``
+  decoding, and with ``rosbags`` (``Reader`` + ``deserialize_cdr``): why the project keeps
+  its own reader;
 - tracking: the time read_tracking_run takes to load a run of ``--episodes`` x
   ``--horizon`` slots (rss, reward, pose, cmd_move, episode events and the per-episode
   truth metadata) into numpy arrays, plus the time to stack them as a replay buffer.
@@ -42,8 +47,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from uav_rl_ros.bag import BagWriter, open_bag, read_tracking_run  # noqa: E402,I100
 from uav_rl_ros.bag.cdr import (  # noqa: E402
-    decode_float64_multiarray_rows, decode_rss, encode_float64, encode_path,
-    encode_point_stamped, encode_rss, encode_string, encode_twist)
+    decode_float64_multiarray_rows, decode_float64_rows, decode_point_stamped_rows, decode_rss,
+    decode_string, decode_twist_rows, encode_float64, encode_path, encode_point_stamped,
+    encode_rss, encode_string, encode_twist)
 
 
 def bench_write(path, n, k, compression):
@@ -75,10 +81,10 @@ def bench_read_bulk(path):
     return len(rows) / (time.perf_counter() - start)
 
 
-def write_run(path, episodes, horizon, k, with_path):
+def write_run(path, episodes, horizon, k, with_path, bag_dir=False):
     """Write a lockstep tracking run as sim_node and policy_node would produce it."""
     rng = np.random.default_rng(1)
-    with BagWriter(path, overwrite=True) as w:
+    with BagWriter(path, overwrite=not bag_dir, bag_dir=bag_dir) as w:
         for name, ros_type, profile in [
                 ('/uav/rss', 'std_msgs/msg/Float64MultiArray', 'reliable'),
                 ('/uav/reward', 'std_msgs/msg/Float64', 'reliable'),
@@ -119,6 +125,75 @@ def write_run(path, episodes, horizon, k, with_path):
                 'start': json.dumps([0.0, 0.0]), 'channel': json.dumps({'alpha': 2.2})})
 
 
+TRACKING_ROWS = {  # topic -> bulk decoder of its payloads
+    '/uav/rss': decode_float64_multiarray_rows, '/uav/reward': decode_float64_rows,
+    '/uav/pose': decode_point_stamped_rows, '/uav/cmd_move': decode_twist_rows,
+}
+
+
+def read_ours(path):
+    """Every message of the run, decoded: numeric topics in bulk, the rest one by one."""
+    n = 0
+    with open_bag(path) as bag:
+        for topic, data in bag.read_topics().items():
+            rows = TRACKING_ROWS.get(topic)
+            if rows is not None:
+                rows(data.payloads)
+            else:
+                [decode_string(p) for p in data.payloads]
+            n += len(data.payloads)
+    return n
+
+
+def read_mcap(path):
+    """mcap's reader: every message's bytes, no decoding."""
+    from mcap.reader import make_reader
+    with open(path, 'rb') as f:
+        return sum(1 for _ in make_reader(f).iter_messages())
+
+
+def read_mcap_ros2(path):
+    """mcap_ros2's decoder: every message as a Python object from the bag's schemas."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        return sum(1 for _ in reader.iter_decoded_messages())
+
+
+def read_rosbags(bag_dir):
+    """rosbags' rosbag2 Reader and its Jazzy type store."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    n = 0
+    with Reader(bag_dir) as reader:
+        for connection, _, raw in reader.messages():
+            store.deserialize_cdr(raw, connection.msgtype)
+            n += 1
+    return n
+
+
+def bench_readers(tmp, episodes, horizon, k, repeats):
+    """Median seconds of each reader over one run written as a bag directory."""
+    bag_dir = tmp / 'compare'
+    write_run(bag_dir, episodes, horizon, k, False, bag_dir=True)
+    mcap_file = bag_dir / 'compare_0.mcap'
+    readers = [('read_topics + bulk decoders', read_ours, mcap_file),
+               ('mcap, no decoding', read_mcap, mcap_file),
+               ('mcap_ros2, decoded', read_mcap_ros2, mcap_file),
+               ('rosbags, decoded', read_rosbags, bag_dir)]
+    out = []
+    for name, fn, target in readers:
+        times, count = [], None
+        for _ in range(repeats):
+            start = time.perf_counter()
+            count = fn(target)
+            times.append(time.perf_counter() - start)
+        out.append((name, count, statistics.median(times)))
+    return out
+
+
 def bench_tracking(path, episodes, horizon):
     start = time.perf_counter()
     eps = read_tracking_run(path)
@@ -142,6 +217,8 @@ def main(argv=None):
     parser.add_argument('--horizon', type=int, default=75)
     parser.add_argument('--users', type=int, default=15)
     parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--compare-episodes', type=int, default=300,
+                        help='episodes of the run the readers are compared on')
     parser.add_argument('--with-path', action='store_true',
                         help='also record /uav/path each slot (grows with the slot)')
     args = parser.parse_args(argv)
@@ -160,6 +237,13 @@ def main(argv=None):
             print(f'  {compression:5s} write {med(rates):>10,.0f} msg/s   read+decode '
                   f'{each:>10,.0f} msg/s one by one, {bulk:>10,.0f} msg/s bulk   '
                   f'{size / args.messages:.0f} B/msg')
+        results = bench_readers(tmp, args.compare_episodes, args.horizon, args.users,
+                                args.repeats)
+        print(f'read every message of a {args.compare_episodes} x {args.horizon}-slot run, '
+              f'median of {args.repeats}')
+        for name, count, seconds in results:
+            print(f'  {name:28s} {count:>7,} messages {seconds * 1e3:>9,.0f} ms '
+                  f'{count / seconds:>12,.0f} msg/s')
         slots = args.episodes * args.horizon
         run = tmp / 'run.mcap'
         start = time.perf_counter()

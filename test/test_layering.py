@@ -29,6 +29,8 @@ LAYERS = [
     ("core", ["channel", "channel_map", "loaders", "scenarios", "sim", "symmetry", "features", "baselines",
               "optimal", "evaluate", "plots", "progress"]),
     # storage (rosbag2 MCAP) and the middleware, neither knowing of the other or of learning
+    # ROS 2 message types, their type hashes and the CDR codec, below storage and middleware
+    ("wire", ["wire"]),
     ("storage", ["bag", "transport"]),
     ("learner", ["learner"]),
     # what builds a policy from a name, and the gymnasium face of the simulator

@@ -27,7 +27,7 @@ import time
 
 import pytest
 
-from uav_rl_ros.transport import cdr, msgs
+from uav_rl_ros.wire import cdr, msgs
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
 
 from test_nodes_helpers import NodeProc, Wire, node_env, take, wait_for

@@ -23,7 +23,7 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.base import Nodetype
 
-from uav_rl_ros.transport import cdr, msgs
+from uav_rl_ros.wire import cdr, msgs
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 NAMES = sorted(msgs.TYPES)

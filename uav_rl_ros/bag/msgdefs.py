@@ -24,6 +24,8 @@ Jazzy type store of rosbags, and the RIHS01 hashes against ones computed from it
 
 import re
 
+from ..wire.msgs import TYPE_HASHES as ALL_TYPE_HASHES
+
 
 SEPARATOR = '=' * 80
 
@@ -79,26 +81,14 @@ _OWN = {
     'visualization_msgs/msg/MarkerArray': 'visualization_msgs/Marker[] markers\n',
 }
 
-# RIHS01 type hashes (ROS 2 type description hashes), as Jazzy's rmw announces them.
-TYPE_HASHES = {
-    'geometry_msgs/msg/Twist':
-        'RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a',
-    'std_msgs/msg/Float64MultiArray':
-        'RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f',
-    'std_msgs/msg/Float64':
-        'RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a',
-    'geometry_msgs/msg/PointStamped':
-        'RIHS01_4c0296af86e01e562e9e0405d138a01537247580076c58ea38d7923ac1045897',
-    'nav_msgs/msg/Path':
-        'RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b',
-    'visualization_msgs/msg/MarkerArray':
-        'RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf',
-    'std_msgs/msg/String':
-        'RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18',
-}
-
-# The types of the topics in msg_docs/topics.md.
-TRACKING_TYPES = tuple(TYPE_HASHES)
+# The types of the topics in msg_docs/topics.md, and their RIHS01 type hashes (one
+# table for the package, in ``wire.msgs``).
+TRACKING_TYPES = (
+    'geometry_msgs/msg/Twist', 'std_msgs/msg/Float64MultiArray', 'std_msgs/msg/Float64',
+    'geometry_msgs/msg/PointStamped', 'nav_msgs/msg/Path', 'visualization_msgs/msg/MarkerArray',
+    'std_msgs/msg/String',
+)
+TYPE_HASHES = {name: ALL_TYPE_HASHES[name] for name in TRACKING_TYPES}
 
 _FIELD_TYPE = re.compile(r'^\s*([A-Za-z0-9_]+/[A-Za-z0-9_]+)')
 

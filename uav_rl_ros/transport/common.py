@@ -21,6 +21,8 @@ import threading
 import time
 from dataclasses import dataclass, replace
 
+from ..wire.msgs import normalize_type_name
+
 __all__ = [
     'QoS', 'RELIABLE', 'SENSOR', 'LATCHED', 'ParameterError', 'TransportError',
     'LoggerBase', 'StderrLogger', 'coerce_parameter', 'check_parameter_defaults',
@@ -50,16 +52,6 @@ def install_signal_handlers():
         for sig, old in previous.items():
             signal.signal(sig, old)
     return restore
-
-
-def normalize_type_name(ros_type: str) -> str:
-    """Accept ``pkg/Name`` as well as ``pkg/msg/Name``; return the long form."""
-    parts = ros_type.split('/') if isinstance(ros_type, str) else []
-    if len(parts) == 2:
-        parts = [parts[0], 'msg', parts[1]]
-    if len(parts) != 3 or not all(parts):
-        raise ValueError(f'not a ROS message type name: {ros_type!r}')
-    return '/'.join(parts)
 
 
 class ParameterError(ValueError):

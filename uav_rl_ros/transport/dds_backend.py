@@ -47,7 +47,7 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds._clayer import ddspy_take, ddspy_write
 
-from . import cdr, msgs
+from ..wire import cdr, msgs
 from .common import (
     ParameterError, ParameterStore, QoS, SEVERITY_LEVELS, StderrLogger, TransportError,
     check_parameter_defaults, parameter_type)

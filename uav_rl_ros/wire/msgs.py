@@ -33,12 +33,21 @@ from cyclonedds.idl import IdlStruct
 from cyclonedds.idl import types as t
 
 from . import cdr
-from .common import normalize_type_name
 
 __all__ = [
     'TYPES', 'TYPE_HASHES', 'SERVICES', 'dds_type_name', 'serialize', 'deserialize',
     'ros_type_name', 'normalize_type_name',
 ]
+
+
+def normalize_type_name(ros_type: str) -> str:
+    """Accept ``pkg/Name`` as well as ``pkg/msg/Name``; return the long form."""
+    parts = ros_type.split('/') if isinstance(ros_type, str) else []
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise ValueError(f'not a ROS message type name: {ros_type!r}')
+    return '/'.join(parts)
 
 
 def dds_type_name(ros_type: str) -> str:

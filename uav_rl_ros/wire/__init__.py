@@ -1,0 +1,20 @@
+# Copyright 2026 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""ROS 2 messages on the wire, below both the middleware and the bags.
+
+``msgs`` holds the Jazzy message types (as Cyclone DDS ``IdlStruct`` classes) and their
+RIHS01 type hashes; ``cdr`` the one CDR codec of those classes. ``transport`` sends them
+and ``bag`` stores them; neither knows of the other, both build on this package.
+"""
