@@ -30,7 +30,7 @@ from uav_rl_ros.learner.buffer import ReplayBuffer
 from uav_rl_ros.learner.checkpoint import (CheckpointError, read_checkpoint, save_checkpoint)
 from uav_rl_ros.learner.config import ConfigError, TrainConfig
 from uav_rl_ros.learner.dpg import DPGAgent
-from uav_rl_ros.learner.agent import load_agent, load_dpg_policy
+from uav_rl_ros.learner.agent import DpgPolicy, load_agent, load_dpg_policy
 from uav_rl_ros.learner.networks import to_move
 from uav_rl_ros.learner.train import Trainer
 from uav_rl_ros.scenarios import load_scenario
@@ -199,7 +199,8 @@ def test_validation_over_several_scenarios(tmp_path):
     assert p05 == pytest.approx(min(p for _, p in alone))
     assert alone[0][0] != pytest.approx(alone[1][0])
     assert both.val_score == pytest.approx(mean)
-    # margin_es: the worst margin over the es baseline on the same users decides.
+    # margin_es: the worst paired margin over the es baseline on the same users, plus its
+    # standard error (a tie within one s.e. is a tie), decides.
     from uav_rl_ros.baselines import make_baseline
     from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
     from uav_rl_ros.learner.train import VAL_SEED
@@ -212,8 +213,12 @@ def test_validation_over_several_scenarios(tmp_path):
     for n, (m, _) in zip(names, alone):
         scn = load_scenario(n)
         users = eval_users(scn, 3, VAL_SEED)
-        es = rollout(make_baseline("es", scn), scn, users, VAL_SEED).returns / optimal_returns(scn, users)[0]
-        want.append(m - es.mean())
+        opt = optimal_returns(scn, users)[0]
+        es = rollout(make_baseline("es", scn), scn, users, VAL_SEED).returns / opt
+        pol = DpgPolicy(margin.agent, scn.horizon, scn.max_step, start=scn.start, area=scn.area)
+        d = rollout(pol, scn, users, VAL_SEED).returns / opt - es
+        assert d.mean() == pytest.approx(m - es.mean())
+        want.append(d.mean() + d.std(ddof=1) / np.sqrt(d.size))
     assert margin.val_score == pytest.approx(min(want))
 
 
