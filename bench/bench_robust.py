@@ -138,6 +138,55 @@ def run_case(c: dict, episodes: int, seed: int, spec: str, opt_cache: dict) -> d
     return row
 
 
+GROUPS = (("homogeneous/", "homogeneous, 8 symmetries"), ("heterogeneous/", "heterogeneous, 8 symmetries"),
+          ("two-stage/", "two-stage, 8 symmetries"), ("start_", "random start, users anywhere"),
+          ("K", "K = 1 ... 100, and varying"), ("spread", "power spread 0 / 10 / 20 dB"),
+          ("clusters", "2 and 3 clusters"), ("waypoint", "random waypoint 0.5 / 1 m per slot"),
+          ("rss_noise", "RSS noise 0.5 / 1 / 3 dB"), ("shadow", "correlated shadowing 4 / 8 dB, 20 / 50 m"),
+          ("los_", "LoS/NLoS: suburban ... high-rise"), ("fading", "Rayleigh averaged over M = 10 / 100"),
+          ("altitude", "altitude 50 / 100 m"), ("pathloss", "path-loss exponent 2.5 / 3"),
+          ("horizon", "horizon 50 / 150"))
+
+
+def compact_table(rows: list[dict]) -> str:
+    """One line per group of cases: the range of each policy's mean ratio and the verdicts."""
+    lines = ["| cases | n | dpg | es | es_filtered | oracle | dpg vs es_filtered |", "|---|---|---|---|---|---|---|"]
+    for prefix, label in GROUPS:
+        grp = [r for r in rows if r["case"].startswith(prefix)]
+        if not grp:
+            continue
+
+        def rng(p):
+            v = [r[p]["mean"] for r in grp]
+            return f"{min(v):.3f}" if len(v) == 1 or min(v) == max(v) else f"{min(v):.3f}-{max(v):.3f}"
+        verdicts = [verdict(r) for r in grp]
+        counts = ", ".join(f"{verdicts.count(v)} {v}" for v in ("above", "tie", "BELOW") if verdicts.count(v))
+        lines.append(f"| {label} | {len(grp)} | {rng('dpg')} | {rng('es')} | {rng('es_filtered')} | "
+                     f"{rng('oracle')} | {counts} |")
+    return "\n".join(lines)
+
+
+def markdown(rows: list[dict], skipped: list[dict], a) -> str:
+    """docs/robustness.md: the compact table, then every case with its figures and reason."""
+    out = [f"# The robustness suite\n",
+           f"`python bench/bench_robust.py --episodes {a.episodes} --seed {a.seed} --policy {a.policy} "
+           f"--markdown docs/robustness.md` (this file and `docs/robust.json`). J / J optimal, mean "
+           f"(p05) over {a.episodes} seeded episodes per case, every policy on the same episodes; "
+           "`dpg - es_filtered` is paired per episode, with its standard error; 'tie' is within one "
+           "standard error. The yardstick on channels the SCA cannot model (shadowing, LoS) is "
+           "explained in channels.md; a ratio above 1 is possible there.\n",
+           compact_table(rows), "",
+           "| case | dpg | es | es_filtered | oracle | hover | random | dpg - es_filtered (s.e.) | | why it is in the suite |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        cells = " | ".join(f"{r[p]['mean']:.3f} ({r[p]['p05']:.3f})" for p in POLICIES)
+        out.append(f"| {r['case']} | {cells} | {r['dpg_minus_es_filtered']:+.4f} ({r['dpg_minus_es_filtered_se']:.4f}) "
+                   f"| {verdict(r)} | {r['why']} |")
+    for sk in skipped:
+        out.append(f"| {sk['case']} | skipped: {sk['why']} |")
+    return "\n".join(out) + "\n"
+
+
 def verdict(row: dict) -> str:
     d, se = row["dpg_minus_es_filtered"], row["dpg_minus_es_filtered_se"]
     return "above" if d > se else ("tie" if d >= -se else "BELOW")
@@ -150,6 +199,7 @@ def main(argv=None) -> int:
     ap.add_argument("--policy", default="dpg", help="the learned policy: dpg (shipped default) or dpg:PATH")
     ap.add_argument("--only", nargs="*", help="case names, or prefixes ending in '/' or '*'")
     ap.add_argument("--out", default="docs/robust.json")
+    ap.add_argument("--markdown", help="also write the per-case table, with why each case is in, here")
     a = ap.parse_args(argv)
     if a.episodes < 2 or a.seed < 0:
         print(f"bench_robust: --episodes must be >= 2 and --seed >= 0, got {a.episodes}, {a.seed}", file=sys.stderr)
@@ -179,11 +229,15 @@ def main(argv=None) -> int:
                "wall_s": round(time.perf_counter() - t0, 1)}
     print(f"\n{len(rows)} cases run, {len(skipped)} skipped; dpg below es_filtered (beyond one s.e.) on: "
           f"{', '.join(below) or 'none'}")
+    print("\n" + compact_table(rows))
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"episodes": a.episodes, "seed": a.seed, "policy": a.policy, "summary": summary,
                                "rows": rows, "skipped": skipped}, indent=1))
     print(f"wrote {out}")
+    if a.markdown:
+        Path(a.markdown).write_text(markdown(rows, skipped, a))
+        print(f"wrote {a.markdown}")
     return 0
 
 
