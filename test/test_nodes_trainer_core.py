@@ -376,3 +376,30 @@ def test_the_shipped_policy_is_the_first_bar(tmp_path):
     assert np.isfinite(shipped)
     # the trainer's untrained agent is far below the shipped policy
     assert core.trainer.val_score < shipped
+
+
+BAD_STARTS = [
+    {"max_step": True}, {"max_step": 1e300}, {"max_step": -1.0}, {"max_step": "2"},
+    {"horizon": True}, {"horizon": 0}, {"start": [10**400, 0]}, {"start": [True, 1.0]},
+    {"start": [float("nan"), 1.0]},
+]
+
+
+@pytest.mark.parametrize("bad", BAD_STARTS, ids=lambda b: repr(b)[:24])
+def test_trainer_and_policy_refuse_the_same_bad_start_events(tmp_path, bad):
+    """One parse of the start event for both cores: what the policy refuses (a bool, a V
+    beyond MAX_STEP_LIMIT, an int beyond the double range) the trainer refuses too, so
+    both fly the same T, V and q_0."""
+    from test_nodes_policy_core import _core
+    trainer = TrainerCore(_cfg(), tmp_path / "t", resume=False)
+    policy, _ = _core("hover")
+    before = [(c.horizon, c.max_step) for c in (trainer, policy)]
+    start_before = trainer.start.copy()
+    event = {"event": "start", "episode": 0, "horizon": 75, "max_step": 2.0, **bad}
+    for core in (trainer, policy):
+        core.on_episode(dict(event))
+    good = {k: v for k, v in event.items() if k not in bad}
+    assert [(c.horizon, c.max_step) for c in (trainer, policy)] == [
+        (good.get("horizon", h), good.get("max_step", v)) for h, v in before]
+    if "start" in bad:
+        assert np.array_equal(trainer.start, start_before) and policy._start is None

@@ -27,7 +27,8 @@ import numpy as np
 
 __all__ = [
     'RSS_OFFSET', 'THROTTLE_S', 'BadMessage', 'RssSample', 'parse_rss', 'rss_data',
-    'parse_event', 'guarded', 'LateCopies',
+    'parse_event', 'EpisodeStart', 'parse_episode_start', 'MAX_STEP_LIMIT', 'guarded',
+    'LateCopies',
 ]
 
 RSS_OFFSET = 2
@@ -105,6 +106,61 @@ def parse_event(text: str) -> dict:
         raise BadMessage(f'/uav/episode message is not a start or end event: {text[:60]!r}',
                          'event')
     return event
+
+
+MAX_STEP_LIMIT = 1e4
+"""Largest V (metres per slot) an episode start event may set; beyond it is a bad value."""
+
+
+def _number(x) -> bool:
+    """A finite JSON number: not a bool (JSON true), not an int beyond the double range."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
+
+
+@dataclass(frozen=True)
+class EpisodeStart:
+    """What a /uav/episode start event tells of the episode to come; None where it did not.
+
+    ``bad`` lists ``(field, value)`` of what was given but refused, for a warning.
+    """
+
+    start: tuple | None
+    """q_0 (x, y) in metres, when the event names one."""
+    horizon: int | None
+    """T, an int >= 1."""
+    max_step: float | None
+    """V in metres per slot, 0 < V <= MAX_STEP_LIMIT."""
+    bad: tuple = ()
+
+
+def parse_episode_start(event: dict):
+    """Check the fields of a start event (from parse_event); None for an end event.
+
+    The policy and the trainer both read T, V and q_0 here, so they agree on the episode.
+    """
+    if event.get('event') != 'start':
+        return None
+    bad = []
+    start = event.get('start')
+    if not (isinstance(start, list) and len(start) == 2 and all(map(_number, start))):
+        if start is not None:
+            bad.append(('start', start))
+        start = None
+    horizon = event.get('horizon')
+    if not (isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1):
+        bad.append(('horizon', horizon))
+        horizon = None
+    max_step = event.get('max_step')
+    if max_step is not None and not (_number(max_step) and 0 < max_step <= MAX_STEP_LIMIT):
+        bad.append(('max_step', max_step))
+        max_step = None
+    return EpisodeStart(None if start is None else (float(start[0]), float(start[1])),
+                        horizon, None if max_step is None else float(max_step), tuple(bad))
 
 
 class LateCopies:

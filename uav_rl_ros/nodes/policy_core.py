@@ -38,7 +38,7 @@ import math
 
 import numpy as np
 
-from .common import BadMessage, parse_rss, RssSample
+from .common import BadMessage, parse_episode_start, parse_rss, RssSample
 from ..scenarios import Scenario
 from ..sim import Observation, polar_to_xy, sanitize_move
 
@@ -157,17 +157,6 @@ def _ignore(*_args):
     return None
 
 
-MAX_STEP_LIMIT = 1e4
-"""Largest V (metres per slot) an episode start event may set; beyond it is a bad value."""
-
-
-def _finite_number(x) -> bool:
-    try:
-        return math.isfinite(x)
-    except OverflowError:      # an int beyond the double range
-        return False
-
-
 class PolicyCore:
     """Gap-aware driver of one Policy for the stream of /uav/rss samples."""
 
@@ -197,29 +186,24 @@ class PolicyCore:
 
     def on_episode(self, event: dict):
         """Take T (and V) of the episode to come from a /uav/episode start event."""
-        if event.get('event') != 'start':
+        parsed = parse_episode_start(event)
+        if parsed is None:
             return
-        start = event.get('start')
-        self._start = None
-        if (isinstance(start, list) and len(start) == 2
-                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and _finite_number(v)
-                        for v in start)):
-            self._start = np.array([float(start[0]), float(start[1])])   # a random start per episode
-        horizon, max_step = event.get('horizon'), event.get('max_step')
-        if isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1:
-            self.horizon = horizon
+        # a random start per episode, when the event names it
+        self._start = None if parsed.start is None else np.array(parsed.start)
+        bad = dict(parsed.bad)
+        if parsed.horizon is not None:
+            self.horizon = parsed.horizon
         else:
             self.warn('episode_event', f'/uav/episode start without a valid horizon '
-                      f'({horizon!r}); keeping T = {self.horizon}')
-        if max_step is not None:
-            if (isinstance(max_step, (int, float)) and not isinstance(max_step, bool)
-                    and _finite_number(max_step) and 0 < max_step <= MAX_STEP_LIMIT):
-                if float(max_step) != self.max_step:
-                    self.info(f'max_step V = {max_step:g} m from the episode start event')
-                self.max_step = float(max_step)
-            else:
-                self.warn('episode_event', f'/uav/episode start with a bad max_step '
-                          f'{max_step!r}; keeping V = {self.max_step:g}')
+                      f'({bad.get("horizon")!r}); keeping T = {self.horizon}')
+        if parsed.max_step is not None:
+            if parsed.max_step != self.max_step:
+                self.info(f'max_step V = {parsed.max_step:g} m from the episode start event')
+            self.max_step = parsed.max_step
+        elif 'max_step' in bad:
+            self.warn('episode_event', f'/uav/episode start with a bad max_step '
+                      f'{bad["max_step"]!r}; keeping V = {self.max_step:g}')
 
     def on_reward(self, reward: float):
         """Take a /uav/reward R_t: it belongs to the next /uav/rss (or to one waiting)."""

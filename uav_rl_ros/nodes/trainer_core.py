@@ -40,7 +40,7 @@ import time
 
 import numpy as np
 
-from .common import BadMessage, LateCopies, parse_rss, RssSample
+from .common import BadMessage, LateCopies, parse_episode_start, parse_rss, RssSample
 from ..features import RATE_STATES, DifferenceWindow, probe_angle
 from ..learner.agent import build_state
 from ..learner.checkpoint import save_checkpoint
@@ -117,17 +117,15 @@ class TrainerCore:
     # -- inputs ---------------------------------------------------------------------------
 
     def on_episode(self, event: dict):
-        if event.get('event') != 'start':
+        parsed = parse_episode_start(event)
+        if parsed is None:
             return
-        start = event.get('start')
-        if (isinstance(start, list) and len(start) == 2
-                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in start)):
-            self.start = np.array(start, float)    # where the UAV begins: its first probe
-        horizon, max_step = event.get('horizon'), event.get('max_step')
-        if isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1:
-            self.horizon = horizon
-        if isinstance(max_step, (int, float)) and math.isfinite(max_step) and max_step > 0:
-            self.max_step = float(max_step)
+        if parsed.start is not None:
+            self.start = np.array(parsed.start)    # where the UAV begins: its first probe
+        if parsed.horizon is not None:
+            self.horizon = parsed.horizon
+        if parsed.max_step is not None:
+            self.max_step = parsed.max_step
 
     def on_rss(self, data, data_offset: int = 2):
         try:
