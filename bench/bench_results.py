@@ -17,7 +17,7 @@
     python bench/bench_results.py --episodes 200 --seed 1 [--policy dpg:PATH] [--out results.json]
 
 For each built-in scenario it draws the users of `uav-rl eval --episodes N --seed S`,
-solves the SCA optimum of each episode once, and flies hover, random, oracle, es and the
+solves the SCA optimum of each episode once, and flies hover, random, oracle, es, es_filtered and the
 learned policy on exactly those users -- and, where the package ships a policy trained on
 that scenario alone (`dpg:two-stage`), that one too ("dpg/scenario"); it prints mean /
 p05 ratios (J / J optimal) as a markdown table and writes everything to JSON. Same
@@ -36,7 +36,7 @@ from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.learner.agent import shipped_policy_names
 from uav_rl_ros.scenarios import BUILTIN, load_scenario
 
-POLICIES = ("hover", "random", "oracle", "es", "dpg", "dpg/scenario")
+POLICIES = ("dpg", "dpg/scenario", "es", "es_filtered", "oracle", "random", "hover")
 
 
 def main(argv=None) -> int:
