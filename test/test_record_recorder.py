@@ -104,3 +104,36 @@ def test_default_output_names():
     now = datetime(2025, 3, 4, 5, 6, 7)
     assert default_output(False, now) == "tracking_2025-03-04_05-06-07.mcap"
     assert default_output(True, now) == "tracking_2025-03-04_05-06-07"
+
+
+def test_a_late_reward_lands_in_its_slot_by_source_timestamp(tmp_path):
+    """Under load a reliable retransmission of slot 2's /uav/reward reaches the recorder
+    after slot 3's /uav/rss. Recorded with the DDS source timestamps as publish times, the
+    tracking reader still gives every slot its own reward (the test_record_nodes flake)."""
+    path = tmp_path / "late.mcap"
+    rec = TrackingRecorder(path, _topics(), repeat_topics=["/uav/rss"])
+    k, horizon = 2, 4
+    rss = np.arange((horizon + 1) * k, dtype=float).reshape(horizon + 1, k) - 90.0
+    event = {"episode": 0, "slot": 0, "horizon": horizon, "num_users": k}
+    sent = []   # (source stamp, topic, payload) in sim_node's publish order
+    t = 1_000_000
+    sent.append((t, "/uav/episode", cdr.encode_string(json.dumps({"event": "start", **event}))))
+    for s in range(horizon + 1):
+        if s:
+            sent.append((t := t + 10, "/uav/reward", cdr.encode_float64(float(s))))
+        sent.append((t := t + 10, "/uav/rss", cdr.encode_rss(0, s, rss[s])))
+        if s < horizon:
+            sent.append((t := t + 10, "/uav/cmd_move", cdr.encode_twist(1.0, 0.0)))
+    sent.append((t + 10, "/uav/episode",
+                 cdr.encode_string(json.dumps({**event, "event": "end", "return": 10.0}))))
+    late = next(i for i, m in enumerate(sent) if m[1] == "/uav/reward"
+                and cdr.decode_float64(m[2]) == 2.0)
+    arrival = sent[:late] + sent[late + 1:late + 3] + [sent[late]] + sent[late + 3:]
+    assert [m[1] for m in arrival[late:late + 3]] == ["/uav/rss", "/uav/cmd_move", "/uav/reward"]
+    for stamp, topic, payload in arrival:
+        rec.message(topic, payload, stamp)
+    rec.close()
+    (ep,) = read_tracking_run(path)
+    assert ep.complete
+    np.testing.assert_array_equal(ep.reward, np.arange(1, horizon + 1))
+    np.testing.assert_array_equal(ep.rss_db, rss)

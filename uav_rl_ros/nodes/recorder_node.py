@@ -38,8 +38,11 @@ Parameters:
   it. That is sim_node re-publishing a slot whose move went missing (``retransmit_s``);
   recorded twice, the slot would read as the start of a new episode.
 
-Log time and publish time of a message are both its receive time, made strictly
-increasing in callback order, which is the order the tracking reader matches slots by.
+Log time is the receive time, made strictly increasing in callback order; publish time
+is the DDS source timestamp, the publisher's clock when it wrote the sample (as rosbag2
+records it). The tracking reader matches slots in publish-time order, so a sample that
+arrives late (a reliable retransmission under load, after samples of other topics
+published later) still lands in its own slot.
 SIGINT/SIGTERM close the bag cleanly (summary, ``rosbag2`` metadata record, and
 ``metadata.yaml`` for a bag directory).
 
@@ -153,9 +156,10 @@ class TrackingRecorder:
             self._last_ns = now
             return now
 
-    def message(self, topic: str, data) -> bool:
+    def message(self, topic: str, data, publish_ns: int = 0) -> bool:
         """Record one message of ``topic`` as received (CDR bytes); False if left out.
 
+        ``publish_ns`` is the DDS source timestamp (0: unknown, the receive time is used).
         For the ``repeat_topics``, a payload identical to that topic's previous one is
         left out (a retransmission).
         """
@@ -167,7 +171,7 @@ class TrackingRecorder:
                     return False
                 self._last_payload[topic] = data
         t = self._receive_time()
-        self.writer.write(topic, data, t, t)
+        self.writer.write(topic, data, t, publish_ns or t)
         self.messages += 1
         return True
 
@@ -207,7 +211,7 @@ class RecorderNode:
         self.output = os.path.abspath(output)
         for rel, ros_type, profile in wanted:
             self.node.create_subscription(ros_type, rel, self._writer_for(names[rel]),
-                                          _reader_qos(profile), raw=True)
+                                          _reader_qos(profile), raw=True, stamped=True)
         self.node.create_subscription(TRUTH_TOPIC[1], TRUTH_TOPIC[0], self._on_truth,
                                       _reader_qos(TRUTH_TOPIC[2]), raw=True)
         self.logger.info(f'recording {len(wanted)} topics under {ns} (+ {names["sim/truth"]} '
@@ -216,9 +220,9 @@ class RecorderNode:
     def _writer_for(self, topic):
         record = self.recorder.message
 
-        def callback(data):
+        def callback(data, source_ns):
             try:
-                record(topic, data)
+                record(topic, data, source_ns)
             except BagError as err:   # the disk filled, the bag was closed: say so, go on
                 self.logger.warn_throttled(f'write:{topic}', 5.0, f'{topic}: {err}')
         return callback

@@ -277,13 +277,14 @@ class DdsPublisher:
 
 class DdsSubscription:
     def __init__(self, node: 'DdsNode', ros_type: str, topic: str, callback, qos: QoS,
-                 raw: bool):
+                 raw: bool, stamped: bool = False):
         self.ros_type = msgs.normalize_type_name(ros_type)
         self.msg_type = message_class(self.ros_type)
         self.topic_name = node.resolve_topic(topic)
         self.callback = callback
         self.qos = qos
         self.raw = raw
+        self.stamped = stamped
         part = node._part
         dds_topic = part.topic('rt' + self.topic_name, self.msg_type)
         self._reader = DataReader(part.dp, dds_topic, qos=_endpoint_qos(qos, self.ros_type))
@@ -663,9 +664,9 @@ class DdsNode:
         return pub
 
     def create_subscription(self, ros_type: str, topic: str, callback, qos: QoS,
-                            raw: bool = False) -> DdsSubscription:
+                            raw: bool = False, stamped: bool = False) -> DdsSubscription:
         self._check_alive()
-        sub = DdsSubscription(self, ros_type, topic, callback, qos, raw)
+        sub = DdsSubscription(self, ros_type, topic, callback, qos, raw, stamped)
         self._subs.append(sub)
         self._waitset.attach(sub._condition)
         self._part.announce()
@@ -723,13 +724,14 @@ class DdsNode:
                 ready.append((stamp, sub, data))
         if len(self._subs) > 1:
             ready.sort(key=lambda item: item[0])
-        for _, sub, data in ready:
+        for stamp, sub, data in ready:
             if not self._alive:
                 return ran
-            if sub.raw:
-                sub.callback(data)
+            msg = data if sub.raw else cdr.decode(sub.msg_type, data)
+            if sub.stamped:
+                sub.callback(msg, stamp)    # the writer's source timestamp, ns since epoch
             else:
-                sub.callback(cdr.decode(sub.msg_type, data))
+                sub.callback(msg)
             ran += 1
         now = time.monotonic_ns()
         for timer in list(self._timers):

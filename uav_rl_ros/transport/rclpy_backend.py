@@ -158,13 +158,17 @@ class RclpyPublisher:
 
 class RclpySubscription:
     def __init__(self, node: 'RclpyNode', ros_type: str, topic: str, callback, qos: QoS,
-                 raw: bool):
+                 raw: bool, stamped: bool = False):
         self.ros_type = normalize_type_name(ros_type)
         self.msg_type = message_class(self.ros_type)
         self.callback = callback
         self.qos = qos
         self.raw = raw
         self._node = node._node
+        if stamped:
+            # rclpy passes rmw's MessageInfo to a callback of two arguments.
+            def callback(msg, info, _user=callback):
+                _user(msg, info['source_timestamp'])
         self._sub = node._node.create_subscription(
             self.msg_type, topic, callback, _profile(qos), raw=raw)
         self.topic_name = self._sub.topic_name
@@ -291,8 +295,8 @@ class RclpyNode:
         return RclpyPublisher(self, ros_type, topic, qos)
 
     def create_subscription(self, ros_type: str, topic: str, callback, qos: QoS,
-                            raw: bool = False) -> RclpySubscription:
-        return RclpySubscription(self, ros_type, topic, callback, qos, raw)
+                            raw: bool = False, stamped: bool = False) -> RclpySubscription:
+        return RclpySubscription(self, ros_type, topic, callback, qos, raw, stamped)
 
     def create_timer(self, period_s: float, callback):
         return self._node.create_timer(period_s, callback)
