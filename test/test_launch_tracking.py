@@ -15,7 +15,9 @@
 """launch_testing test of ``tracking.launch.py`` (the ROS way to test a launch file):
 one lockstep episode flown by the launched sim_node and policy_node, every process
 ending with code 0. Needs launch_testing and the package installed in a sourced
-workspace (``colcon build``); skipped elsewhere. Run: ``launch_test`` or pytest."""
+workspace (``colcon build``); skipped elsewhere. Run: ``launch_test
+test/test_launch_tracking.py``; under pytest it runs only where launch_testing's pytest
+plugin loads (Jazzy's declares the py.path hook arguments that pytest 8.1 removed)."""
 
 import os
 import tempfile
@@ -35,6 +37,16 @@ import launch  # noqa: E402
 from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
 import launch_testing.actions  # noqa: E402
 import launch_testing.asserts  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _needs_the_launch_testing_plugin(request):
+    """Without launch_testing's pytest plugin (``-p no:launch_testing``) pytest would
+    call the test methods below as plain unittest methods, without ``proc_output``."""
+    if not request.config.pluginmanager.hasplugin('launch_testing'):
+        pytest.skip('the launch_testing pytest plugin is not loaded (-p no:launch_testing; '
+                    "Jazzy's does not load under pytest >= 8.1); run: launch_test "
+                    'test/test_launch_tracking.py')
 
 
 @pytest.mark.launch_test
