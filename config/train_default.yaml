@@ -15,7 +15,7 @@ window: 4
 action: disc
 actor_base: es                       # action = filtered es move + learned correction
 residual_scale: 1.0                  # es step x 0.5 .. x 2
-residual_penalty: 0.1                # stay near es where it does not pay to leave it
+residual_penalty: 0.5                # stay near es where it does not pay to leave it
 random_warmup: false
 actor_init: random                   # (the residual's last layer starts at zero: it flies es_filtered)
 feature: none
@@ -38,11 +38,11 @@ updates_per_step: 2
 num_envs: 32
 exploration_noise: 0.15
 exploration_noise_final: 0.03
-noise_decay_episodes: 12000
+noise_decay_episodes: 9000
 reward_transform: log_diff
 reward_scale: 10.0
 grad_clip: 10.0
-episodes: 16000
+episodes: 12000
 time_budget_min: 0
 seed: 0
 torch_threads: 1

@@ -65,7 +65,7 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args) -> int:
-    from .plots import learning_curve_figure
+    from .plots import learning_curve_figure, margin_curve_figure
 
     out = Path(args.out or f"figures-{datetime.now():%Y%m%d-%H%M%S}")
     out.mkdir(parents=True, exist_ok=True)
@@ -82,7 +82,7 @@ def _run(args) -> int:
     # A non-default channel, as the UAV meets it: the RSS map of one episode.
     from .channel_map import rss_map_figure
     rss_map_figure(out / "rss_map_correlated_shadowing.png", "heterogeneous", args.seed)
-    curves = {}
+    curves, margins = {}, {}
     for run in args.run:
         p = Path(run) / "curve.json"
         if not p.is_file():
@@ -93,10 +93,14 @@ def _run(args) -> int:
             val = cfg.get("val_scenario", "?")
             val = "+".join(val) if isinstance(val, list) else val
             curves[f'{cfg.get("name", Path(run).name)} ({val})'] = data["curve"]
+            if cfg.get("val_select") == "margin_es" and all("val_score" in r for r in data["curve"]):
+                margins[cfg.get("name", Path(run).name)] = data["curve"]
         except (ValueError, KeyError) as e:
             raise CliError(f"--run {run!r}: unreadable curve.json ({e})") from None
     if curves:
         learning_curve_figure(out / "learning_curve.png", curves)
+    for label, rows in margins.items():     # runs selected by their margin over a baseline
+        margin_curve_figure(out / f"margin_{label}.png", rows, label)
     (out / "figures.json").write_text(json.dumps(summary, indent=1))
     for scn, js in summary.items():
         opt = js["optimal"]

@@ -95,6 +95,21 @@ def learning_curve_figure(path, curves: dict) -> Path:
     return _save(fig, path)
 
 
+def margin_curve_figure(path, rows: list, label: str) -> Path:
+    """The model-selection score of a run against its validations: worst paired margin + s.e."""
+    fig, ax = plt.subplots(figsize=(5.0, 3.4), dpi=120)
+    ep = [r["episodes"] for r in rows]
+    ax.plot(ep, [r["val_score"] for r in rows], marker=".", label=label)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("training episodes")
+    ax.set_ylabel("worst validation margin + s.e.")
+    ax.set_title("over the baseline the actor starts from (0 = a tie)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def _save(fig, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

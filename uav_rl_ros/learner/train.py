@@ -249,9 +249,9 @@ class Trainer:
         best = self.best_val if np.isfinite(self.best_val) else -np.inf
         score = self.val_score
         row["val_score"] = progress["val_score"] = score
-        if self.agent.updates == 0:
-            # Before any update the policy is its initialisation (for actor_base 'es', es_filtered
-            # itself): written so a policy file exists, never kept over one that has learned.
+        if self.agent.updates <= self.cfg.critic_warmup:
+            # Until the actor's first update the policy is its initialisation (for actor_base 'es',
+            # es_filtered itself): written so a policy file exists, never kept over a learned one.
             save_checkpoint(self.out / POLICY, self.agent, progress, full=False)
         elif not np.isfinite(score) or score > best:
             self.best_val = score
