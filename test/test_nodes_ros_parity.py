@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import importlib.util
 import itertools
+import re
 import signal
 import time
 
@@ -203,6 +204,42 @@ def test_sim_node_publishes_clock_and_refuses_use_sim_time(wire):
     lines = [ln for ln in refused.stderr.splitlines() if "error" in ln]
     assert len(lines) == 1 and "use_sim_time" in lines[0] and "publishes /clock" in lines[0]
     assert "Traceback" not in refused.stderr
+
+
+@pytest.mark.parametrize("node", ["policy_node", "trainer_node"])
+def test_use_sim_time_runs_on_sim_nodes_clock_or_is_refused(wire, tmp_path, node):
+    """use_sim_time:=true on policy_node / trainer_node: on rclpy the node runs on
+    sim_node's /clock (the parameter reads true; the lockstep episode is flown, the
+    trainer takes its transitions); on the DDS backend it is one line and exit 2."""
+    w, env, procs = wire
+    args = ["--ros-args", "-p", "use_sim_time:=true"]
+    args += (["-p", f"out_dir:={tmp_path}", "-p", "flying_policy:=''"]
+             if node == "trainer_node" else ["-p", "policy:=hover"])
+    proc = NodeProc(node, args, env)
+    procs.append(proc)
+    if env["UAV_RL_TRANSPORT"] == "dds":
+        assert proc.wait(60) == 2
+        lines = [ln for ln in proc.stderr.splitlines() if "error" in ln]
+        assert len(lines) == 1 and "use_sim_time" in lines[0] and "rclpy" in lines[0], \
+            proc.stderr
+        assert "Traceback" not in proc.stderr
+        return
+    proc.wait_line("answering /uav/rss" if node == "policy_node" else "training config",
+                   timeout=120)
+    assert ParamClient(w, f"/{node}").get("use_sim_time") == (1, True)
+    if node == "trainer_node":
+        policy = NodeProc("policy_node", ["--ros-args", "-p", "policy:=hover"], env)
+        procs.append(policy)
+        policy.wait_line("answering /uav/rss", timeout=120)
+    sim = _sim(wire, *FAST)
+    assert sim.wait(120) == 0, sim.stderr
+    sim.wait_line(r"episode 0: J = ")
+    time.sleep(1.0)   # let the trainer take the last slots still queued before it stops
+    assert proc.stop() == 0 and "Traceback" not in proc.stderr, proc.stderr
+    if node == "trainer_node":   # saved at exit if not before: the episode's transitions
+        taken = [int(n) for n in re.findall(r"checkpoint: (\d+) live transitions",
+                                            proc.stderr)]
+        assert taken and max(taken) > 0, proc.stderr
 
 
 @pytest.mark.parametrize("node,after", [("policy_node", "transport: "),
