@@ -48,10 +48,13 @@ setup(
         'tqdm>=4.60',          # progress bars (progress.py, only on a terminal)
     ],
     extras_require={
-        # mcap, mcap_ros2 and rosbags read our files back in the interop tests; SB3 trains on the env.
+        # mcap, mcap_ros2 and rosbags read our files back in the interop tests; SB3 trains on
+        # the env; flake8 and pydocstyle are test/test_lint.py's (99 columns, pep257).
         'test': ['pytest>=7', 'pytest-timeout>=2', 'hypothesis>=6', 'rosbags>=0.10', 'mcap>=1.2',
-                 'mcap-ros2-support>=0.5', 'stable-baselines3>=2.3'],
-        'bench': ['stable-baselines3>=2.3', 'mcap>=1.2', 'mcap-ros2-support>=0.5', 'rosbags>=0.10'],
+                 'mcap-ros2-support>=0.5', 'stable-baselines3>=2.3',
+                 'flake8>=6', 'pydocstyle>=6'],
+        'bench': ['stable-baselines3>=2.3', 'mcap>=1.2', 'mcap-ros2-support>=0.5',
+                  'rosbags>=0.10'],
     },
     zip_safe=True,
     maintainer='uav_rl_ros maintainers',

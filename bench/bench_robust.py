@@ -46,6 +46,8 @@ from uav_rl_ros.scenarios import ScenarioError, config_dir, scenario_from_dict
 from uav_rl_ros.symmetry import SYMMETRIES, map_episode
 
 POLICIES = ("dpg", "es", "es_filtered", "oracle", "hover", "random")
+
+
 def base(name: str) -> dict:
     return yaml.safe_load((config_dir() / f"scenario_{name}.yaml").read_text())
 
@@ -168,7 +170,7 @@ def compact_table(rows: list[dict]) -> str:
 
 def markdown(rows: list[dict], skipped: list[dict], a) -> str:
     """docs/robustness.md: the compact table, then every case with its figures and reason."""
-    out = [f"# The robustness suite\n",
+    out = ["# The robustness suite\n",
            f"`python bench/bench_robust.py --episodes {a.episodes} --seed {a.seed} --policy {a.policy} "
            f"--markdown docs/robustness.md` (this file and `docs/robust.json`). J / J optimal, mean "
            f"(p05) over {a.episodes} seeded episodes per case, every policy on the same episodes; "
@@ -206,8 +208,10 @@ def main(argv=None) -> int:
         return 2
     cases = suite()
     if a.only:
-        cases = [c for c in cases if any(c["name"] == o or (o.endswith(("/", "*")) and c["name"].startswith(o.rstrip("*")))
-                                          for o in a.only)]
+        cases = [c for c in cases
+                 if any(c["name"] == o
+                        or (o.endswith(("/", "*")) and c["name"].startswith(o.rstrip("*")))
+                        for o in a.only)]
     rows, skipped, cache = [], [], {}
     print(f"{len(cases)} cases, {a.episodes} episodes each, seed {a.seed}, policy {a.policy}")
     print("| case | dpg | es | es_filtered | oracle | hover | random | dpg - es_filtered (s.e.) | |")

@@ -37,7 +37,9 @@ def test_flake8():
 @pytest.mark.linter
 def test_pep257():
     main = pytest.importorskip("ament_pep257.main", reason="ament_pep257 is not installed")
-    assert main.main(argv=FILES) == 0, "pep257 errors (see above)"
+    from test_lint import PEP257_IGNORE    # the default run's list (ament's, D212 -> D213)
+
+    assert main.main(argv=FILES + ["--ignore", *PEP257_IGNORE]) == 0, "pep257 errors (see above)"
 
 
 @pytest.mark.linter

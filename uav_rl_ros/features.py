@@ -57,8 +57,9 @@ FIT_SHORT = 4           # points of the fit on clean readings (plain es's memory
 PRED_DECAY = 0.8        # running mean of each fit's squared one-slot-ahead prediction error
 JUMP_LOG = float(np.log(2.0))   # log R changed by more than any V-metre move can: the users moved
 ES_GAIN = 400.0         # Newton-like step V-capped: z = gain * |grad log R| (settles near the peak)
-ES_DITHER = 0.1         # rad, alternating either side of the ascent direction (keeps the fit 2-D;
-                        # plain es's 0.2 costs 2 % of every step's progress: 0.981 -> 0.991 on homogeneous)
+# rad, alternating either side of the ascent direction (keeps the fit 2-D; plain es's 0.2
+# costs 2 % of every step's progress: 0.981 -> 0.991 on homogeneous)
+ES_DITHER = 0.1
 ES_T_HALF = 0.5         # t-statistic of the fitted gradient at which es_filtered takes half its step
 
 

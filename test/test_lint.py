@@ -1,0 +1,155 @@
+# Copyright 2026 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""flake8 at 99 columns and pep257 over the whole package, in the default run (no ROS needed).
+
+ament_flake8's line length (99) and ament_pep257's default ignore list, with one swap:
+ament ignores D212 and so asks for D213 (the summary on the line after the quotes); this
+package writes the summary on the first line throughout, so D212 is checked and D213
+ignored. test_nodes_lint.py runs ament's own tools with the same list where they exist.
+
+DEBT holds what was not yet fixed when the check came in, as counts per file and code: a
+file may not get worse; lower (or delete) its entry when you fix lines there.
+"""
+from __future__ import annotations
+
+import collections
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PATHS = ("uav_rl_ros", "bench", "launch", "setup.py")
+MAX_LINE_LENGTH = 99
+# ament_pep257's _ament_ignore, D212 -> D213 (see above).
+PEP257_IGNORE = ("D100", "D101", "D102", "D103", "D104", "D105", "D106", "D107",
+                 "D203", "D213", "D404")
+
+DEBT: dict[str, dict[str, int]] = {
+    "bench/bench_bag.py": {"D403": 2},
+    "bench/bench_env.py": {"E501": 1},
+    "bench/bench_logs.py": {"E501": 6},
+    "bench/bench_optimal.py": {"E501": 4},
+    "bench/bench_results.py": {"E501": 5},
+    "bench/bench_robust.py": {"E501": 29},
+    "bench/bench_sim.py": {"D205": 1, "D400": 1, "D401": 2, "D415": 1, "E501": 6},
+    "bench/bench_soak.py": {"E501": 2},
+    "bench/bench_train.py": {"E501": 28},
+    "uav_rl_ros/bag/reader.py": {"D401": 1},
+    "uav_rl_ros/bag/tracking.py": {"D401": 2, "E501": 1},
+    "uav_rl_ros/baselines.py": {"E501": 3},
+    "uav_rl_ros/channel.py": {"D401": 8, "E501": 13},
+    "uav_rl_ros/channel_map.py": {"E501": 4},
+    "uav_rl_ros/cli.py": {"E501": 2},
+    "uav_rl_ros/commands/__init__.py": {"D401": 1, "D402": 1},
+    "uav_rl_ros/commands/common.py": {"D403": 6, "E501": 6},
+    "uav_rl_ros/commands/replay.py": {"D401": 1},
+    "uav_rl_ros/commands/solve.py": {"E501": 20},
+    "uav_rl_ros/commands/train.py": {"E501": 8},
+    "uav_rl_ros/demo.py": {"D401": 1, "E501": 14},
+    "uav_rl_ros/env.py": {"D401": 1, "E501": 10},
+    "uav_rl_ros/evaluate.py": {"D401": 3, "E501": 15},
+    "uav_rl_ros/features.py": {"D401": 3, "E501": 23},
+    "uav_rl_ros/figures.py": {"E501": 11},
+    "uav_rl_ros/learner/agent.py": {"D401": 4, "E501": 3},
+    "uav_rl_ros/learner/buffer.py": {"E501": 1},
+    "uav_rl_ros/learner/checkpoint.py": {"E501": 9},
+    "uav_rl_ros/learner/config.py": {"D205": 1, "D209": 1, "D400": 1, "D415": 1, "E501": 12},
+    "uav_rl_ros/learner/dpg.py": {"D401": 1, "E501": 11},
+    "uav_rl_ros/learner/family.py": {"E501": 1},
+    "uav_rl_ros/learner/logs.py": {"D401": 1, "E501": 14},
+    "uav_rl_ros/learner/networks.py": {"D401": 1, "E501": 1},
+    "uav_rl_ros/learner/train.py": {"E501": 13},
+    "uav_rl_ros/loaders.py": {"D401": 1, "E501": 1},
+    "uav_rl_ros/nodes/common.py": {"D401": 3},
+    "uav_rl_ros/nodes/policy_core.py": {"E501": 1},
+    "uav_rl_ros/nodes/recorder_node.py": {"D205": 1, "D209": 1, "D400": 1, "D406": 1, "D407": 1, "D412": 1, "D413": 1, "D415": 1},
+    "uav_rl_ros/nodes/replay_node.py": {"D401": 2, "D406": 1, "D407": 1, "D412": 1, "D413": 1},
+    "uav_rl_ros/nodes/sim_core.py": {"D401": 3},
+    "uav_rl_ros/nodes/trainer_core.py": {"D401": 1},
+    "uav_rl_ros/optimal.py": {"E501": 22},
+    "uav_rl_ros/plots.py": {"D205": 1, "D209": 1, "D400": 1, "D401": 1, "D415": 1, "E501": 3},
+    "uav_rl_ros/policy_registry.py": {"D401": 2, "E501": 1},
+    "uav_rl_ros/progress.py": {"D401": 1, "E501": 1},
+    "uav_rl_ros/scenarios.py": {"D401": 3, "E501": 35},
+    "uav_rl_ros/sim.py": {"E501": 6},
+    "uav_rl_ros/transport/__init__.py": {"D205": 3, "D209": 3, "D400": 3, "D401": 2, "D415": 3},
+    "uav_rl_ros/transport/common.py": {"D204": 1, "D205": 8, "D209": 8, "D400": 8, "D401": 3, "D415": 8},
+    "uav_rl_ros/transport/dds_backend.py": {"D205": 6, "D209": 5, "D400": 6, "D401": 3, "D415": 6},
+    "uav_rl_ros/transport/rclpy_backend.py": {"D205": 3, "D209": 2, "D400": 3, "D401": 3, "D403": 1, "D415": 3},
+    "uav_rl_ros/transport/ros_args.py": {"D204": 2, "D205": 4, "D209": 4, "D400": 4, "D415": 4},
+    "uav_rl_ros/transport/testing.py": {"D401": 2},
+    "uav_rl_ros/wire/cdr.py": {"D205": 2, "D209": 2, "D400": 2, "D415": 2},
+    "uav_rl_ros/wire/msgs.py": {"D205": 1, "D209": 1, "D400": 1, "D401": 2, "D415": 1},
+}
+
+
+def python_files() -> list[str]:
+    """Every .py file under PATHS, relative to the repository root."""
+    out = []
+    for p in PATHS:
+        path = REPO / p
+        files = [path] if path.is_file() else sorted(path.rglob("*.py"))
+        out += [str(f.relative_to(REPO)) for f in files]
+    return out
+
+
+def flake8_errors() -> list[tuple[str, str, str]]:
+    """(path, code, 'path:line:col: code text') for every flake8 finding."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "flake8", f"--max-line-length={MAX_LINE_LENGTH}",
+         "--format=%(path)s:%(row)d:%(col)d: %(code)s %(text)s", *python_files()],
+        cwd=REPO, capture_output=True, text=True)
+    assert proc.returncode in (0, 1), proc.stderr
+    out = []
+    for line in proc.stdout.splitlines():
+        path, _, _, rest = line.split(":", 3)
+        out.append((path, rest.split()[0], line))
+    return out
+
+
+def pep257_errors() -> list[tuple[str, str, str]]:
+    """(path, code, 'path:line: code message') for every pydocstyle finding."""
+    from pydocstyle import check
+
+    out = []
+    for e in check([str(REPO / f) for f in python_files()], ignore=list(PEP257_IGNORE)):
+        if not hasattr(e, "code"):      # a file pydocstyle could not parse
+            raise AssertionError(f"pydocstyle: {e}")
+        path = str(Path(e.filename).relative_to(REPO))
+        out.append((path, e.code, f"{path}:{e.line}: {e.message}"))
+    return out
+
+
+def over_debt(errors: list[tuple[str, str, str]]) -> list[str]:
+    """The findings of every (file, code) whose count exceeds its DEBT entry."""
+    by_key = collections.defaultdict(list)
+    for path, code, text in errors:
+        by_key[path, code].append(text)
+    return [text for (path, code), texts in sorted(by_key.items())
+            if len(texts) > DEBT.get(path, {}).get(code, 0) for text in texts]
+
+
+@pytest.mark.linter
+def test_flake8():
+    bad = over_debt(flake8_errors())
+    assert not bad, f"{len(bad)} flake8 findings beyond test_lint.DEBT:\n" + "\n".join(bad)
+
+
+@pytest.mark.linter
+def test_pep257():
+    bad = over_debt(pep257_errors())
+    assert not bad, f"{len(bad)} pep257 findings beyond test_lint.DEBT:\n" + "\n".join(bad)
