@@ -49,7 +49,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "test"))
 
-from test_nodes_helpers import NodeProc, Wire, make_checkpoint, node_env, take  # noqa: E402
+from helpers.nodes import NodeProc, Wire, make_checkpoint, node_env, take  # noqa: E402
 from uav_rl_ros.nodes.common import rss_data  # noqa: E402
 from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyFactory  # noqa: E402
 from uav_rl_ros.nodes.sim_core import SimCore  # noqa: E402

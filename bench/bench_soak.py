@@ -42,7 +42,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "test"))
 
-from test_nodes_helpers import NodeProc, Wire, make_checkpoint, node_env  # noqa: E402
+from helpers.nodes import NodeProc, Wire, make_checkpoint, node_env  # noqa: E402
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI  # noqa: E402
 
 HORIZON = 75

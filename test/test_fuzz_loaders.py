@@ -29,8 +29,8 @@ from uav_rl_ros.learner.agent import load_agent
 from uav_rl_ros.learner.checkpoint import CheckpointError, read_checkpoint
 from uav_rl_ros.scenarios import BUILTIN, Scenario, ScenarioError, config_dir, load_scenario
 
-from test_fuzz_helpers import ANY_FLOAT, JSONISH, fuzz
-from test_nodes_helpers import make_checkpoint, write_tracking_bag
+from helpers.fuzz import ANY_FLOAT, JSONISH, fuzz
+from helpers.nodes import make_checkpoint, write_tracking_bag
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -170,7 +170,7 @@ def test_fixed_bug_parser_errors(tmp_path, suffix, text):
 
 
 def test_fixed_bug_reaches_sim_node_as_a_traceback(tmp_path):
-    from test_nodes_helpers import node_env
+    from helpers.nodes import node_env
 
     bad = tmp_path / "bad.yaml"
     bad.write_text("horizon: .nan\n")

@@ -25,7 +25,7 @@ import yaml
 from uav_rl_ros.nodes import policy_node, sim_node, trainer_node
 from uav_rl_ros.scenarios import config_dir
 
-from test_nodes_helpers import REPO, node_env
+from helpers.nodes import REPO, node_env
 
 MODULES = {"sim_node": sim_node, "policy_node": policy_node, "trainer_node": trainer_node}
 

@@ -29,7 +29,7 @@ from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyError, PolicyFactory
 from uav_rl_ros.nodes.sim_core import SimCore
 from uav_rl_ros.scenarios import UserDraw, load_scenario
 
-from test_nodes_helpers import fly, make_checkpoint
+from helpers.nodes import fly, make_checkpoint
 
 
 @pytest.fixture(scope="module")

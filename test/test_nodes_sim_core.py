@@ -29,7 +29,7 @@ from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyFactory
 from uav_rl_ros.nodes.sim_core import BLOCK, SimCore, block_seed
 from uav_rl_ros.scenarios import load_scenario
 
-from test_nodes_helpers import fly
+from helpers.nodes import fly
 
 
 def _noisy(scn):

@@ -32,7 +32,7 @@ from uav_rl_ros.nodes.sim_core import SimCore
 from uav_rl_ros.nodes.trainer_core import TrainerCore
 from uav_rl_ros.scenarios import load_scenario
 
-from test_nodes_helpers import write_tracking_bag
+from helpers.nodes import write_tracking_bag
 
 
 def _cfg(**kw):
@@ -265,7 +265,6 @@ def test_live_assembly_agrees_with_the_learner_reading_a_recorded_run(tmp_path, 
     and read back by learner.logs.fill_buffer_from_logs (what trainer_node's logs_dir
     does), gives the same transitions -- shaped rewards too, whose first one needs the
     R_0 that sim_node publishes at slot 0."""
-    pytest.importorskip("uav_rl_ros.bag.writer")
     from uav_rl_ros.learner.logs import fill_buffer_from_logs
 
     scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)

@@ -24,7 +24,7 @@ from uav_rl_ros.bag.tracking import read_tracking_run
 from uav_rl_ros.nodes.sim_core import SimCore
 from uav_rl_ros.scenarios import load_scenario
 
-from test_nodes_helpers import write_tracking_bag
+from helpers.nodes import write_tracking_bag
 
 
 def test_truth_from_the_topic_when_no_metadata_has_it(tmp_path):

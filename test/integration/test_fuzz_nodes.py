@@ -28,8 +28,8 @@ from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyFactory
 from uav_rl_ros.nodes.sim_core import SimCore
 from uav_rl_ros.scenarios import load_scenario
 
-from test_fuzz_helpers import ANY_FLOAT, JSONISH, NASTY_INTS, fuzz
-from test_nodes_helpers import make_checkpoint, take, wait_for
+from helpers.fuzz import ANY_FLOAT, JSONISH, NASTY_INTS, fuzz
+from helpers.nodes import make_checkpoint, take, wait_for
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -223,7 +223,7 @@ def test_sim_core_flies_any_move_to_finite_slots(name):
 def private_domain(monkeypatch):
     from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI, claim_domain_id
 
-    from test_nodes_helpers import Wire
+    from helpers.nodes import Wire
 
     domain = claim_domain_id()
     monkeypatch.setenv("CYCLONEDDS_URI", LOOPBACK_CYCLONEDDS_URI)
@@ -289,7 +289,7 @@ def test_policy_node_callbacks_publish_only_good_twists(private_domain, ckpts, c
                  what="the published moves")
     finally:
         node.node.shutdown()
-    from test_faults_helpers import check_twists
+    from helpers.faults import check_twists
 
     err = capsys.readouterr().err
     assert check_twists(got, max_step=sys.float_info.max) >= node.core.moves > 0
@@ -303,7 +303,7 @@ def test_sim_node_callbacks_publish_only_finite_slots(private_domain, tmp_path, 
     from uav_rl_ros import transport
     from uav_rl_ros.nodes.sim_node import SimNode
 
-    from test_faults_helpers import short_scenario
+    from helpers.faults import short_scenario
 
     wire = private_domain
     readers = {"rss": wire.reader("rt/uav/rss", "F64Array", depth=100000),

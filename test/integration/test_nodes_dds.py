@@ -35,7 +35,7 @@ from uav_rl_ros.nodes.sim_core import SimCore
 from uav_rl_ros.scenarios import UserDraw, load_scenario
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
 
-from test_nodes_helpers import (
+from helpers.nodes import (
     NodeProc, Wire, finite_moves, make_checkpoint, matched, node_env, take, wait_for)
 
 FAST = ["-p", "slot_rate:=0.0", "-p", "exit_when_done:=true"]

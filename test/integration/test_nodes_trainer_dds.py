@@ -24,7 +24,7 @@ import yaml
 
 from uav_rl_ros.learner.agent import load_agent
 
-from test_nodes_helpers import NodeProc, make_checkpoint, node_env
+from helpers.nodes import NodeProc, make_checkpoint, node_env
 
 
 @pytest.mark.slow
@@ -92,7 +92,7 @@ def test_trainer_node_assembles_the_wire_stream_and_announces(tmp_path, monkeypa
     from uav_rl_ros.scenarios import load_scenario
     from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
 
-    from test_nodes_helpers import Wire, matched, take, wait_for
+    from helpers.nodes import Wire, matched, take, wait_for
 
     env = node_env()
     monkeypatch.setenv("CYCLONEDDS_URI", LOOPBACK_CYCLONEDDS_URI)
@@ -153,7 +153,7 @@ def test_trainer_node_prefills_replay_from_recorded_runs(tmp_path):
 
     from uav_rl_ros.scenarios import load_scenario
 
-    from test_nodes_helpers import write_tracking_bag
+    from helpers.nodes import write_tracking_bag
 
     scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
     rng = np.random.default_rng(0)

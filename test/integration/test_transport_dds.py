@@ -24,7 +24,6 @@ import subprocess
 import sys
 import textwrap
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -32,56 +31,22 @@ from cyclonedds.builtin import (
     BuiltinDataReader, BuiltinTopicDcpsParticipant, BuiltinTopicDcpsPublication,
     BuiltinTopicDcpsSubscription)
 from cyclonedds.domain import DomainParticipant
-from cyclonedds.idl import IdlStruct
-from cyclonedds.idl import types as t
 from cyclonedds.qos import Policy, Qos
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
+from helpers.nodes import wire_types
 
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI, loopback_env
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 TWIST_HASH = 'RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a'
 
 
-# --- the test's own view of the wire types ------------------------------------------
+# --- the test's own view of the wire types (helpers.nodes holds the one copy) ---------
 
-@dataclass
-class WVector3(IdlStruct, typename='geometry_msgs::msg::dds_::Vector3_'):
-    x: t.float64 = 0.0
-    y: t.float64 = 0.0
-    z: t.float64 = 0.0
-
-
-@dataclass
-class WTwist(IdlStruct, typename='geometry_msgs::msg::dds_::Twist_'):
-    linear: WVector3 = field(default_factory=WVector3)
-    angular: WVector3 = field(default_factory=WVector3)
-
-
-@dataclass
-class WString(IdlStruct, typename='std_msgs::msg::dds_::String_'):
-    data: str = ''
-
-
-@dataclass
-class WGid(IdlStruct, typename='rmw_dds_common::msg::dds_::Gid_'):
-    data: t.array[t.uint8, 16] = field(default_factory=lambda: bytes(16))
-
-
-@dataclass
-class WNodeInfo(IdlStruct, typename='rmw_dds_common::msg::dds_::NodeEntitiesInfo_'):
-    node_namespace: t.bounded_str[256] = ''
-    node_name: t.bounded_str[256] = ''
-    reader_gid_seq: t.sequence[WGid] = field(default_factory=list)
-    writer_gid_seq: t.sequence[WGid] = field(default_factory=list)
-
-
-@dataclass
-class WParticipantInfo(IdlStruct,
-                       typename='rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_'):
-    gid: WGid = field(default_factory=WGid)
-    node_entities_info_seq: t.sequence[WNodeInfo] = field(default_factory=list)
+_WIRE = wire_types()
+WTwist, WString = _WIRE["Twist"], _WIRE["String"]
+WParticipantInfo = _WIRE["ParticipantInfo"]
 
 
 # --- node scripts run as separate processes -----------------------------------------

@@ -24,8 +24,8 @@ import time
 import numpy as np
 import pytest
 
-from test_faults_helpers import reference_returns, short_scenario
-from test_nodes_helpers import REPO, NodeProc, make_checkpoint, node_env
+from helpers.faults import reference_returns, short_scenario
+from helpers.nodes import REPO, NodeProc, make_checkpoint, node_env
 
 HORIZON = 40
 CUT_S = 2.0

@@ -31,7 +31,7 @@ from uav_rl_ros.nodes.replay_node import FAST_DEPTH, contract_qos, publisher_qos
 from uav_rl_ros.scenarios import load_scenario
 from uav_rl_ros.transport.testing import loopback_env
 
-SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "rosbag2_mcap"
+SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "rosbag2_mcap"
 
 
 class Nodes:

@@ -4,7 +4,7 @@
 run, derandomized (the suite is reproducible, no example database is written). For a
 deeper, random search set ``UAV_RL_FUZZ=<factor>``, e.g.
 
-    UAV_RL_FUZZ=50 .venv/bin/python -m pytest -q test/test_fuzz_*.py
+    UAV_RL_FUZZ=50 .venv/bin/python -m pytest -q test/test_fuzz_loaders.py test/integration/test_fuzz_nodes.py
 
 which multiplies every example count by 50 and draws fresh examples each run (a failure
 prints the ``@reproduce_failure`` blob to replay it).

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 EXECUTABLES = ("sim_node", "policy_node", "trainer_node")
 FAST_SUBSET = "sim_core or policy_core"

@@ -25,7 +25,7 @@ import time
 
 import pytest
 
-from test_nodes_helpers import REPO, node_env
+from helpers.nodes import REPO, node_env
 
 LAUNCH_FILE = REPO / "launch" / "tracking.launch.py"
 

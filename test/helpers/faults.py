@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from test_nodes_helpers import Wire, fly, take
+from helpers.nodes import Wire, fly, take
 
 V = 2.0
 

@@ -19,8 +19,8 @@ import yaml
 
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
 
-from test_faults_helpers import Observer, check_twists, reference_returns, rss_key, short_scenario
-from test_nodes_helpers import NodeProc, Wire, make_checkpoint, node_env, wait_for
+from helpers.faults import Observer, check_twists, reference_returns, rss_key, short_scenario
+from helpers.nodes import NodeProc, Wire, make_checkpoint, node_env, wait_for
 
 HORIZON = 40
 

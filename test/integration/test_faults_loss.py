@@ -20,9 +20,9 @@ import pytest
 
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
 
-from test_faults_helpers import (
+from helpers.faults import (
     Observer, Relay, check_twists, optimal_ratio, reference_returns, rss_key, short_scenario)
-from test_nodes_helpers import NodeProc, Wire, make_checkpoint, matched, node_env, wait_for
+from helpers.nodes import NodeProc, Wire, make_checkpoint, matched, node_env, wait_for
 
 SEED = 4
 

@@ -16,8 +16,8 @@
 one lockstep episode flown by the launched sim_node and policy_node, every process
 ending with code 0. Needs launch_testing and the package installed in a sourced
 workspace (``colcon build``); skipped elsewhere. Run: ``launch_test
-test/test_launch_tracking.py``; under pytest it runs only where launch_testing's pytest
-plugin loads (Jazzy's declares the py.path hook arguments that pytest 8.1 removed)."""
+test/integration/test_launch_tracking.py``; under pytest it runs only where launch_testing's
+pytest plugin loads (Jazzy's declares the py.path hook arguments that pytest 8.1 removed)."""
 
 import os
 import tempfile
@@ -46,7 +46,7 @@ def _needs_the_launch_testing_plugin(request):
     if not request.config.pluginmanager.hasplugin('launch_testing'):
         pytest.skip('the launch_testing pytest plugin is not loaded (-p no:launch_testing; '
                     "Jazzy's does not load under pytest >= 8.1); run: launch_test "
-                    'test/test_launch_tracking.py')
+                    'test/integration/test_launch_tracking.py')
 
 
 @pytest.mark.launch_test

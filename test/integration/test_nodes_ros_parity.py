@@ -31,7 +31,7 @@ import pytest
 from uav_rl_ros.wire import cdr, msgs
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
 
-from test_nodes_helpers import NodeProc, Wire, node_env, take, wait_for
+from helpers.nodes import NodeProc, Wire, node_env, take, wait_for
 
 FAST = ["-p", "slot_rate:=0.0", "-p", "exit_when_done:=true"]
 
