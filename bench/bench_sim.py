@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Throughput of the batched simulator against naive loops: per episode (the same simulator
-stepping one episode at a time) and per episode and user in pure Python.
+"""Throughput of the batched simulator against naive loops.
+
+The naive loops: per episode (the same simulator stepping one episode at a time) and per
+episode and user in pure Python.
 
 Both fly the same pre-drawn random moves over the same users and compute the same
 channel (move clipped to V and to the area, RSS in dBW and log2 sum rate per user and

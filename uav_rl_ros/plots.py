@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Paper-style figures: trajectories against the SCA optimum (Figs. 3-5), per-slot sum
-rate, and the learning curve. matplotlib with the Agg backend: no screen needed."""
+"""Paper-style figures: trajectories against the SCA optimum, sum rate, learning curve.
+
+Trajectories against the optimum are Figs. 3-5; the sum rate is per slot. matplotlib with
+the Agg backend: no screen needed.
+"""
 from __future__ import annotations
 
 from pathlib import Path

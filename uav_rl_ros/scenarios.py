@@ -133,7 +133,8 @@ def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
         text = path.read_text()
         data = json.loads(text) if path.suffix == ".json" else load_yaml(text)
     except (OSError, UnicodeDecodeError, yaml.YAMLError, ValueError, RecursionError) as e:
-        raise ScenarioError(f"scenario file {str(path)!r}: cannot be parsed: {parse_problem(e)}") from None
+        raise ScenarioError(f"scenario file {str(path)!r}: cannot be parsed: "
+                            f"{parse_problem(e)}") from None
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario file {str(path)!r}: top level must be a mapping")
     data.setdefault("name", path.stem.replace("scenario_", ""))
@@ -170,7 +171,8 @@ def _num(v, name, lo=None, hi=None, lo_open=False, integer=False):
     if integer and int(v) != v:
         raise ScenarioError(f"scenario field {name!r}: expected an integer, got {v!r}")
     if lo is not None and (f <= lo if lo_open else f < lo):
-        raise ScenarioError(f"scenario field {name!r}: must be {'>' if lo_open else '>='} {lo}, got {v!r}")
+        raise ScenarioError(f"scenario field {name!r}: must be {'>' if lo_open else '>='} {lo}, "
+                            f"got {v!r}")
     if hi is not None and f > hi:
         raise ScenarioError(f"scenario field {name!r}: must be <= {hi}, got {v!r}")
     return int(v) if integer else f
@@ -184,7 +186,8 @@ def _point(v, name):
 
 def _box(v, name):
     if not isinstance(v, (list, tuple)) or len(v) != 2:
-        raise ScenarioError(f"scenario field {name!r}: expected [[xmin, xmax], [ymin, ymax]], got {v!r}")
+        raise ScenarioError(f"scenario field {name!r}: expected [[xmin, xmax], [ymin, ymax]], "
+                            f"got {v!r}")
     out = []
     for i, axis in enumerate(v):
         lo, hi = _point(axis, f"{name}[{i}]")
@@ -210,10 +213,12 @@ def scenario_from_dict(data: dict) -> Scenario:
     area = kw.get("area", d.area)
     if "start" in data:
         s = data["start"]
-        if s == "uniform" or (isinstance(s, dict) and set(s) == {"uniform"} and s["uniform"] is True):
+        if s == "uniform" or (isinstance(s, dict) and set(s) == {"uniform"}
+                              and s["uniform"] is True):
             kw["random_start"] = True
         elif isinstance(s, dict):
-            raise ScenarioError(f"scenario field 'start': expected [x, y], 'uniform' or {{uniform: true}}, got {s!r}")
+            raise ScenarioError(f"scenario field 'start': expected [x, y], 'uniform' or "
+                                f"{{uniform: true}}, got {s!r}")
         else:
             kw["start"] = _point(s, "start")
     for key, lo, integer, lo_open in (("horizon", 1, True, False), ("window", 1, True, False),
@@ -222,7 +227,8 @@ def scenario_from_dict(data: dict) -> Scenario:
             kw[key] = _num(data[key], key, lo=lo, integer=integer, lo_open=lo_open)
     if "bounds" in data:
         if not isinstance(data["bounds"], bool):
-            raise ScenarioError(f"scenario field 'bounds': expected true/false, got {data['bounds']!r}")
+            raise ScenarioError(f"scenario field 'bounds': expected true/false, "
+                                f"got {data['bounds']!r}")
         kw["bounds"] = data["bounds"]
 
     ch = {}
@@ -246,7 +252,8 @@ def scenario_from_dict(data: dict) -> Scenario:
         ch["rician_k_db"] = _num(chan["rician_k_db"], "channel.rician_k_db")
     if "fading" in chan:
         if chan["fading"] not in FADING:
-            raise ScenarioError(f"scenario field 'channel.fading': expected one of {FADING}, got {chan['fading']!r}")
+            raise ScenarioError(f"scenario field 'channel.fading': expected one of {FADING}, "
+                                f"got {chan['fading']!r}")
         ch["fading"] = chan["fading"]
     kw["channel"] = ChannelParams(**ch)
 
@@ -257,7 +264,8 @@ def scenario_from_dict(data: dict) -> Scenario:
     if "positions" in users:
         pos = users["positions"]
         if not isinstance(pos, (list, tuple)) or not pos:
-            raise ScenarioError(f"scenario field 'users.positions': expected a non-empty list of [x, y], got {pos!r}")
+            raise ScenarioError(f"scenario field 'users.positions': expected a non-empty list "
+                                f"of [x, y], got {pos!r}")
         kw["positions"] = tuple(_point(p, f"users.positions[{i}]") for i, p in enumerate(pos))
         kw["placement"] = "explicit"
         kw["num_users"] = len(kw["positions"])
@@ -271,11 +279,14 @@ def scenario_from_dict(data: dict) -> Scenario:
             kw["placement"] = "cluster"
             kw["cluster_size"] = _num(users["cluster"], "users.cluster", lo=0)
             if kw["cluster_size"] > min(a[1] - a[0] for a in area):
-                raise ScenarioError(f"scenario field 'users.cluster': {kw['cluster_size']} m does not fit the area")
+                raise ScenarioError(f"scenario field 'users.cluster': {kw['cluster_size']} m "
+                                    f"does not fit the area")
             if "clusters" in users:
-                kw["clusters"] = _num(users["clusters"], "users.clusters", lo=1, hi=100, integer=True)
+                kw["clusters"] = _num(users["clusters"], "users.clusters", lo=1, hi=100,
+                                      integer=True)
         elif "clusters" in users:
-            raise ScenarioError("scenario field 'users.clusters': needs users.cluster (the size of each, metres)")
+            raise ScenarioError("scenario field 'users.clusters': needs users.cluster "
+                                "(the size of each, metres)")
         elif users.get("uniform"):
             kw["placement"] = "uniform"
         elif "region" in users:
@@ -292,8 +303,10 @@ def scenario_from_dict(data: dict) -> Scenario:
             kw["powers"] = ("db_range", lo, hi)
         elif isinstance(p, (list, tuple)):
             if len(p) != k:
-                raise ScenarioError(f"scenario field 'users.powers': {len(p)} values for {k} users")
-            kw["powers"] = tuple(_num(x, f"users.powers[{i}]", lo=0, lo_open=True) for i, x in enumerate(p))
+                raise ScenarioError(f"scenario field 'users.powers': {len(p)} values "
+                                    f"for {k} users")
+            kw["powers"] = tuple(_num(x, f"users.powers[{i}]", lo=0, lo_open=True)
+                                 for i, x in enumerate(p))
         else:
             kw["powers"] = _num(p, "users.powers", lo=0, lo_open=True)
 
@@ -306,7 +319,8 @@ def scenario_from_dict(data: dict) -> Scenario:
     mkw = {}
     if "model" in mob:
         if mob["model"] not in MOBILITY_MODELS:
-            raise ScenarioError(f"scenario field 'mobility.model': expected one of {MOBILITY_MODELS}, got {mob['model']!r}")
+            raise ScenarioError(f"scenario field 'mobility.model': expected one of "
+                                f"{MOBILITY_MODELS}, got {mob['model']!r}")
         mkw["model"] = mob["model"]
     if "switch_slot" in mob:
         mkw["switch_slot"] = _num(mob["switch_slot"], "mobility.switch_slot", lo=1, integer=True)
@@ -320,9 +334,11 @@ def scenario_from_dict(data: dict) -> Scenario:
         mkw["alpha"] = _num(mob["alpha"], "mobility.alpha", lo=0, hi=0.999)
     kw["mobility"] = Mobility(**mkw)
     start = kw.get("start", d.start)
-    if kw.get("bounds", d.bounds) and not kw.get("random_start") and not all(lo <= c <= hi for c, (lo, hi) in zip(start, area)):
+    if (kw.get("bounds", d.bounds) and not kw.get("random_start")
+            and not all(lo <= c <= hi for c, (lo, hi) in zip(start, area))):
         # The first move would clip the UAV into the area, so q_0 would not be where J starts.
-        raise ScenarioError(f"scenario field 'start': {list(start)!r} is outside the area {[list(a) for a in area]!r}")
+        raise ScenarioError(f"scenario field 'start': {list(start)!r} is outside the area "
+                            f"{[list(a) for a in area]!r}")
     scn = replace(d, **kw)
     problem = episode_memory_problem(scn, 1)
     if problem:
@@ -340,49 +356,53 @@ def _shadowing(chan: dict) -> dict:
                             f"{{model, std_db, decorrelation_m}}, got {sh!r}")
     _unknown(sh, _SHADOWING_KEYS, "channel.shadowing.")
     if "shadowing_std_db" in chan:
-        raise ScenarioError("scenario field 'channel.shadowing_std_db': give either it (the i.i.d. "
-                            "shadowing) or channel.shadowing, not both")
+        raise ScenarioError("scenario field 'channel.shadowing_std_db': give either it "
+                            "(the i.i.d. shadowing) or channel.shadowing, not both")
     model = sh.get("model", "iid")
     if model not in _ch.SHADOWING_MODELS:
-        raise ScenarioError(f"scenario field 'channel.shadowing.model': expected one of {_ch.SHADOWING_MODELS}, "
-                            f"got {model!r}")
+        raise ScenarioError(f"scenario field 'channel.shadowing.model': expected one of "
+                            f"{_ch.SHADOWING_MODELS}, got {model!r}")
     out = {"shadowing_model": model}
     if "std_db" in sh:
         out["shadowing_std_db"] = _num(sh["std_db"], "channel.shadowing.std_db", lo=0)
     if "decorrelation_m" in sh:
         if model != "correlated":
-            raise ScenarioError("scenario field 'channel.shadowing.decorrelation_m': only for model "
-                                "'correlated'")
-        out["decorrelation_m"] = _num(sh["decorrelation_m"], "channel.shadowing.decorrelation_m", lo=0,
-                                      lo_open=True)
+            raise ScenarioError("scenario field 'channel.shadowing.decorrelation_m': only for "
+                                "model 'correlated'")
+        out["decorrelation_m"] = _num(sh["decorrelation_m"], "channel.shadowing.decorrelation_m",
+                                      lo=0, lo_open=True)
     return out
 
 
 def _los(chan: dict) -> dict:
-    """channel.los: {model: none|mean_excess|realised, environment: suburban|urban|dense_urban|high_rise}."""
+    """Read channel.los (model and environment) into keyword arguments.
+
+    {model: none|mean_excess|realised, environment: suburban|urban|dense_urban|high_rise}.
+    """
     if "los" not in chan:
         return {}
     los = chan["los"]
     if not isinstance(los, dict):
-        raise ScenarioError(f"scenario field 'channel.los': expected a mapping {{model, environment}}, got {los!r}")
+        raise ScenarioError(f"scenario field 'channel.los': expected a mapping "
+                            f"{{model, environment}}, got {los!r}")
     _unknown(los, _LOS_KEYS, "channel.los.")
     out = {}
     if "model" in los:
         if los["model"] not in _ch.LOS_MODELS:
-            raise ScenarioError(f"scenario field 'channel.los.model': expected one of {_ch.LOS_MODELS}, "
-                                f"got {los['model']!r}")
+            raise ScenarioError(f"scenario field 'channel.los.model': expected one of "
+                                f"{_ch.LOS_MODELS}, got {los['model']!r}")
         out["los_model"] = los["model"]
     if "environment" in los:
         envs = tuple(_ch.LOS_ENVIRONMENTS)
         if los["environment"] not in envs:
-            raise ScenarioError(f"scenario field 'channel.los.environment': expected one of {envs}, "
-                                f"got {los['environment']!r}")
+            raise ScenarioError(f"scenario field 'channel.los.environment': expected one of "
+                                f"{envs}, got {los['environment']!r}")
         out["los_environment"] = los["environment"]
     return out
 
 
 def episode_memory_problem(scn: Scenario, episodes: int) -> str | None:
-    """None if `episodes` episodes of users and channel fit in memory, else one line naming the field."""
+    """None if `episodes` episodes of users and channel fit in memory, else a line naming it."""
     t_len, k = scn.horizon + 1, scn.num_users
     tracks = 16.0 * t_len * k * episodes              # (N, T+1, K, 2) float64
     draw = float(_ch.episode_draw_bytes(scn.channel, k)) * episodes
@@ -391,10 +411,11 @@ def episode_memory_problem(scn: Scenario, episodes: int) -> str | None:
         return None
     per = f"{episodes} episodes of " if episodes > 1 else ""
     if draw > tracks:
-        return (f"scenario field 'users.count': {k} users with correlated shadowing ({_ch.SHADOWING_SINUSOIDS} "
-                f"sinusoids each): {per}the channel draw {why}")
+        return (f"scenario field 'users.count': {k} users with correlated shadowing "
+                f"({_ch.SHADOWING_SINUSOIDS} sinusoids each): {per}the channel draw {why}")
     field, value = ("horizon", scn.horizon) if t_len >= k else ("users.count", k)
-    return (f"scenario field {field!r}: {value} ({t_len} slots x {k} users): {per}the user tracks {why}")
+    return (f"scenario field {field!r}: {value} ({t_len} slots x {k} users): "
+            f"{per}the user tracks {why}")
 
 
 # ---------------------------------------------------------------------------- user draws
@@ -447,10 +468,12 @@ def draw_users(scn: Scenario, n: int, rng: np.random.Generator) -> UserDraw:
         w0 = np.broadcast_to(np.array(scn.positions, float), (n, k, 2)).copy()
     elif scn.placement == "cluster":
         c = scn.cluster_size
-        corner = _uniform_in(((area[0, 0], area[0, 1] - c), (area[1, 0], area[1, 1] - c)), (n, scn.clusters), rng)
+        corner = _uniform_in(((area[0, 0], area[0, 1] - c), (area[1, 0], area[1, 1] - c)),
+                             (n, scn.clusters), rng)
         if scn.clusters > 1:
             # (one cluster draws exactly what it always drew)
-            corner = np.take_along_axis(corner, rng.integers(0, scn.clusters, (n, k))[..., None], axis=1)
+            corner = np.take_along_axis(corner, rng.integers(0, scn.clusters, (n, k))[..., None],
+                                        axis=1)
         w0 = corner + c * rng.random((n, k, 2))
     elif scn.placement == "uniform":
         w0 = _uniform_in(scn.area, (n, k), rng)
@@ -478,7 +501,7 @@ def draw_users(scn: Scenario, n: int, rng: np.random.Generator) -> UserDraw:
 
 
 def draw_starts(scn: Scenario, n: int, rng: np.random.Generator) -> np.ndarray:
-    """(N, 2) q_0 per episode: uniform in the area if `random_start` (drawing from rng), else `start`."""
+    """(N, 2) q_0 per episode: uniform in the area if `random_start` (from rng), else `start`."""
     if scn.random_start:
         return _uniform_in(scn.area, (n,), rng)
     return np.broadcast_to(np.asarray(scn.start, float), (n, 2)).copy()
@@ -496,11 +519,13 @@ def _random_waypoint(w0, t_len, m: Mobility, area, rng):
         dist = np.linalg.norm(delta, axis=-1)
         moving = rest == 0
         step = np.minimum(dist, m.speed)
-        pos = pos + np.where(moving[..., None], delta / np.maximum(dist, 1e-9)[..., None] * step[..., None], 0.0)
+        pos = pos + np.where(moving[..., None],
+                             delta / np.maximum(dist, 1e-9)[..., None] * step[..., None], 0.0)
         arrived = moving & (dist <= m.speed)
         rest = np.where(arrived, m.pause, np.maximum(rest - 1, 0))
         # The next waypoint is chosen on arrival; the pause only delays leaving for it.
-        goal = np.where(arrived[..., None], _uniform_in(tuple(map(tuple, area)), (n, k), rng), goal)
+        goal = np.where(arrived[..., None], _uniform_in(tuple(map(tuple, area)), (n, k), rng),
+                        goal)
         out[:, t] = pos
     return out
 
@@ -526,9 +551,11 @@ def _gauss_markov(w0, t_len, m: Mobility, area, rng):
     innov = np.sqrt(1 - a * a)
     lo, hi = area[:, 0], area[:, 1]
     for t in range(1, t_len):
-        speed = a * speed + (1 - a) * m.speed + innov * GM_SPEED_STD * m.speed * rng.standard_normal((n, k))
+        speed = (a * speed + (1 - a) * m.speed
+                 + innov * GM_SPEED_STD * m.speed * rng.standard_normal((n, k)))
         speed = np.maximum(speed, 0.0)
-        heading = a * heading + (1 - a) * mean_heading + innov * GM_HEADING_STD * rng.standard_normal((n, k))
+        heading = (a * heading + (1 - a) * mean_heading
+                   + innov * GM_HEADING_STD * rng.standard_normal((n, k)))
         pos = pos + speed[..., None] * np.stack([np.cos(heading), np.sin(heading)], -1)
         # Reflect at the area's edges so users stay inside (the clip only bites on a step
         # longer than the area is wide); mirror the heading and its mean with the position.

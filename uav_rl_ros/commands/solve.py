@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""`uav-rl optimal` and `uav-rl eval`: the full-information optimum, and a policy measured against it."""
+"""`uav-rl optimal` and `uav-rl eval`: the full-information optimum, a policy scored against it."""
 from __future__ import annotations
 
 import argparse
@@ -22,8 +22,8 @@ import numpy as np
 
 from ..policy_registry import make_policy
 from ..scenarios import Scenario
-from .common import (CliError, POLICIES, Subcommand, add_json_argument, add_scenario_argument, add_seed_argument,
-                     policy_arg, positive_int)
+from .common import (CliError, POLICIES, Subcommand, add_json_argument, add_scenario_argument,
+                     add_seed_argument, policy_arg, positive_int)
 
 
 def _solve_error(e: Exception) -> CliError:
@@ -53,10 +53,10 @@ def _run_optimal(args: argparse.Namespace) -> int:
     tracks, powers = users.tracks[0], users.powers[0]
     static = bool(np.all(tracks == tracks[:1]))
     ch = scn.channel
-    start = users.start_points(scn)[0]          # the episode's own start (start: uniform draws one)
+    start = users.start_points(scn)[0]    # the episode's own start (start: uniform draws one)
     try:
-        res = solve_optimal(tracks[0] if static else tracks, powers, start, scn.horizon, scn.max_step,
-                            ch.altitude, ch.path_loss_exponent, ch.snr_ref)
+        res = solve_optimal(tracks[0] if static else tracks, powers, start, scn.horizon,
+                            scn.max_step, ch.altitude, ch.path_loss_exponent, ch.snr_ref)
     except OptimalSolveError as e:
         raise _solve_error(e) from None
     objective = float(res.objective)
@@ -66,9 +66,12 @@ def _run_optimal(args: argparse.Namespace) -> int:
         objective, _ = optimal_episode(scn, tracks, powers, start=start, draw=draw)
     hover = res.trajectory[-1]
     out = {
-        "scenario": scn.name, "seed": args.seed, "objective": objective, "start": [float(v) for v in start],
-        "iterations": int(res.iterations), "status": str(res.status), "solve_time_s": float(res.solve_time_s),
-        "hover_point": [float(hover[0]), float(hover[1])], "hover_slot": _hover_slot(res.trajectory),
+        "scenario": scn.name, "seed": args.seed, "objective": objective,
+        "start": [float(v) for v in start],
+        "iterations": int(res.iterations), "status": str(res.status),
+        "solve_time_s": float(res.solve_time_s),
+        "hover_point": [float(hover[0]), float(hover[1])],
+        "hover_slot": _hover_slot(res.trajectory),
         "horizon": scn.horizon, "max_step": scn.max_step,
         "trajectory": res.trajectory.tolist(), "history": [float(h) for h in res.history],
         "users": {"positions": tracks[0].tolist(), "powers": powers.tolist(), "static": static},
@@ -79,7 +82,8 @@ def _run_optimal(args: argparse.Namespace) -> int:
     print(f"optimal trajectory, scenario {scn.name}, seed {args.seed} "
           f"(K = {powers.size} users, T = {scn.horizon}, V = {scn.max_step:g} m)")
     print(f"  J           {objective:.6f} bit/s/Hz summed over {scn.horizon} slots"
-          + ("" if ch.is_paper_large_scale else " (on the episode's true channel; see docs/channels.md)"))
+          + ("" if ch.is_paper_large_scale
+             else " (on the episode's true channel; see docs/channels.md)"))
     print(f"  iterations  {res.iterations}")
     print(f"  status      {res.status}")
     print(f"  solve time  {res.solve_time_s:.3f} s")
@@ -90,10 +94,11 @@ def _run_optimal(args: argparse.Namespace) -> int:
 OPTIMAL = Subcommand(
     "optimal",
     help="solve one seeded episode's full-information optimal trajectory (SCA)",
-    description="Draw the users of one episode from --seed and solve the paper's problem (1) with\n"
-                "full knowledge of users and channel by successive convex approximation. Prints the\n"
-                "optimal return J, the SCA iterations, the solver status, the solve time and the point\n"
-                "the UAV ends up hovering over; --json prints one object including the trajectory.",
+    description=(
+        "Draw the users of one episode from --seed and solve the paper's problem (1) with\n"
+        "full knowledge of users and channel by successive convex approximation. Prints the\n"
+        "optimal return J, the SCA iterations, the solver status, the solve time and the point\n"
+        "the UAV ends up hovering over; --json prints one object including the trajectory."),
     example="uav-rl optimal --scenario heterogeneous --seed 3\n"
             "uav-rl optimal --scenario my_users.json --json",
     add_arguments=_optimal_arguments,
@@ -105,8 +110,8 @@ OPTIMAL = Subcommand(
 
 def _eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", type=policy_arg, required=True, metavar="P",
-                   help=f"one of {', '.join(POLICIES)} (dpg alone: the default policy shipped with the package; "
-                        "dpg:NAME another shipped one, e.g. dpg:two-stage)")
+                   help=f"one of {', '.join(POLICIES)} (dpg alone: the default policy shipped "
+                        "with the package; dpg:NAME another shipped one, e.g. dpg:two-stage)")
     add_scenario_argument(p)
     p.add_argument("--episodes", type=positive_int, default=50, metavar="N",
                    help="number of seeded episodes (default 50)")
@@ -130,25 +135,31 @@ def _run_eval(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary))
         return 0
-    print(f"policy {summary['policy']} on scenario {scn.name}: {args.episodes} episodes, seed {args.seed}")
+    print(f"policy {summary['policy']} on scenario {scn.name}: {args.episodes} episodes, "
+          f"seed {args.seed}")
     print(f"{'episode':>8} {'J':>10} {'J optimal':>10} {'ratio':>7}")
     for i, ep in enumerate(summary["per_episode"]):
         print(f"{i:>8} {ep['return']:>10.5f} {ep['optimal_return']:>10.5f} {ep['ratio']:>7.4f}")
-    print(f"ratio J / J optimal: mean {summary['mean_ratio']:.4f}  median {summary['median_ratio']:.4f}  "
+    print(f"ratio J / J optimal: mean {summary['mean_ratio']:.4f}  "
+          f"median {summary['median_ratio']:.4f}  "
           f"p05 {summary['p05_ratio']:.4f}  min {summary['min_ratio']:.4f}")
-    print(f"mean J {summary['mean_return']:.5f}  mean J optimal {summary['mean_optimal_return']:.5f}")
+    print(f"mean J {summary['mean_return']:.5f}  "
+          f"mean J optimal {summary['mean_optimal_return']:.5f}")
     return 0
 
 
 EVAL = Subcommand(
     "eval",
     help="fly a policy over seeded episodes and compare its return with the optimum",
-    description="Fly policy P through N episodes whose users are drawn from --seed (the same users for\n"
-                "every policy), solve each episode's optimum (cached on disk, see UAV_RL_CACHE), and\n"
-                "report every episode's J, the optimal J and their ratio, then the mean, median and\n"
-                "5th percentile of the ratio. --json prints one object (see EvalResult.summary).",
-    example="uav-rl eval --policy es --scenario heterogeneous --episodes 50 --seed 1\n"
-            "uav-rl eval --policy dpg:runs/policy.safetensors --scenario two-stage --episodes 10 --json",
+    description=(
+        "Fly policy P through N episodes whose users are drawn from --seed (the same users for\n"
+        "every policy), solve each episode's optimum (cached on disk, see UAV_RL_CACHE), and\n"
+        "report every episode's J, the optimal J and their ratio, then the mean, median and\n"
+        "5th percentile of the ratio. --json prints one object (see EvalResult.summary)."),
+    example=(
+        "uav-rl eval --policy es --scenario heterogeneous --episodes 50 --seed 1\n"
+        "uav-rl eval --policy dpg:runs/policy.safetensors --scenario two-stage --episodes 10 "
+        "--json"),
     add_arguments=_eval_arguments,
     run=_run_eval,
 )

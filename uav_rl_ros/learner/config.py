@@ -231,8 +231,11 @@ class TrainConfig:
         return self
 
     def buffer_bytes(self) -> int:
-        """Memory of the replay buffer (learner/buffer.py: float32 state, next state, action,
-        reward, terminal per transition), bytes, at the largest K of num_users_range."""
+        """Memory of the replay buffer in bytes, at the largest K of num_users_range.
+
+        learner/buffer.py holds a float32 state, next state, action, reward and terminal
+        per transition.
+        """
         dim = state_dim(self.state, self.window, max(self.num_users_range))
         return 4 * self.buffer_size * (2 * dim + 2 + 1 + 1)
 
