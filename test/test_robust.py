@@ -1,0 +1,164 @@
+# Copyright 2026 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The robust default: the rate fit, es_filtered, the residual actor and the map's symmetries."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from uav_rl_ros.baselines import make_baseline
+from uav_rl_ros.evaluate import eval_users, rollout
+from uav_rl_ros.features import DifferenceWindow, state_dim
+from uav_rl_ros.learner.agent import DpgPolicy, load_dpg_policy
+from uav_rl_ros.learner.config import ConfigError, TrainConfig
+from uav_rl_ros.learner.dpg import DPGAgent
+from uav_rl_ros.learner.family import draw_family_scenario, family_dict
+from uav_rl_ros.scenarios import load_scenario
+from uav_rl_ros.symmetry import MIRRORS, ROTATIONS, SYMMETRIES, map_episode, map_points
+
+
+def _walk(window, grad, noise, steps, rng):
+    """Fly a zig-zag through a field log R = 0.5 + grad . q (+ noise), pushing into `window`."""
+    pos = np.zeros(2)
+    window.reset(np.zeros((1, 1)), np.exp([0.5 + rng.normal(0, noise)]))
+    for t in range(steps):
+        move = np.array([1.5, 0.8 if t % 2 else -0.8])
+        pos = pos + move
+        window.push(np.zeros((1, 1)), move[None], np.exp([0.5 + grad @ pos + rng.normal(0, noise)]))
+
+
+def test_rate_fit_recovers_the_slope_and_judges_the_noise():
+    rng = np.random.default_rng(0)
+    grad = np.array([0.02, -0.01])
+    w = DifferenceWindow(4)
+    _walk(w, grad, 0.0, 10, rng)
+    g, t, sd, _, valid = w.rate_fit()
+    assert valid[0] and np.allclose(g[0], grad, atol=1e-6)
+    assert t[0] > 1e3 and w.rate_noise()[0] < 1e-6        # a clean plane: no noise seen
+    # With noise 0.1 in log R the noise estimate is near it and the slope's t-statistic small.
+    est, ts = [], []
+    for seed in range(40):
+        w = DifferenceWindow(4)
+        _walk(w, grad, 0.1, 12, np.random.default_rng(seed))
+        est.append(w.rate_noise()[0])
+        ts.append(w.rate_fit()[1][0])
+    assert 0.06 < np.median(est) < 0.14
+    assert np.median(ts) < 5.0
+
+
+def test_a_jump_in_the_rate_shifts_the_history_and_keeps_the_slope():
+    grad = np.array([0.02, 0.0])
+    w = DifferenceWindow(4)
+    _walk(w, grad, 0.0, 6, np.random.default_rng(0))
+    pos = w.position[0] + [1.5, 0.0]
+    # x 7 at once (users moved, or links turned LoS): more than any 2 m move can do.
+    w.push(np.zeros((1, 1)), np.array([[1.5, 0.0]]), np.exp([0.5 + 2.0 + grad @ pos]))
+    assert w.rate_count[0] == 8 and w.d_log_rate[0, 0] == pytest.approx(np.log(2.0))
+    g, _, _, _, valid = w.rate_fit()
+    assert valid[0] and np.allclose(g[0], grad, atol=1e-6)
+    assert w.best_log_rate[0] == pytest.approx(w.log_rate[0, 0])     # the old peak is forgotten
+
+
+def _mean_j(policy, scn, users):
+    return rollout(make_baseline(policy, scn), scn, users, 5).returns.mean()
+
+
+def test_es_filtered_flies_like_es_when_clean_and_averages_when_noisy():
+    clean = load_scenario("heterogeneous")
+    users = eval_users(clean, 16, 5)
+    assert _mean_j("es_filtered", clean, users) / _mean_j("es", clean, users) > 0.997
+    noisy = replace(clean, channel=replace(clean.channel, fading="rayleigh"))
+    # Measured: 0.38 vs 0.25 of the optimum with 30 episodes (one Rayleigh sample per slot).
+    assert _mean_j("es_filtered", noisy, users) / _mean_j("es", noisy, users) > 1.15
+
+
+def _robust_config(**kw):
+    return TrainConfig.from_dict(dict(state="robust", action="disc", actor_base="es", actor_init="random",
+                                      hidden=[16, 16], **kw))
+
+
+def test_the_untrained_residual_actor_flies_es_filtered():
+    cfg = _robust_config()
+    agent = DPGAgent(cfg, state_dim(cfg.state, cfg.window, 15))
+    for name in ("heterogeneous", "two-stage"):
+        scn = load_scenario(name)
+        users = eval_users(scn, 8, 2)
+        a = rollout(DpgPolicy(agent, scn.horizon, scn.max_step, start=scn.start, area=scn.area), scn, users, 2)
+        b = rollout(make_baseline("es_filtered", scn), scn, users, 2)
+        # (the same moves up to the round trip through sin/cos/atan2, which the loop carries on)
+        assert np.abs(a.trajectories - b.trajectories).max() < 1e-5
+        np.testing.assert_allclose(a.returns, b.returns, rtol=1e-9)
+
+
+def test_actor_base_es_needs_the_robust_state_and_the_disc_action():
+    with pytest.raises(ConfigError, match="actor_base"):
+        TrainConfig.from_dict(dict(state="pooled_best", actor_base="es"))
+    with pytest.raises(ConfigError, match="scenario_family"):
+        TrainConfig.from_dict(dict(scenario_family="everything"))
+
+
+def test_the_training_family_is_seeded_and_always_valid():
+    a = [family_dict(np.random.default_rng(s)) for s in range(50)]
+    b = [family_dict(np.random.default_rng(s)) for s in range(50)]
+    assert a == b
+    scns = [draw_family_scenario(np.random.default_rng(s)) for s in range(50)]
+    assert len({s.num_users for s in scns}) > 10 and sum(s.random_start for s in scns) > 10
+
+
+def test_symmetries_are_isometries_of_the_square():
+    area = ((0.0, 100.0), (0.0, 100.0))
+    pts = np.random.default_rng(0).uniform(0, 100, (20, 2))
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    for name in SYMMETRIES:
+        m = map_points(name, pts, area)
+        assert np.allclose(np.linalg.norm(m[:, None] - m[None], axis=-1), d)
+        assert m.min() >= 0 and m.max() <= 100
+    assert len({tuple(map_points(n, np.array([10.0, 20.0]), area).round(9)) for n in SYMMETRIES}) == 8
+
+
+@pytest.mark.parametrize("name", ["homogeneous", "heterogeneous", "two-stage"])
+def test_the_shipped_default_flies_the_same_j_on_every_symmetry_of_the_map(name):
+    """Rotations: the same J per episode within 1e-3 (the state has no world frame);
+    mirrors reverse the dither's handedness, so: the mean of 50 episodes within 1 %."""
+    scn = load_scenario(name)
+    users = eval_users(scn, 50, 3)
+    ref = rollout(load_dpg_policy(None, scn), scn, users, 3).returns
+    for sym in SYMMETRIES:
+        s2, u2 = map_episode(sym, scn, users)
+        j = rollout(load_dpg_policy(None, s2), s2, u2, 3).returns
+        if sym in ROTATIONS:
+            assert np.abs(j / ref - 1).max() < 1e-3, sym
+        assert sym in ROTATIONS + MIRRORS
+        assert abs(j.mean() / ref.mean() - 1) < 0.01, sym
+
+
+def test_the_untrained_policy_is_never_kept_over_a_learned_one(tmp_path):
+    """Model selection keeps a learned policy: a validation before the actor's first update
+    (for the residual actor, es_filtered itself) writes policy.safetensors but sets no best."""
+    from uav_rl_ros.learner.train import POLICY, Trainer
+
+    cfg = _robust_config(val_episodes=2, val_scenario="heterogeneous", val_select="margin_es",
+                         val_baseline="es_filtered", num_envs=2)
+    tr = Trainer(cfg, tmp_path, log=lambda m: None, show_progress=False)
+    tr.out.mkdir(parents=True, exist_ok=True)
+    tr.checkpoint(0.0)
+    assert (tmp_path / POLICY).is_file() and tr.best_val == -np.inf
+    assert tr.val_score == pytest.approx(0.0, abs=1e-12)     # es_filtered against itself
+    tr.agent.updates = cfg.critic_warmup        # the critic has learned, the actor not yet
+    tr.checkpoint(0.0)
+    assert tr.best_val == -np.inf
+    tr.agent.updates = cfg.critic_warmup + 1
+    tr.checkpoint(0.0)
+    assert np.isfinite(tr.best_val)
