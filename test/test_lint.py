@@ -79,7 +79,6 @@ DEBT: dict[str, dict[str, int]] = {
     "uav_rl_ros/nodes/replay_node.py": {"D401": 2, "D406": 1, "D407": 1, "D412": 1, "D413": 1},
     "uav_rl_ros/nodes/sim_core.py": {"D401": 3},
     "uav_rl_ros/nodes/trainer_core.py": {"D401": 1},
-    "uav_rl_ros/optimal.py": {"E501": 22},
     "uav_rl_ros/plots.py": {"D401": 1, "E501": 3},
     "uav_rl_ros/policy_registry.py": {"D401": 2, "E501": 1},
     "uav_rl_ros/progress.py": {"D401": 1, "E501": 1},

@@ -62,7 +62,7 @@ LN2 = np.log(2.0)
 SOLVER = "CLARABEL"
 """Measured fastest of the installed conic solvers on this problem (see bench/bench_optimal.py)."""
 _ACCEPTED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
-"""Statuses whose solution is used; an inaccurate one can only cost monotonicity, which is checked on J."""
+"""Statuses whose solution is used; an inaccurate one can only cost monotonicity, checked on J."""
 
 
 @dataclass
@@ -72,11 +72,11 @@ class OptimalResult:
     trajectory: np.ndarray
     """(T+1, 2) positions q_0..q_T in metres, row 0 = start."""
     objective: float
-    """Exact J = sum_{t=1}^T R_t of `trajectory` (bit/s/Hz summed over slots), not the surrogate."""
+    """Exact J = sum_{t=1}^T R_t of `trajectory` (bit/s/Hz over slots), not the surrogate."""
     iterations: int
     """SCA iterations (convex solves) of the winning start."""
     history: list[float] = field(default_factory=list)
-    """Exact J of the winning start: history[0] at its initial trajectory, history[i] after iteration i."""
+    """Exact J of the winning start: history[0] initially, history[i] after iteration i."""
     status: str = ""
     """cvxpy status of the last surrogate solve of the winning start."""
     solve_time_s: float = 0.0
@@ -108,7 +108,7 @@ def _inverse_power(u, a):
 
 
 class _Surrogate:
-    """The convex surrogate for one horizon T: min sum_t A_t||x_t||^2 - 2 x_t.B_t, x = (q - q_0)/V."""
+    """Convex surrogate for one horizon T: min sum_t A_t||x_t||^2 - 2 x_t.B_t, x = (q - q_0)/V."""
 
     def __init__(self, horizon: int, fixed_end: bool):
         self.x = cp.Variable((horizon, 2))
@@ -125,10 +125,11 @@ class _Surrogate:
                      - 2.0 * cp.sum(cp.multiply(self.x, self.pull)))
         self.problem = cp.Problem(cp.Minimize(objective), constraints)
         assert self.problem.is_dpp()
-        self.lock = threading.Lock()   # one cvxpy Problem must not be solved by two threads at once
+        # One cvxpy Problem must not be solved by two threads at once.
+        self.lock = threading.Lock()
 
     def solve(self, weight, pull, end=None, solver=SOLVER):
-        """Set the parameters, solve, and return (x, status); raises OptimalSolveError on failure."""
+        """Set the parameters, solve, return (x, status); raises OptimalSolveError on failure."""
         with self.lock:
             self.weight.value = weight
             self.pull.value = pull
@@ -137,7 +138,8 @@ class _Surrogate:
             try:
                 self.problem.solve(solver=solver)
             except cp.error.SolverError as exc:
-                raise OptimalSolveError(f"solver {solver} failed on the surrogate problem: {exc}") from None
+                raise OptimalSolveError(
+                    f"solver {solver} failed on the surrogate problem: {exc}") from None
             status = self.problem.status
             if status not in _ACCEPTED or self.x.value is None:
                 raise OptimalSolveError(f"surrogate problem not solved: cvxpy status {status!r}")
@@ -162,7 +164,10 @@ def _objective(traj, w, powers, altitude, beta, snr_ref) -> float:
 
 
 def _clip_moves(traj: np.ndarray, max_step: float) -> np.ndarray:
-    """Pull back every point whose move is longer than V, in order, so that each move is <= V exactly."""
+    """Pull back every point whose move is longer than V, in order.
+
+    Each move is then <= V exactly.
+    """
     steps = np.diff(traj, axis=0)
     if np.all(np.einsum("tc,tc->t", steps, steps) <= max_step * max_step):
         return traj
@@ -186,19 +191,24 @@ def _step_towards(prev, goal, max_step):
 
 
 def _pursue(start, targets, max_step, end=None) -> np.ndarray:
-    """Fly at most V per slot towards targets[t-1] (hover once there); with `end`, stay able to reach it."""
+    """Fly at most V per slot towards targets[t-1], hovering once there.
+
+    With `end`, stay able to reach it.
+    """
     horizon = len(targets)
     traj = np.empty((horizon + 1, 2))
     traj[0] = start
     for t in range(1, horizon + 1):
         traj[t] = _step_towards(traj[t - 1], targets[t - 1], max_step)
-        if end is not None and np.linalg.norm(traj[t] - end) > (horizon - t) * max_step * (1.0 + 1e-12):
-            traj[t] = _step_towards(traj[t - 1], end, max_step)   # only heading for the end keeps it reachable
+        if (end is not None
+                and np.linalg.norm(traj[t] - end) > (horizon - t) * max_step * (1.0 + 1e-12)):
+            # Only heading for the end keeps it reachable.
+            traj[t] = _step_towards(traj[t - 1], end, max_step)
     return traj
 
 
 def _segments(w: np.ndarray, max_segments: int = 12) -> list[tuple[int, int]]:
-    """Slot ranges [a, b) over which the users stand still (evenly spaced ones if they always move)."""
+    """Slot ranges [a, b) over which the users stand still (evenly spaced if they always move)."""
     moved = np.flatnonzero(np.any(w[2:] != w[1:-1], axis=(1, 2))) + 2
     bounds = [1] + moved.tolist() + [len(w)]
     if len(bounds) - 1 > max_segments:
@@ -226,14 +236,15 @@ def _initial_trajectories(w, powers, start, max_step, altitude, beta, snr_ref, e
         for a, b in _segments(w):
             best[a - 1:b - 1] = _grid_best(w[a], powers, altitude, beta, snr_ref)
         inits.append(("grid", _pursue(start, best, max_step, end)))
-        inits.append(("hover", _pursue(start, np.broadcast_to(start, (horizon, 2)), max_step, end)))
+        inits.append(("hover", _pursue(start, np.broadcast_to(start, (horizon, 2)), max_step,
+                                       end)))
     return inits
 
 
 EXTRAP = (1.0, 3.0, 7.0, 15.0)
 """Over-relaxation factors tried after each SCA step, in order, while J keeps growing."""
 END_TOL = 1e-6
-"""How far (in units of V) a candidate's q_T may sit from a fixed end before it counts as off it."""
+"""How far (in units of V) a candidate's q_T may sit from a fixed end before it is off it."""
 
 
 def _extrapolate(prev, new, j_new, w, powers, altitude, beta, snr_ref, max_step, end):
@@ -263,7 +274,8 @@ def _extrapolate(prev, new, j_new, w, powers, altitude, beta, snr_ref, max_step,
     return best, j_best
 
 
-def _sca(traj0, w, powers, start, max_step, altitude, beta, snr_ref, end, tol, max_iters, solver=SOLVER):
+def _sca(traj0, w, powers, start, max_step, altitude, beta, snr_ref, end, tol, max_iters,
+         solver=SOLVER):
     """SCA from one feasible trajectory; returns (traj, J, history, status, converged)."""
     horizon = len(w) - 1
     problem = _surrogate(horizon, end is not None)
@@ -282,12 +294,14 @@ def _sca(traj0, w, powers, start, max_step, altitude, beta, snr_ref, end, tol, m
         pull = np.einsum("tk,tkc->tc", slope, users_n)
         scale = weight.max()
         if not np.isfinite(scale) or scale <= 0.0:
-            raise OptimalSolveError(f"surrogate weights degenerate (max {scale!r}); are all powers 0?")
+            raise OptimalSolveError(
+                f"surrogate weights degenerate (max {scale!r}); are all powers 0?")
         x, status = problem.solve(weight / scale, pull / scale, end_n, solver)
         new = _clip_moves(np.vstack([start, start + max_step * x]), max_step)
         j_new = _objective(new, w, powers, altitude, beta, snr_ref)
         if j_new > j:
-            new, j_new = _extrapolate(traj, new, j_new, w, powers, altitude, beta, snr_ref, max_step, end)
+            new, j_new = _extrapolate(traj, new, j_new, w, powers, altitude, beta, snr_ref,
+                                      max_step, end)
         history.append(j_new)
         gain = j_new - j
         if j_new >= j:
@@ -309,9 +323,11 @@ def _check(users, powers, start, horizon, max_step, altitude, beta, snr_ref, end
     if users.ndim == 2:
         ok = users.shape[1] == 2 and users.shape[0] >= 1
     else:
-        ok = users.ndim == 3 and users.shape[0] == horizon + 1 and users.shape[2] == 2 and users.shape[1] >= 1
+        ok = (users.ndim == 3 and users.shape[0] == horizon + 1 and users.shape[2] == 2
+              and users.shape[1] >= 1)
     if not ok:
-        raise ValueError(f"users must have shape (K, 2) or (T+1={horizon + 1}, K, 2), got {users.shape}")
+        raise ValueError(f"users must have shape (K, 2) or (T+1={horizon + 1}, K, 2), "
+                         f"got {users.shape}")
     k = users.shape[-2]
     powers = np.asarray(powers, float)
     if powers.shape != (k,) or np.any(powers < 0) or not np.any(powers > 0):
@@ -351,8 +367,8 @@ def solve_optimal(users, powers, start, horizon, max_step, altitude, path_loss_e
                                        path_loss_exponent, snr_ref, end)
     if end is not None and np.linalg.norm(end - start) > horizon * max_step * (1.0 + 1e-9):
         raise OptimalSolveError(
-            f"end {end.tolist()} is {np.linalg.norm(end - start):.6g} m from start, more than T*V = "
-            f"{horizon * max_step:.6g} m: infeasible")
+            f"end {end.tolist()} is {np.linalg.norm(end - start):.6g} m from start, "
+            f"more than T*V = {horizon * max_step:.6g} m: infeasible")
     w = _users_per_slot(users, horizon)
     args = (w, powers, start, max_step, altitude, path_loss_exponent, snr_ref, end)
     runs = [_sca(traj0, *args, tol, max_iters, solver)
@@ -371,6 +387,7 @@ def solve_optimal(users, powers, start, horizon, max_step, altitude, path_loss_e
         snapped = traj.copy()
         snapped[-1] = end
         if np.linalg.norm(snapped[-1] - snapped[-2]) <= max_step:
-            traj, j = snapped, _objective(snapped, w, powers, altitude, path_loss_exponent, snr_ref)
-    return OptimalResult(trajectory=traj, objective=j, iterations=len(history) - 1, history=history,
-                         status=status, solve_time_s=time.perf_counter() - t0)
+            traj, j = snapped, _objective(snapped, w, powers, altitude, path_loss_exponent,
+                                          snr_ref)
+    return OptimalResult(trajectory=traj, objective=j, iterations=len(history) - 1,
+                         history=history, status=status, solve_time_s=time.perf_counter() - t0)
