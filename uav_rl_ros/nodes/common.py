@@ -113,7 +113,7 @@ MAX_STEP_LIMIT = 1e4
 
 
 def _number(x) -> bool:
-    """A finite JSON number: not a bool (JSON true), not an int beyond the double range."""
+    """Tell a finite JSON number: not a bool (JSON true), not an int beyond the double range."""
     if isinstance(x, bool) or not isinstance(x, (int, float)):
         return False
     try:
@@ -188,12 +188,12 @@ class LateCopies:
         self.dropped = 0
 
     def taken(self, step: float, heading: float, copies: int):
-        """A move was taken for a slot whose rss went out (or came in) ``copies`` times."""
+        """Note the move taken for a slot whose rss went out (or came in) ``copies`` times."""
         self._move = (step, heading)
         self._left = min(self.MAX_LATE, max(0, int(copies) - 1))
 
     def is_late_copy(self, step: float, heading: float) -> bool:
-        """True (and counted) when this move repeats the one taken and copies are due."""
+        """Tell (and count) whether this move repeats the one taken while copies are due."""
         if self._left > 0 and step == self._move[0] and heading == self._move[1]:
             self._left -= 1
             self.dropped += 1

@@ -96,7 +96,10 @@ class PolicyFactory:
         return self.name in ('es', 'es_filtered')
 
     def load(self, checkpoint: str = ''):
-        """Load a DPG checkpoint ('' = the shipped default, or a shipped name); raise PolicyError."""
+        """Load a DPG checkpoint ('' = the shipped default, or a shipped name).
+
+        Raise PolicyError if it does not load.
+        """
         from ..learner.agent import load_agent, resolve_checkpoint, shipped_policy_path
         from ..learner.checkpoint import CheckpointError
 

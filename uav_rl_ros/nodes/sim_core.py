@@ -114,17 +114,17 @@ class SimCore:
 
     @property
     def finished(self) -> bool:
-        """True once ``episodes`` episodes are done (never for an endless run)."""
+        """Tell whether ``episodes`` episodes are done (never for an endless run)."""
         return self.episodes > 0 and len(self.returns) >= self.episodes
 
     @property
     def slot(self) -> int:
-        """Moves made so far in the current episode: t."""
+        """Count the moves made so far in the current episode: t."""
         return self._sim.t if self._sim is not None else 0
 
     @property
     def current(self) -> Slot | None:
-        """The last slot produced (what a retransmission repeats)."""
+        """Return the last slot produced (what a retransmission repeats)."""
         return self._last_slot
 
     def user_positions(self) -> np.ndarray:
