@@ -64,26 +64,29 @@ def _exited_early(name: str, rc: int, log: Path) -> CliError:
     so the demo passes both on rather than blaming a timeout.
     """
     try:
-        last = next((line.strip() for line in reversed(log.read_text(errors="replace").splitlines())
+        last = next((line.strip()
+                     for line in reversed(log.read_text(errors="replace").splitlines())
                      if line.strip()), "")
     except OSError:
         last = ""
     said = f": {last}" if last else ""
-    return CliError(f"{name}_node exited with code {rc} before the episode ended{said} (log: {log})",
-                    code=2 if rc == 2 else 1)
+    return CliError(f"{name}_node exited with code {rc} before the episode ended{said} "
+                    f"(log: {log})", code=2 if rc == 2 else 1)
 
 
 def fly_recorded_episode(out: Path, scenario: str, seed: int, checkpoint: str, env: dict,
                          timeout: float) -> Path:
     """Run recorder, policy and sim nodes for one episode; returns the MCAP path."""
     bag = out / f"{scenario}.mcap"
-    logs = {name: open(out / f"{scenario}.{name}.log", "w") for name in ("recorder", "policy", "sim")}
+    logs = {name: open(out / f"{scenario}.{name}.log", "w")
+            for name in ("recorder", "policy", "sim")}
     procs = {}
     try:
         procs["recorder"] = subprocess.Popen(
             _node("recorder_node", "-p", f"output:={bag}", "-p", "overwrite:=true"),
             env=env, stdout=logs["recorder"], stderr=subprocess.STDOUT)
-        pol_args = ["-p", "policy:=dpg"] + (["-p", f"checkpoint:={checkpoint}"] if checkpoint else [])
+        pol_args = ["-p", "policy:=dpg"] + (["-p", f"checkpoint:={checkpoint}"]
+                                            if checkpoint else [])
         procs["policy"] = subprocess.Popen(_node("policy_node", *pol_args), env=env,
                                            stdout=logs["policy"], stderr=subprocess.STDOUT)
         # Give the recorder and the policy time to be discovered before the first slot.
@@ -94,14 +97,15 @@ def fly_recorded_episode(out: Path, scenario: str, seed: int, checkpoint: str, e
             time.sleep(0.05)
         time.sleep(0.5)
         procs["sim"] = subprocess.Popen(
-            _node("sim_node", "-p", f"scenario:={scenario}", "-p", f"seed:={seed}", "-p", "episodes:=1",
-                  "-p", "slot_rate:=0.0", "-p", "exit_when_done:=true"),
+            _node("sim_node", "-p", f"scenario:={scenario}", "-p", f"seed:={seed}",
+                  "-p", "episodes:=1", "-p", "slot_rate:=0.0", "-p", "exit_when_done:=true"),
             env=env, stdout=logs["sim"], stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout
         while (rc := procs["sim"].poll()) is None:
             for name in ("policy", "recorder"):   # a helper that died cannot be waited out
                 if procs[name].poll() is not None:
-                    raise _exited_early(name, procs[name].returncode, out / f"{scenario}.{name}.log")
+                    raise _exited_early(name, procs[name].returncode,
+                                        out / f"{scenario}.{name}.log")
             if time.monotonic() > deadline:
                 raise CliError(f"demo: the {scenario} episode did not finish within {timeout:g} s "
                                f"(logs in {out})", code=1)
@@ -110,7 +114,8 @@ def fly_recorded_episode(out: Path, scenario: str, seed: int, checkpoint: str, e
             if procs[name].poll() is not None:
                 raise _exited_early(name, procs[name].returncode, out / f"{scenario}.{name}.log")
         if rc != 0:
-            raise CliError(f"demo: sim_node failed with exit code {rc} (see {out / f'{scenario}.sim.log'})", code=1)
+            raise CliError(f"demo: sim_node failed with exit code {rc} "
+                           f"(see {out / f'{scenario}.sim.log'})", code=1)
     finally:
         for p in procs.values():
             _stop(p)
@@ -136,14 +141,16 @@ def analyse_bag(bag: Path, scenario: str, seed: int, out: Path) -> dict:
     tracks, powers = np.asarray(truth["users"], float), np.asarray(truth["powers"], float)
     users = UserDraw(tracks[None], powers[None])
     expected = eval_users(scn, 1, seed)
-    same_users = bool(np.allclose(expected.tracks, users.tracks) and np.allclose(expected.powers, users.powers))
+    same_users = bool(np.allclose(expected.tracks, users.tracks)
+                      and np.allclose(expected.powers, users.powers))
     j_opt, q_opt = optimal_episode(scn, tracks, powers)
     opt = rollout(OptimalReplay(q_opt[None], scn.max_step), scn, users, seed)
     es = rollout(make_baseline("es", scn, seed), scn, users, seed)
     pose = np.vstack([np.asarray(scn.start, float), ep.pose[1:]])
     rewards = {"dpg": ep.reward, "es": es.rewards[0], "optimal": opt.rewards[0]}
     j = {"dpg": float(np.sum(ep.reward)), "es": float(es.returns[0]), "optimal": float(j_opt)}
-    title = {"heterogeneous": "Fig. 4: heterogeneous users", "two-stage": "Fig. 5: two-stage mobile users",
+    title = {"heterogeneous": "Fig. 4: heterogeneous users",
+             "two-stage": "Fig. 5: two-stage mobile users",
              "homogeneous": "Fig. 3: homogeneous users"}.get(scenario, scenario)
     switch = scn.mobility.switch_slot if scn.mobility.model == "two_stage" else None
     traj_png = trajectory_figure(out / f"{scenario}.png", f"{title}, flown over DDS (seed {seed})",
@@ -157,13 +164,19 @@ def analyse_bag(bag: Path, scenario: str, seed: int, out: Path) -> dict:
 
 
 def _add(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", type=out_dir, help="output folder (default: a new demo-<time> folder in the current directory)")
+    p.add_argument("--out", type=out_dir,
+                   help="output folder (default: a new demo-<time> folder in the current "
+                        "directory)")
     p.add_argument("--policy", default="dpg",
-                   help="dpg (the shipped policies: per scenario where there is one, else the default), "
-                        "dpg:PATH (any checkpoint) or dpg:NAME (one shipped policy for all)")
-    p.add_argument("--seed", type=seed_int, default=1, help="episode seed (users drawn as by uav-rl eval --seed)")
-    p.add_argument("--scenario", action="append", help=f"scenario(s) to fly (default: {', '.join(DEMO_SCENARIOS)})")
-    p.add_argument("--timeout", type=positive_float, default=90.0, help="seconds allowed per episode")
+                   help="dpg (the shipped policies: per scenario where there is one, else the "
+                        "default), dpg:PATH (any checkpoint) or dpg:NAME (one shipped policy "
+                        "for all)")
+    p.add_argument("--seed", type=seed_int, default=1,
+                   help="episode seed (users drawn as by uav-rl eval --seed)")
+    p.add_argument("--scenario", action="append",
+                   help=f"scenario(s) to fly (default: {', '.join(DEMO_SCENARIOS)})")
+    p.add_argument("--timeout", type=positive_float, default=90.0,
+                   help="seconds allowed per episode")
 
 
 def _run(args) -> int:

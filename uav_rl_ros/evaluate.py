@@ -25,8 +25,8 @@ the SCA is solved on the paper's path loss p gamma0 / d^beta and its trajectory 
 flown through the episode's true large-scale channel; with static users a second candidate
 flies at V to the best point of the true map (2 m grid) and hovers, and the better J of the
 two is the optimal return (`optimal_episode`). It is a lower bound on the true optimum, not
-the optimum: a policy that exploits the shadowing better can exceed 1. J always counts the large-scale rate
-(`sim.BatchedSim.true_rate`), never the fading or noise of the readings.
+the optimum: a policy that exploits the shadowing better can exceed 1. J always counts the
+large-scale rate (`sim.BatchedSim.true_rate`), never the fading or noise of the readings.
 Optimal trajectories are cached on disk by the hash of the truth the SCA sees.
 """
 from __future__ import annotations
@@ -71,8 +71,10 @@ class EvalResult:
     def summary(self) -> dict:
         r = self.ratios
         return {
-            "scenario": self.scenario, "policy": self.policy, "episodes": self.episodes, "seed": self.seed,
-            "mean_return": float(self.returns.mean()), "mean_optimal_return": float(self.optimal_returns.mean()),
+            "scenario": self.scenario, "policy": self.policy, "episodes": self.episodes,
+            "seed": self.seed,
+            "mean_return": float(self.returns.mean()),
+            "mean_optimal_return": float(self.optimal_returns.mean()),
             "mean_ratio": float(r.mean()), "median_ratio": float(np.median(r)),
             "p05_ratio": float(np.percentile(r, 5)), "min_ratio": float(r.min()),
             **self.extra,
@@ -89,7 +91,8 @@ def eval_users(scenario: Scenario, episodes: int, seed: int) -> UserDraw:
 def rollout(policy: Policy, scenario: Scenario, users: UserDraw, seed: int = 0) -> Rollout:
     """Fly `policy` through every episode of `users` at once."""
     n = users.powers.shape[0]
-    sim = BatchedSim(scenario, n, seed=np.random.SeedSequence([seed, 1]).generate_state(1)[0], users=users)
+    sim = BatchedSim(scenario, n, seed=np.random.SeedSequence([seed, 1]).generate_state(1)[0],
+                     users=users)
     obs = sim.reset()
     policy.reset(n)
     traj = [sim.q.copy()]
@@ -103,7 +106,8 @@ def rollout(policy: Policy, scenario: Scenario, users: UserDraw, seed: int = 0) 
         observed.append(obs.reward)
         moves.append(np.stack([np.broadcast_to(z, (n,)), np.broadcast_to(th, (n,))], -1))
     rewards = np.stack(rewards, 1)
-    return Rollout(rewards.sum(1), np.stack(traj, 1), rewards, np.stack(moves, 1), np.stack(observed, 1))
+    return Rollout(rewards.sum(1), np.stack(traj, 1), rewards, np.stack(moves, 1),
+                   np.stack(observed, 1))
 
 
 # ---------------------------------------------------------------------------- optimum
@@ -126,8 +130,8 @@ def _truth_key(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray, start
     return h.hexdigest()[:32]
 
 
-def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray, use_cache: bool = True,
-                    start=None, draw: ChannelDraw | None = None):
+def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray,
+                    use_cache: bool = True, start=None, draw: ChannelDraw | None = None):
     """The yardstick of one episode: (J, trajectory (T+1, 2)).
 
     The trajectory is the SCA optimum of the paper's path loss from `start` (default: the
@@ -155,8 +159,9 @@ def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray, 
     if traj is None:
         static = bool(np.all(tracks == tracks[:1]))
         ch = scenario.channel
-        res = solve_optimal(tracks[0] if static else tracks, powers, np.asarray(start, float), scenario.horizon,
-                            scenario.max_step, ch.altitude, ch.path_loss_exponent, ch.snr_ref)
+        res = solve_optimal(tracks[0] if static else tracks, powers, np.asarray(start, float),
+                            scenario.horizon, scenario.max_step, ch.altitude,
+                            ch.path_loss_exponent, ch.snr_ref)
         objective, traj = res.objective, res.trajectory
         if path is not None:
             try:
@@ -170,7 +175,8 @@ def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray, 
         objective = large_scale_return(traj, tracks, powers, scenario.channel, draw)
         if np.all(tracks == tracks[:1]):
             objective, traj = _cached(path, _channel_key(scenario, draw), lambda: max(
-                (objective, traj), _best_hover(scenario, tracks, powers, start, draw), key=lambda c: c[0]))
+                (objective, traj), _best_hover(scenario, tracks, powers, start, draw),
+                key=lambda c: c[0]))
     return objective, traj
 
 
@@ -207,7 +213,7 @@ HOVER_GRID_M = 2.0
 
 
 def _best_hover(scenario: Scenario, tracks, powers, start, draw):
-    """(J, trajectory): fly at V to the best point of the episode's true large-scale map, hover there.
+    """(J, trajectory): fly at V to the best point of the true large-scale map, hover there.
 
     The SCA cannot see a shadowing field; with static users the true optimum is mostly a
     hover over the best spot of the true map, so this feasible trajectory with full
@@ -221,20 +227,24 @@ def _best_hover(scenario: Scenario, tracks, powers, start, draw):
     ys = np.arange(y0, y1 + 1e-9, HOVER_GRID_M)
     q = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
     w = np.broadcast_to(tracks[0], (len(q),) + tracks.shape[1:])
-    rate = rate_terms(large_scale_gain(q, w, powers, scenario.channel, draw, np.zeros(len(q), int)),
+    rate = rate_terms(large_scale_gain(q, w, powers, scenario.channel, draw,
+                                       np.zeros(len(q), int)),
                       scenario.channel).sum(-1)
     best = q[int(np.argmax(rate))]
-    traj = _pursue(np.asarray(start, float), np.broadcast_to(best, (scenario.horizon, 2)), scenario.max_step)
+    traj = _pursue(np.asarray(start, float), np.broadcast_to(best, (scenario.horizon, 2)),
+                   scenario.max_step)
     return large_scale_return(traj, tracks, powers, scenario.channel, draw), traj
 
 
-def optimal_returns(scenario: Scenario, users: UserDraw, progress=None) -> tuple[np.ndarray, np.ndarray]:
-    """The yardstick of every episode of `users` (see `optimal_episode`): (J (N,), trajectories)."""
+def optimal_returns(scenario: Scenario, users: UserDraw,
+                    progress=None) -> tuple[np.ndarray, np.ndarray]:
+    """The yardstick of every episode of `users` (`optimal_episode`): (J (N,), trajectories)."""
     js, trajs = [], []
     starts = users.start_points(scenario)
     for i in range(users.powers.shape[0]):
         draw = None if users.channel is None else users.channel.select(slice(i, i + 1))
-        j, q = optimal_episode(scenario, users.tracks[i], users.powers[i], start=starts[i], draw=draw)
+        j, q = optimal_episode(scenario, users.tracks[i], users.powers[i], start=starts[i],
+                               draw=draw)
         js.append(j)
         trajs.append(q)
         if progress is not None:
@@ -257,7 +267,8 @@ class OptimalReplay(Policy):
         return np.linalg.norm(d, axis=-1), np.arctan2(d[:, 1], d[:, 0])
 
 
-def evaluate(policy: Policy | str, scenario: Scenario, episodes: int, seed: int, progress=None) -> EvalResult:
+def evaluate(policy: Policy | str, scenario: Scenario, episodes: int, seed: int,
+             progress=None) -> EvalResult:
     """Mean/median/p05 ratio of J to the optimum over `episodes` seeded episodes."""
     users = eval_users(scenario, episodes, seed)
     opt_j, opt_q = optimal_returns(scenario, users, progress)
