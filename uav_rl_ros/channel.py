@@ -129,8 +129,8 @@ class ChannelParams:
     @property
     def is_deterministic(self) -> bool:
         """True when a slot's reading draws nothing at random: only the episode's draw matters."""
-        return (self.iid_shadowing_std_db == 0 and self.fading == "none" and self.rss_noise_std_db == 0
-                and self.rate_noise_std_rel == 0)
+        return (self.iid_shadowing_std_db == 0 and self.fading == "none"
+                and self.rss_noise_std_db == 0 and self.rate_noise_std_rel == 0)
 
     @property
     def needs_episode_draw(self) -> bool:
@@ -163,7 +163,8 @@ def distance(q: np.ndarray, users: np.ndarray, altitude: float) -> np.ndarray:
     return np.sqrt(squared_distance(q, users, altitude))
 
 
-def mean_gain(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelParams) -> np.ndarray:
+def mean_gain(q: np.ndarray, users: np.ndarray, powers: np.ndarray,
+              ch: ChannelParams) -> np.ndarray:
     """Received power p_k * gamma0 / d_k^beta in W (no fading), shape (..., K)."""
     d2 = squared_distance(q, users, ch.altitude)
     if ch.path_loss_exponent == 2.0:
@@ -185,7 +186,8 @@ def rate_terms(received_w: np.ndarray, ch: ChannelParams) -> np.ndarray:
     return out
 
 
-def sum_rate(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelParams) -> np.ndarray:
+def sum_rate(q: np.ndarray, users: np.ndarray, powers: np.ndarray,
+             ch: ChannelParams) -> np.ndarray:
     """R_t = sum_k log2(1 + p_k gamma0 / (sigma d_k^beta)), the deterministic slot reward."""
     return rate_terms(mean_gain(q, users, powers, ch), ch).sum(axis=-1)
 
@@ -197,7 +199,8 @@ def to_dbw(received_w: np.ndarray) -> np.ndarray:
     return out
 
 
-def random_gain(shape: tuple, ch: ChannelParams, rng: np.random.Generator, samples: int = 0) -> np.ndarray:
+def random_gain(shape: tuple, ch: ChannelParams, rng: np.random.Generator,
+                samples: int = 0) -> np.ndarray:
     """Multiplicative i.i.d. shadowing x fading power factor with unit mean (ones when off).
 
     samples = 0: one factor per entry of `shape`. samples = M >= 1: (M,) + shape, M fading
@@ -248,7 +251,8 @@ def excess_loss_db(q, users, ch: ChannelParams, los_u: np.ndarray | None = None)
         return eta_nlos + (eta_los - eta_nlos) * p
     if ch.los_model == "realised":
         if los_u is None:
-            raise ValueError("los model 'realised' needs the episode's draw (draw_episode_channel)")
+            raise ValueError(
+                "los model 'realised' needs the episode's draw (draw_episode_channel)")
         return np.where(los_u < p, eta_los, eta_nlos)
     return np.zeros(np.shape(p))
 
@@ -297,7 +301,7 @@ def shadowing_std_normal(q: np.ndarray, wavenumbers: np.ndarray, phases: np.ndar
         rows = np.arange(phases.shape[0]).reshape(lead) if lead else np.array(0)
     rows = np.asarray(rows)
     if rows.size and np.all(rows == rows.flat[0]):
-        rows = rows.flat[0]             # one episode (a map, a trajectory): broadcast, do not gather
+        rows = rows.flat[0]    # one episode (a map, a trajectory): broadcast, do not gather
     kx, ky = wavenumbers[rows, ..., 0], wavenumbers[rows, ..., 1]     # (..., K, M)
     arg = kx * q[..., 0, None, None]
     arg += ky * q[..., 1, None, None]
@@ -321,7 +325,8 @@ class ChannelDraw:
 
     def select(self, idx) -> "ChannelDraw":
         """The draw of some episodes (a slice, an index array or a list)."""
-        return ChannelDraw(*(None if a is None else a[idx] for a in (self.wavenumbers, self.phases, self.los_u)))
+        return ChannelDraw(*(None if a is None else a[idx]
+                             for a in (self.wavenumbers, self.phases, self.los_u)))
 
 
 def episode_draw_bytes(ch: ChannelParams, num_users: int) -> int:
@@ -330,7 +335,8 @@ def episode_draw_bytes(ch: ChannelParams, num_users: int) -> int:
         (8 * num_users if ch.los_model == "realised" else 0)
 
 
-def draw_episode_channel(ch: ChannelParams, n: int, k: int, rng: np.random.Generator) -> ChannelDraw | None:
+def draw_episode_channel(ch: ChannelParams, n: int, k: int,
+                         rng: np.random.Generator) -> ChannelDraw | None:
     """The large-scale channel of N episodes (None when the channel has nothing to draw).
 
     Draws nothing from `rng` unless correlated shadowing or the realised LoS is on, so
@@ -349,7 +355,8 @@ def draw_episode_channel(ch: ChannelParams, n: int, k: int, rng: np.random.Gener
 
 
 def large_scale_gain(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelParams,
-                     draw: ChannelDraw | None = None, rows: np.ndarray | None = None) -> np.ndarray:
+                     draw: ChannelDraw | None = None,
+                     rows: np.ndarray | None = None) -> np.ndarray:
     """Received power in W without small-scale fading or per-slot noise, shape (..., K).
 
     Path loss (`mean_gain`) x the LoS excess loss x the correlated shadowing of the
@@ -367,7 +374,8 @@ def large_scale_gain(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: C
         db -= excess_loss_db(q, users, ch, los_u)
     if ch.correlated_shadowing:
         if draw is None or draw.phases is None:
-            raise ValueError("correlated shadowing needs the episode's draw (draw_episode_channel)")
+            raise ValueError(
+                "correlated shadowing needs the episode's draw (draw_episode_channel)")
         s = ch.shadowing_std_db * LN10_OVER_10
         x = shadowing_std_normal(q, draw.wavenumbers, draw.phases, rows)
         # Mean-corrected like the i.i.d. option: E[gain] over episodes is the path loss.
@@ -426,12 +434,14 @@ def measure(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelPar
     if ch.rss_noise_std_db > 0:
         rss = rss + rng.normal(0.0, ch.rss_noise_std_db, rss.shape)
     if ch.rate_noise_std_rel > 0:
-        reward = np.maximum(reward * (1.0 + ch.rate_noise_std_rel * rng.standard_normal(reward.shape)), 0.0)
+        reward = np.maximum(
+            reward * (1.0 + ch.rate_noise_std_rel * rng.standard_normal(reward.shape)), 0.0)
     return SlotMeasurement(rss, reward, true_rate)
 
 
 def observe(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelParams,
-            rng: np.random.Generator, draw: ChannelDraw | None = None) -> tuple[np.ndarray, np.ndarray]:
+            rng: np.random.Generator,
+            draw: ChannelDraw | None = None) -> tuple[np.ndarray, np.ndarray]:
     """What the UAV measures in one slot: (RSS per user in dBW, observed sum rate)."""
     m = measure(q, users, powers, ch, rng, draw)
     return m.rss_dbw, m.reward

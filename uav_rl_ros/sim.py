@@ -58,7 +58,8 @@ def polar_to_xy(step: np.ndarray, heading: np.ndarray) -> np.ndarray:
     return np.stack([step * np.cos(heading), step * np.sin(heading)], axis=-1)
 
 
-def sanitize_move(step: np.ndarray, heading: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
+def sanitize_move(step: np.ndarray, heading: np.ndarray,
+                  max_step: float) -> tuple[np.ndarray, np.ndarray]:
     """Clip z to [0, V]; a non-finite z or theta becomes a hover, never a NaN position."""
     step = np.asarray(step, float)
     heading = np.asarray(heading, float)
@@ -114,12 +115,12 @@ class BatchedSim:
         self.dead_reckoning = np.zeros((self.num_envs, 2))
         # R_0 at q_0 is observed but not part of J, which sums slots 1..T.
         rss, reward = self._measure()
-        return Observation(0, rss, reward, np.zeros((self.num_envs, 2)), np.zeros((self.num_envs, 2)),
-                           self.start.copy())
+        return Observation(0, rss, reward, np.zeros((self.num_envs, 2)),
+                           np.zeros((self.num_envs, 2)), self.start.copy())
 
     def _measure(self):
-        m = channel.measure(self.q, self.user_positions(), self.users.powers, self.scenario.channel, self.rng,
-                            self.users.channel)
+        m = channel.measure(self.q, self.user_positions(), self.users.powers,
+                            self.scenario.channel, self.rng, self.users.channel)
         self.true_rate = m.true_rate
         return m.rss_dbw, m.reward
 
@@ -128,8 +129,8 @@ class BatchedSim:
         if self.t >= self.horizon:
             raise RuntimeError("episode is over; call reset()")
         scn = self.scenario
-        z, th = sanitize_move(np.broadcast_to(step, (self.num_envs,)), np.broadcast_to(heading, (self.num_envs,)),
-                              scn.max_step)
+        z, th = sanitize_move(np.broadcast_to(step, (self.num_envs,)),
+                              np.broadcast_to(heading, (self.num_envs,)), scn.max_step)
         move = polar_to_xy(z, th)
         q = self.q + move
         if scn.bounds:
@@ -140,7 +141,8 @@ class BatchedSim:
         self.t += 1
         rss, reward = self._measure()
         self.dead_reckoning = self.dead_reckoning + move
-        return Observation(self.t, rss, reward, move, self.dead_reckoning.copy(), self.start.copy())
+        return Observation(self.t, rss, reward, move, self.dead_reckoning.copy(),
+                           self.start.copy())
 
     @property
     def done(self) -> bool:

@@ -20,16 +20,21 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from .common import CliError, Subcommand, existing_file, out_dir, positive_float, positive_int, seed_int
+from .common import (CliError, Subcommand, existing_file, out_dir, positive_float, positive_int,
+                     seed_int)
 
 
 def _add(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", required=True, type=existing_file, help="training YAML (config/train_default.yaml, config/train_paper.yaml)")
-    p.add_argument("--out", required=True, type=out_dir, help="run directory: checkpoint, policy, learning curve; re-run to resume")
+    p.add_argument("--config", required=True, type=existing_file,
+                   help="training YAML (config/train_default.yaml, config/train_paper.yaml)")
+    p.add_argument("--out", required=True, type=out_dir,
+                   help="run directory: checkpoint, policy, learning curve; re-run to resume")
     p.add_argument("--episodes", type=positive_int, help="override the config's episode budget")
-    p.add_argument("--time-budget", type=positive_float, metavar="MINUTES", help="stop after this many minutes of training")
+    p.add_argument("--time-budget", type=positive_float, metavar="MINUTES",
+                   help="stop after this many minutes of training")
     p.add_argument("--seed", type=seed_int, help="override the config's seed")
-    p.add_argument("--from-logs", metavar="DIR", help="pre-fill the replay buffer from MCAP tracking runs in DIR")
+    p.add_argument("--from-logs", metavar="DIR",
+                   help="pre-fill the replay buffer from MCAP tracking runs in DIR")
     p.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint in --out")
 
 
@@ -49,7 +54,8 @@ def _run(args: argparse.Namespace) -> int:
             over["seed"] = args.seed
         cfg = replace(cfg, **over).validate()
         quiet = not sys.stderr.isatty()
-        trainer = Trainer(cfg, args.out, log=(lambda m: print(m, file=sys.stderr)) if quiet else (lambda m: None))
+        trainer = Trainer(cfg, args.out,
+                          log=(lambda m: print(m, file=sys.stderr)) if quiet else (lambda m: None))
         if args.from_logs:
             from ..learner.logs import fill_buffer_from_logs
             n = fill_buffer_from_logs(trainer, args.from_logs)
@@ -67,10 +73,11 @@ def _run(args: argparse.Namespace) -> int:
 COMMAND = Subcommand(
     "train",
     help="train the DPG policy (resumable)",
-    description="Train the DPG agent of Algorithm 1 with the given configuration. Checkpoints go to --out "
-                "atomically; running the same command again resumes from the last one. The learning curve "
-                "(episodes, return, ratio to the optimum on a fixed validation set) is written to "
-                "--out/curve.csv and curve.json.",
+    description=(
+        "Train the DPG agent of Algorithm 1 with the given configuration. Checkpoints go to --out "
+        "atomically; running the same command again resumes from the last one. The learning curve "
+        "(episodes, return, ratio to the optimum on a fixed validation set) is written to "
+        "--out/curve.csv and curve.json."),
     example="uav-rl train --config config/train_default.yaml --out runs/default --time-budget 10\n"
             "uav-rl train --config config/train_paper.yaml --out runs/paper --episodes 10000",
     add_arguments=_add,
