@@ -159,8 +159,8 @@ def compact_table(rows: list[dict]) -> str:
             continue
 
         def rng(p):
-            v = [r[p]["mean"] for r in grp]
-            return f"{min(v):.3f}" if len(v) == 1 or min(v) == max(v) else f"{min(v):.3f}-{max(v):.3f}"
+            lo, hi = (f"{f([r[p]['mean'] for r in grp]):.3f}" for f in (min, max))
+            return lo if lo == hi else f"{lo}-{hi}"
         verdicts = [verdict(r) for r in grp]
         counts = ", ".join(f"{verdicts.count(v)} {v}" for v in ("above", "tie", "BELOW") if verdicts.count(v))
         lines.append(f"| {label} | {len(grp)} | {rng('dpg')} | {rng('es')} | {rng('es_filtered')} | "
