@@ -41,7 +41,8 @@ class Policy:
     def reset(self, num_envs: int) -> None:
         self.num_envs = num_envs
 
-    def act(self, obs: Observation, truth: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def act(self, obs: Observation,
+            truth: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError
 
 
@@ -66,7 +67,7 @@ class RandomMoves(Policy):
 
 
 def _start(policy: Policy, obs: Observation) -> np.ndarray:
-    """q_0 of each episode: the observation's (the UAV knows where it took off), else the scenario's."""
+    """q_0 of each episode: the observation's (the UAV knows its take-off), else the scenario's."""
     start = getattr(obs, "start", None)
     return policy.start if start is None else start
 
@@ -168,7 +169,8 @@ class FilteredExtremumSeeking(Policy):
         else:
             self.window.push(obs.rss_dbw, obs.last_move, obs.reward)
         start = getattr(obs, "start", None)
-        probe = probe_angle(self.start if start is None else start, self.window.position, self.area)
+        probe = probe_angle(self.start if start is None else start, self.window.position,
+                            self.area)
         z, frame, rel = self.window.es_proposal(probe, self.max_step)
         return z, np.mod(frame + rel, 2 * np.pi)
 

@@ -59,7 +59,8 @@ def rss_map_figure(path, scenario: str | Scenario = "heterogeneous", seed: int =
     plain = replace(scn, channel=ChannelParams(altitude=scn.channel.altitude,
                                                path_loss_exponent=scn.channel.path_loss_exponent,
                                                ref_gain_db=scn.channel.ref_gain_db))
-    maps = [total_power_map(plain, users, step_m=step_m), total_power_map(scn, users, step_m=step_m)]
+    maps = [total_power_map(plain, users, step_m=step_m),
+            total_power_map(scn, users, step_m=step_m)]
     lo = min(m[2].min() for m in maps)
     hi = max(m[2].max() for m in maps)
     fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.8), dpi=110, sharey=True)
@@ -70,13 +71,16 @@ def rss_map_figure(path, scenario: str | Scenario = "heterogeneous", seed: int =
     for ax, (xs, ys, db), title in zip(axes, maps, titles):
         im = ax.pcolormesh(xs, ys, db, shading="auto", cmap="viridis", vmin=lo, vmax=hi)
         w = users.tracks[0, 0]
-        ax.scatter(w[:, 0], w[:, 1], marker="^", s=30, c="tab:red", edgecolors="white", lw=0.5, label="users")
-        ax.plot(*users.start_points(scn)[0], marker="o", ms=8, mfc="white", mec="k", ls="", label="start $q_0$")
+        ax.scatter(w[:, 0], w[:, 1], marker="^", s=30, c="tab:red", edgecolors="white", lw=0.5,
+                   label="users")
+        ax.plot(*users.start_points(scn)[0], marker="o", ms=8, mfc="white", mec="k", ls="",
+                label="start $q_0$")
         ax.set_aspect("equal")
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("x (m)")
     axes[0].set_ylabel("y (m)")
     axes[0].legend(fontsize=7.5, loc="upper left")
-    fig.colorbar(im, ax=axes, label=f"total received power at H = {ch.altitude:g} m (dBW)", shrink=0.85)
+    fig.colorbar(im, ax=axes, label=f"total received power at H = {ch.altitude:g} m (dBW)",
+                 shrink=0.85)
     fig.suptitle(f"RSS map of one episode: {base.name}, seed {seed}", fontsize=10)
     return _save(fig, path)

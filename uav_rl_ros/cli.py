@@ -49,13 +49,15 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description="UAV trajectory design with reinforcement learning "
                                             "(Yin et al.): simulate, solve, evaluate.",
-                     epilog=f"run '{PROG} COMMAND --help' for each command's options and an example",
+                     epilog=f"run '{PROG} COMMAND --help' for each command's options and an "
+                            "example",
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"{PROG} {version()}")
     subs = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for sub in SUBCOMMANDS.values():
         p = subs.add_parser(sub.name, help=sub.help, description=sub.description,
-                            epilog="example:\n" + "\n".join("  " + line for line in sub.example.splitlines()),
+                            epilog="example:\n" + "\n".join(
+                                "  " + line for line in sub.example.splitlines()),
                             formatter_class=argparse.RawDescriptionHelpFormatter)
         sub.add_arguments(p)
         p.set_defaults(_subcommand=sub, _parser=p)

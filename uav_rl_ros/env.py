@@ -67,8 +67,8 @@ def _check_render_mode(mode):
     if mode is not None and mode not in RENDER_MODES:
         raise ValueError(f"render_mode {mode!r}: must be one of {', '.join(RENDER_MODES)} or None")
     if mode == "human" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise ValueError("render_mode 'human' needs a display (DISPLAY and WAYLAND_DISPLAY are unset); "
-                         "use render_mode='rgb_array'")
+        raise ValueError("render_mode 'human' needs a display (DISPLAY and WAYLAND_DISPLAY are "
+                         "unset); use render_mode='rgb_array'")
     return mode
 
 
@@ -80,7 +80,8 @@ class _Core:
             raise ValueError(f"state {state!r}: must be one of {', '.join(STATES)}")
         if rss_unit not in RSS_UNITS:
             raise ValueError(f"rss_unit {rss_unit!r}: must be one of {', '.join(RSS_UNITS)}")
-        self.scenario: Scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        self.scenario: Scenario = (scenario if isinstance(scenario, Scenario)
+                                   else load_scenario(scenario))
         self.num_envs = _check_int("num_envs", num_envs, 1)
         self.state, self.rss_unit = state, rss_unit
         self.window = self.scenario.window if window is None else _check_int("window", window, 1)
@@ -104,7 +105,8 @@ class _Core:
         return s.astype(np.float32)
 
     def step(self, u: np.ndarray):
-        u = np.nan_to_num(np.asarray(u, float).reshape(self.num_envs, 2), nan=0.0, posinf=1.0, neginf=-1.0)
+        u = np.nan_to_num(np.asarray(u, float).reshape(self.num_envs, 2), nan=0.0, posinf=1.0,
+                          neginf=-1.0)
         z, th = to_move(np.clip(u, -1.0, 1.0), "disc", self.scenario.max_step)
         obs = self.sim.step(z, th + self.frame)
         self.win.push(obs.rss_dbw, obs.last_move, obs.reward)
@@ -122,8 +124,10 @@ class _Core:
         scn, sim = self.scenario, self.sim
         tracks = sim.users.tracks[0, :sim.t + 1]
         with tempfile.TemporaryDirectory(prefix="uav_rl_render_") as tmp:
-            png = trajectory_figure(os.path.join(tmp, "frame.png"), f"{scn.name}: slot {sim.t} of {scn.horizon}",
-                                    {"uav": np.asarray(self.flown)}, tracks, tuple(self.start[0]), scn.area)
+            png = trajectory_figure(os.path.join(tmp, "frame.png"),
+                                    f"{scn.name}: slot {sim.t} of {scn.horizon}",
+                                    {"uav": np.asarray(self.flown)}, tracks, tuple(self.start[0]),
+                                    scn.area)
             frame = (mpimg.imread(png)[..., :3] * 255).round().astype(np.uint8)
         if self.render_mode == "rgb_array":
             return frame
@@ -183,7 +187,8 @@ class UavTrackingVectorEnv(VectorEnv):
     share the horizon, so they end, and restart, together.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": RENDER_MODES, "render_fps": 4}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": RENDER_MODES,
+                "render_fps": 4}
 
     def __init__(self, num_envs: int = 8, scenario="heterogeneous", state: str = "pooled",
                  window: int | None = None, rss_unit: str = "db", render_mode: str | None = None,
@@ -197,9 +202,11 @@ class UavTrackingVectorEnv(VectorEnv):
         self.num_envs = self.core.num_envs
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "autoreset_mode": mode}
-        self.single_observation_space = _obs_space(state, self.core.window, self.core.scenario.num_users)
+        self.single_observation_space = _obs_space(state, self.core.window,
+                                                   self.core.scenario.num_users)
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space,
+                                                              self.num_envs)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
         self._rng = np.random.default_rng()
         self._ended = False
@@ -229,7 +236,8 @@ class UavTrackingVectorEnv(VectorEnv):
             if mode != AutoresetMode.NEXT_STEP:
                 raise RuntimeError("the episodes are over: call reset() (autoreset_mode DISABLED)")
             self._ended = False
-            return self.core.reset(self._rng), np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), {}
+            return (self.core.reset(self._rng), np.zeros(n), np.zeros(n, bool), np.zeros(n, bool),
+                    {})
         obs, reward, done = self.core.step(actions)
         infos = self._batched({"position": self.core.sim.q.copy()}) if done else {}
         if done and mode == AutoresetMode.SAME_STEP:
@@ -269,7 +277,8 @@ def to_sb3(env: UavTrackingVectorEnv):
             obs, reward, term, trunc, _ = env.step(self._actions)
             done = term | trunc
             infos = [{} for _ in range(env.num_envs)]
-            if done.any():   # SB3's convention: the last observation in the info, the new one returned
+            # SB3's convention: the last observation in the info, the new one returned.
+            if done.any():
                 for i, info in enumerate(infos):
                     info["terminal_observation"] = obs[i]
                     info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])

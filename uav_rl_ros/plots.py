@@ -42,10 +42,11 @@ def trajectory_figure(path, title: str, trajectories: dict, users: np.ndarray, s
     fig, ax = plt.subplots(figsize=(5.6, 5.4), dpi=120)
     first, last = users[0], users[-1]
     moved = not np.allclose(first, last)
-    ax.scatter(first[:, 0], first[:, 1], marker="^", s=36, c="tab:red", label="users" + (" (stage 1)" if moved else ""),
-               zorder=3)
+    ax.scatter(first[:, 0], first[:, 1], marker="^", s=36, c="tab:red",
+               label="users" + (" (stage 1)" if moved else ""), zorder=3)
     if moved:
-        ax.scatter(last[:, 0], last[:, 1], marker="v", s=36, c="tab:purple", label="users (stage 2)", zorder=3)
+        ax.scatter(last[:, 0], last[:, 1], marker="v", s=36, c="tab:purple",
+                   label="users (stage 2)", zorder=3)
     for name, q in trajectories.items():
         lab = name if not returns else f"{name} (J = {returns[name]:.3f})"
         ax.plot(q[:, 0], q[:, 1], label=lab, **_style(name))
@@ -93,7 +94,8 @@ def learning_curve_figure(path, curves: dict) -> Path:
         ax.set_ylabel("validation J / J optimal")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("DPG learning curves (each run on its own validation set, in brackets)", fontsize=10)
+    fig.suptitle("DPG learning curves (each run on its own validation set, in brackets)",
+                 fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
 

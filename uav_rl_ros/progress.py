@@ -76,5 +76,5 @@ class Progress:
 
 def progress(total: int | None, desc: str = "", enabled: bool | None = None,
              stream: TextIO | None = None, unit: str = "it") -> Progress:
-    """A `Progress` over `total` units, drawn only on a terminal unless `enabled` says otherwise."""
+    """A `Progress` over `total` units, drawn only on a terminal unless `enabled` overrides it."""
     return Progress(total, desc, enabled, stream, unit)

@@ -102,15 +102,18 @@ def out_dir(text: str) -> str:
 def figure_file(text: str) -> str:
     """argparse type: a figure to write; its suffix picks the format (none: .png is added)."""
     if os.path.isdir(text):
-        raise argparse.ArgumentTypeError(f"{text!r}: is a directory; give a file name such as run.png")
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: is a directory; give a file name such as run.png")
     ext = os.path.splitext(text)[1]
     if not ext:
-        return text + ".png"   # what matplotlib writes anyway, so the path printed is the file written
+        # What matplotlib writes anyway, so the path printed is the file written.
+        return text + ".png"
     from matplotlib.backend_bases import FigureCanvasBase
     formats = FigureCanvasBase.get_supported_filetypes()
     if ext[1:].lower() not in formats:
-        raise argparse.ArgumentTypeError(f"{text!r}: cannot draw a {ext!r} file "
-                                         f"(use one of {', '.join('.' + f for f in sorted(formats))})")
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: cannot draw a {ext!r} file "
+            f"(use one of {', '.join('.' + f for f in sorted(formats))})")
     return text
 
 
@@ -137,14 +140,15 @@ def add_scenario_argument(p: argparse.ArgumentParser, required: bool = True) -> 
 
 def add_seed_argument(p: argparse.ArgumentParser, default: int = 0) -> None:
     p.add_argument("--seed", type=seed_int, default=default, metavar="N",
-                   help=f"seed of the user draws (the same seed gives every policy the same users; "
-                        f"default {default})")
+                   help=f"seed of the user draws (the same seed gives every policy the same "
+                        f"users; default {default})")
 
 
 def add_json_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of text")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object on stdout instead of text")
 
 
 __all__ = ["CliError", "Subcommand", "POLICIES", "positive_int", "positive_float", "seed_int",
-           "existing_file", "out_dir", "figure_file", "scenario_arg", "policy_arg", "add_scenario_argument",
-           "add_seed_argument", "add_json_argument"]
+           "existing_file", "out_dir", "figure_file", "scenario_arg", "policy_arg",
+           "add_scenario_argument", "add_seed_argument", "add_json_argument"]
