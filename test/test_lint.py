@@ -59,7 +59,6 @@ DEBT: dict[str, dict[str, int]] = {
     "uav_rl_ros/env.py": {"D401": 1},
     "uav_rl_ros/evaluate.py": {"D401": 3},
     "uav_rl_ros/features.py": {"D401": 3, "E501": 23},
-    "uav_rl_ros/figures.py": {"E501": 11},
     "uav_rl_ros/learner/agent.py": {"D401": 4, "E501": 3},
     "uav_rl_ros/learner/buffer.py": {"E501": 1},
     "uav_rl_ros/learner/checkpoint.py": {"E501": 9},

@@ -46,22 +46,26 @@ def scenario_figures(out: Path, scenario_name: str, stem: str, title: str, seed:
     for name in policies:
         spec = (policy_specs or {}).get(name, name)
         ro = rollout(make_policy(spec, scn, seed), scn, users, seed)
-        trajs[name], rates[name], returns[name] = ro.trajectories[0], ro.rewards[0], float(ro.returns[0])
+        trajs[name], rates[name], returns[name] = (ro.trajectories[0], ro.rewards[0],
+                                                   float(ro.returns[0]))
     switch = scn.mobility.switch_slot if scn.mobility.model == "two_stage" else None
-    trajectory_figure(out / f"{stem}.png", f"{title} (seed {seed})", trajs, users.tracks[0], scn.start, scn.area,
-                      returns, switch)
+    trajectory_figure(out / f"{stem}.png", f"{title} (seed {seed})", trajs, users.tracks[0],
+                      scn.start, scn.area, returns, switch)
     rate_figure(out / f"{stem}_rate.png", f"{title}: per-slot sum rate", rates)
     return returns
 
 
 def _add(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", type=out_dir, help="output folder (default: a new figures-<time> folder here)")
-    p.add_argument("--seed", type=seed_int, default=1, help="episode seed (the same users for every policy)")
+    p.add_argument("--out", type=out_dir,
+                   help="output folder (default: a new figures-<time> folder here)")
+    p.add_argument("--seed", type=seed_int, default=1,
+                   help="episode seed (the same users for every policy)")
     p.add_argument("--policy", default="dpg",
-                   help="learned policy: dpg (the shipped ones: per scenario where there is one, else the "
-                        "default), dpg:PATH or dpg:NAME")
+                   help="learned policy: dpg (the shipped ones: per scenario where there is one, "
+                        "else the default), dpg:PATH or dpg:NAME")
     p.add_argument("--run", action="append", default=[], metavar="DIR",
-                   help="training run folder(s) with curve.csv for the learning-curve figure (repeatable)")
+                   help="training run folder(s) with curve.csv for the learning-curve figure "
+                        "(repeatable)")
 
 
 def _run(args) -> int:
@@ -77,8 +81,10 @@ def _run(args) -> int:
             return None
     for stem, scn, title in FIGURES:
         # dpg alone: the policy trained on this scenario where one is shipped, as in uav-rl demo.
-        spec = f"dpg:{scn}" if args.policy == "dpg" and scenario_policy_path(scn) else args.policy
-        summary[scn] = scenario_figures(out, scn, stem, title, args.seed, policy_specs={"dpg": spec})
+        spec = (f"dpg:{scn}" if args.policy == "dpg" and scenario_policy_path(scn)
+                else args.policy)
+        summary[scn] = scenario_figures(out, scn, stem, title, args.seed,
+                                        policy_specs={"dpg": spec})
     # A non-default channel, as the UAV meets it: the RSS map of one episode.
     from .channel_map import rss_map_figure
     rss_map_figure(out / "rss_map_correlated_shadowing.png", "heterogeneous", args.seed)
@@ -93,7 +99,8 @@ def _run(args) -> int:
             val = cfg.get("val_scenario", "?")
             val = "+".join(val) if isinstance(val, list) else val
             curves[f'{cfg.get("name", Path(run).name)} ({val})'] = data["curve"]
-            if cfg.get("val_select") == "margin_es" and all("val_score" in r for r in data["curve"]):
+            if (cfg.get("val_select") == "margin_es"
+                    and all("val_score" in r for r in data["curve"])):
                 margins[cfg.get("name", Path(run).name)] = data["curve"]
         except (ValueError, KeyError) as e:
             raise CliError(f"--run {run!r}: unreadable curve.json ({e})") from None
@@ -112,10 +119,11 @@ def _run(args) -> int:
 COMMAND = Subcommand(
     "figures",
     help="regenerate the paper's Figs. 3-5 and the learning curve as PNGs",
-    description="Fly the learned policy, the extremum-seeking baseline and the SCA optimum on one seeded "
-                "episode of the homogeneous (Fig. 3), heterogeneous (Fig. 4) and two-stage mobile (Fig. 5) "
-                "scenarios and draw the trajectories with the users and the start point, plus per-slot sum "
-                "rates; with --run, also the learning curve of training runs.",
+    description=(
+        "Fly the learned policy, the extremum-seeking baseline and the SCA optimum on one "
+        "seeded episode of the homogeneous (Fig. 3), heterogeneous (Fig. 4) and two-stage "
+        "mobile (Fig. 5) scenarios and draw the trajectories with the users and the start "
+        "point, plus per-slot sum rates; with --run, also the learning curve of training runs."),
     example="uav-rl figures --out figs --run runs/default --run runs/paper",
     add_arguments=_add,
     run=_run,
