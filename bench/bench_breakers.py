@@ -27,25 +27,31 @@ from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.learner.agent import load_dpg_policy
 
-ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap = argparse.ArgumentParser(description=__doc__,
+                             formatter_class=argparse.RawDescriptionHelpFormatter)
 ap.add_argument("--policy", default="dpg", help="dpg (the shipped default) or dpg:PATH")
 spec = ap.parse_args().policy.partition(":")[2] or None
 h = load_scenario("heterogeneous")
 ch = h.channel
 cases = {
- "heterogeneous as shipped": h,
- "mirrored: start (90,90), users [10,30]x[50,70]": replace(h, start=(90.0, 90.0), region=((10.0, 30.0), (50.0, 70.0))),
- "rotated by 90 degrees": replace(h, start=(90.0, 10.0), region=((50.0, 70.0), (70.0, 90.0))),
- "start (90,90), 15 users in [0,20]^2": replace(h, start=(90.0, 90.0), region=((0.0, 20.0), (0.0, 20.0))),
- "1 dB RSS noise": replace(h, channel=replace(ch, rss_noise_std_db=1.0)),
- "3 dB RSS noise": replace(h, channel=replace(ch, rss_noise_std_db=3.0)),
- "4 dB i.i.d. per-slot shadowing": replace(h, channel=replace(ch, shadowing_std_db=4.0)),
- "Rayleigh fading, one sample per slot": replace(h, channel=replace(ch, fading="rayleigh")),
+    "heterogeneous as shipped": h,
+    "mirrored: start (90,90), users [10,30]x[50,70]":
+        replace(h, start=(90.0, 90.0), region=((10.0, 30.0), (50.0, 70.0))),
+    "rotated by 90 degrees": replace(h, start=(90.0, 10.0), region=((50.0, 70.0), (70.0, 90.0))),
+    "start (90,90), 15 users in [0,20]^2":
+        replace(h, start=(90.0, 90.0), region=((0.0, 20.0), (0.0, 20.0))),
+    "1 dB RSS noise": replace(h, channel=replace(ch, rss_noise_std_db=1.0)),
+    "3 dB RSS noise": replace(h, channel=replace(ch, rss_noise_std_db=3.0)),
+    "4 dB i.i.d. per-slot shadowing": replace(h, channel=replace(ch, shadowing_std_db=4.0)),
+    "Rayleigh fading, one sample per slot": replace(h, channel=replace(ch, fading="rayleigh")),
 }
 print("| case (50 episodes, seed 1) | dpg (new default) | es | es_filtered | oracle |")
 print("|---|---|---|---|---|")
 for name, scn in cases.items():
-    users = eval_users(scn, 50, 1); opt = optimal_returns(scn, users)[0]
-    r = {p: (rollout(load_dpg_policy(spec, scn) if p == "dpg" else make_baseline(p, scn), scn, users, 1).returns / opt).mean()
+    users = eval_users(scn, 50, 1)
+    opt = optimal_returns(scn, users)[0]
+    r = {p: (rollout(load_dpg_policy(spec, scn) if p == "dpg" else make_baseline(p, scn),
+                     scn, users, 1).returns / opt).mean()
          for p in ("dpg", "es", "es_filtered", "oracle")}
-    print(f"| {name} | {r['dpg']:.3f} | {r['es']:.3f} | {r['es_filtered']:.3f} | {r['oracle']:.3f} |", flush=True)
+    print(f"| {name} | {r['dpg']:.3f} | {r['es']:.3f} | {r['es_filtered']:.3f} | "
+          f"{r['oracle']:.3f} |", flush=True)

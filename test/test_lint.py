@@ -40,7 +40,6 @@ PEP257_IGNORE = ("D100", "D101", "D102", "D103", "D104", "D105", "D106", "D107",
 
 DEBT: dict[str, dict[str, int]] = {
     "bench/bench_bag.py": {"D403": 2},
-    "bench/bench_breakers.py": {"E501": 5, "E702": 1},
     "bench/bench_env.py": {"E501": 1},
     "bench/bench_logs.py": {"E501": 6},
     "bench/bench_optimal.py": {"E501": 4},
