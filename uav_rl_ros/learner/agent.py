@@ -71,7 +71,8 @@ class DpgPolicy(Policy):
             # Footnote 2: the first L moves are random, so the window is full of real differences.
             return self.rng.uniform(0, self.max_step, n), self.rng.uniform(0, 2 * np.pi, n)
         start = getattr(obs, "start", None)
-        probe = probe_angle(self.start if start is None else start, self.window.position, self.area)
+        probe = probe_angle(self.start if start is None else start, self.window.position,
+                            self.area)
         s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step, probe)
         with torch.no_grad():
             u = self._actor(self._feature(torch.as_tensor(s, dtype=torch.float64))).numpy()
@@ -119,7 +120,8 @@ def load_agent(path) -> tuple[DPGAgent, dict]:
     return agent, progress
 
 
-def load_dpg_policy(path: str | None, scenario, seed: int | None = None, noise_std: float = 0.0) -> DpgPolicy:
+def load_dpg_policy(path: str | None, scenario, seed: int | None = None,
+                    noise_std: float = 0.0) -> DpgPolicy:
     """`path` None means the shipped default policy."""
     p = Path(path) if path else shipped_policy_path()
     agent, _ = load_agent(p)
@@ -127,7 +129,8 @@ def load_dpg_policy(path: str | None, scenario, seed: int | None = None, noise_s
     need = state_dim(cfg.state, cfg.window, scenario.num_users)
     if need != agent.state_dim:
         raise CheckpointError(f"checkpoint {str(p)!r}: trained for state size {agent.state_dim}, "
-                              f"scenario {scenario.name!r} gives {need} (K = {scenario.num_users})")
+                              f"scenario {scenario.name!r} gives {need} "
+                              f"(K = {scenario.num_users})")
     torch.set_num_threads(max(1, cfg.torch_threads))
     return DpgPolicy(agent, scenario.horizon, scenario.max_step, seed, noise_std,
                      start=scenario.start, area=scenario.area)

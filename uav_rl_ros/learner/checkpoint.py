@@ -87,7 +87,8 @@ def save_checkpoint(path, agent, progress: dict, full: bool = True) -> None:
     if full:
         tensors.update(_optimizer_tensors("actor_opt", agent.actor_opt))
         tensors.update(_optimizer_tensors("critic_opt", agent.critic_opt))
-    meta = {"format": FORMAT, "format_version": str(FORMAT_VERSION), "kind": "full" if full else "policy",
+    meta = {"format": FORMAT, "format_version": str(FORMAT_VERSION),
+            "kind": "full" if full else "policy",
             "config": json.dumps(agent.cfg.to_dict()), "state_dim": str(agent.state_dim),
             "progress": json.dumps(progress)}
     atomic_write(Path(path), st_save(tensors, metadata=meta))
@@ -97,7 +98,9 @@ def read_checkpoint(path) -> tuple[dict, dict]:
     """(tensors, metadata) after checking that this is one of our checkpoints."""
     p = Path(path)
     if not p.is_file():
-        raise CheckpointError(f"checkpoint {str(p)!r}: {'is a directory, not a file' if p.is_dir() else 'not found'}")
+        raise CheckpointError(
+            f"checkpoint {str(p)!r}: "
+            f"{'is a directory, not a file' if p.is_dir() else 'not found'}")
     try:
         data = p.read_bytes()
         tensors = st_load(data)
@@ -105,11 +108,14 @@ def read_checkpoint(path) -> tuple[dict, dict]:
         meta = json.loads(data[8:8 + header_len]).get("__metadata__", {}) or {}
     except (SafetensorError, ValueError, OSError, RuntimeError, UnicodeDecodeError) as e:
         first = (str(e).splitlines() or [type(e).__name__])[0]
-        raise CheckpointError(f"checkpoint {str(p)!r}: not a readable safetensors file ({first})") from None
+        raise CheckpointError(
+            f"checkpoint {str(p)!r}: not a readable safetensors file ({first})") from None
     if meta.get("format") != FORMAT:
-        raise CheckpointError(f"checkpoint {str(p)!r}: not a uav_rl_ros DPG checkpoint (format {meta.get('format')!r})")
+        raise CheckpointError(f"checkpoint {str(p)!r}: not a uav_rl_ros DPG checkpoint "
+                              f"(format {meta.get('format')!r})")
     if meta.get("format_version") != str(FORMAT_VERSION):
-        raise CheckpointError(f"checkpoint {str(p)!r}: format version {meta.get('format_version')!r}, "
+        raise CheckpointError(f"checkpoint {str(p)!r}: "
+                              f"format version {meta.get('format_version')!r}, "
                               f"this build reads {FORMAT_VERSION}")
     return tensors, meta
 
@@ -135,18 +141,21 @@ def load_into(agent, tensors: dict, path, full: bool = True) -> None:
     have = {k[len("agent."):] for k in tensors if k.startswith("agent.")}
     missing = sorted(want - have)
     if missing:
-        raise CheckpointError(f"checkpoint {str(path)!r}: missing tensor {missing[0]!r} (config mismatch?)")
+        raise CheckpointError(f"checkpoint {str(path)!r}: missing tensor {missing[0]!r} "
+                              f"(config mismatch?)")
     for k in want:
         v = tensors["agent." + k]
         if v.shape != sd[k].shape:
-            raise CheckpointError(f"checkpoint {str(path)!r}: tensor {k!r} has shape {tuple(v.shape)}, "
-                                  f"expected {tuple(sd[k].shape)}")
+            raise CheckpointError(f"checkpoint {str(path)!r}: tensor {k!r} "
+                                  f"has shape {tuple(v.shape)}, expected {tuple(sd[k].shape)}")
         if not torch.isfinite(v).all():
-            raise CheckpointError(f"checkpoint {str(path)!r}: tensor {k!r} holds non-finite values")
+            raise CheckpointError(
+                f"checkpoint {str(path)!r}: tensor {k!r} holds non-finite values")
     agent.load_state_dict({k: tensors["agent." + k] for k in want}, strict=False)
     if full:
         try:
             _load_optimizer("actor_opt", agent.actor_opt, tensors)
             _load_optimizer("critic_opt", agent.critic_opt, tensors)
         except (ValueError, KeyError, RuntimeError) as e:
-            raise CheckpointError(f"checkpoint {str(path)!r}: optimiser state does not fit ({e})") from None
+            raise CheckpointError(
+                f"checkpoint {str(path)!r}: optimiser state does not fit ({e})") from None
