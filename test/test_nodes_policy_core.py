@@ -219,6 +219,38 @@ def test_es_pairs_each_reward_with_its_rss_in_either_order():
     assert _zt(a) == _zt(b)
 
 
+@pytest.mark.parametrize("name", ["dpg", "es_filtered"])
+def test_rate_policies_wait_for_r0_and_fly_the_rollout_in_either_order(name):
+    """The shipped default ('robust' state) and es_filtered start their rate fit at R_0:
+    an rss that comes before its reward, slot 0 included, waits for it, and the closed
+    loop flies exactly the batched rollout (regression: R_0 read as 0 cost 0.01 of J)."""
+    scn = load_scenario("heterogeneous")
+    want = rollout(make_policy(name, scn, 1), scn, eval_users(scn, 1, 1), 1).returns[0]
+    for reward_first in (True, False):
+        sim = SimCore(scn, 1, 1)
+        core = PolicyCore(PolicyFactory(name, start=scn.start, area=scn.area))
+        events, j = sim.begin_episode(), 0.0
+        for _ in range(scn.horizon + 1):
+            move = None
+            for e in events:
+                if e.kind == "episode":
+                    core.on_episode(e.payload)
+                elif e.kind == "slot":
+                    s = e.payload
+                    j += s.reward if s.slot > 0 else 0.0
+                    msg = rss_data(s.episode, s.slot, s.rss_dbw)
+                    if reward_first:
+                        assert core.on_reward(s.reward) is None
+                        move = core.on_rss(msg)
+                    else:
+                        assert core.on_rss(msg) is None      # waits for its reward ...
+                        move = core.on_reward(s.reward)      # ... which completes it
+            if move is None:
+                break
+            events = sim.step(move.z, move.theta)
+        assert j == pytest.approx(want, rel=1e-9), reward_first
+
+
 def test_random_hostile_stream_never_yields_a_bad_move(ckpts):
     """Fuzz: random stamps, lengths, extreme and non-finite values, duplicates."""
     rng = np.random.default_rng(0)

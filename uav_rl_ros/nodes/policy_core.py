@@ -95,6 +95,11 @@ class PolicyFactory:
             return self.agent.cfg.state in RATE_STATES
         return self.name in ('es', 'es_filtered')
 
+    @property
+    def needs_first_reward(self) -> bool:
+        """The policy reads R_0, the rate at the start point (its rate fit starts there)."""
+        return self.needs_reward and self.name != 'es'
+
     def load(self, checkpoint: str = ''):
         """Load a DPG checkpoint ('' = the shipped default, or a shipped name).
 
@@ -182,7 +187,7 @@ class PolicyCore:
         self._start = None             # q_0 from the episode start event, when it has one
         self._cache = None             # the Move of the newest slot answered
         self._reward = None            # newest /uav/reward not yet paired with an rss
-        self._pending = None           # an rss waiting for its reward (policy 'es')
+        self._pending = None           # (rss, kind) waiting for its reward (rate-based policies)
         self.moves = 0
 
     # -- inputs ---------------------------------------------------------------------------
@@ -214,8 +219,8 @@ class PolicyCore:
         if not math.isfinite(value):
             self.warn('reward_nonfinite', f'non-finite /uav/reward {value!r}')
         if self._pending is not None:
-            sample, self._pending = self._pending, None
-            return self._act(sample, 'next', value)
+            (sample, kind), self._pending = self._pending, None
+            return self._act(sample, kind, value)
         self._reward = value
         return None
 
@@ -259,8 +264,12 @@ class PolicyCore:
             return self._emit(sample, 0.0, 0.0)
         if kind == 'next' and not self._window_ok:
             kind = 'resume'            # after a hover for bad input: start the window over
-        if kind == 'next' and self.factory.needs_reward and reward is None:
-            self._pending = sample     # its /uav/reward is still on the way
+        waits = kind == 'next' or self.factory.needs_first_reward
+        if self.factory.needs_reward and reward is None and waits:
+            # Its /uav/reward is still on the way (another topic: it may come second). A
+            # policy whose rate fit starts at R_0 (es_filtered, the 'robust' state) waits at
+            # slot 0 too; plain es ignores R_0.
+            self._pending = (sample, kind)
             return None
         return self._act(sample, kind, reward)
 
