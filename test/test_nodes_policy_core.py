@@ -251,6 +251,21 @@ def test_rate_policies_wait_for_r0_and_fly_the_rollout_in_either_order(name):
         assert j == pytest.approx(want, rel=1e-9), reward_first
 
 
+def test_a_lost_r0_is_flown_without_at_the_rss_re_publication():
+    """R_0 goes out once, before policy_node may have matched sim_node: the re-published
+    rss of slot 0 is answered without it (regression: the demo waited forever)."""
+    scn = load_scenario("heterogeneous")
+    log = Log()
+    core = PolicyCore(PolicyFactory("dpg", start=scn.start, area=scn.area), warn=log.warn)
+    row = _samples(1)[0]
+    assert core.on_rss(rss_data(0, 0, row)) is None          # waits for R_0 ...
+    move = core.on_rss(rss_data(0, 0, row))                  # ... until the copy
+    assert move is not None and math.isfinite(move.z) and 0 <= move.z <= scn.max_step
+    assert "reward_missing" in log.keys()
+    assert core.on_reward(0.012) is None                      # R_1 comes before rss 1
+    assert core.on_rss(rss_data(0, 1, row)) is not None
+
+
 def test_random_hostile_stream_never_yields_a_bad_move(ckpts):
     """Fuzz: random stamps, lengths, extreme and non-finite values, duplicates."""
     rng = np.random.default_rng(0)

@@ -69,6 +69,11 @@ def total_power_db(rss_dbw: np.ndarray) -> np.ndarray:
     return (m + 10.0 * np.log10(np.sum(10.0 ** ((rss_dbw - m) / 10.0), axis=-1, keepdims=True)))[..., 0]
 
 
+_RATE_FIELDS = ("rate_pos", "log_rate", "rate_count", "d_log_rate", "best_log_rate", "best_rate_pos",
+                "pred_err")
+"""The rate memory of DifferenceWindow (what `_push_rate` changes)."""
+
+
 class DifferenceWindow:
     """Batched ring of the last L RSS differences and moves (zero-padded at the start)."""
 
@@ -115,11 +120,22 @@ class DifferenceWindow:
             # (its sixth decimal), so no side of the map is preferred on average -- the mirror
             # image of an episode flies like it, not like the same episode -- and a node and a
             # batched rollout that read the same R_0 make the same choice.
-            frac = np.mod(np.asarray(reward, float).reshape(n) * 1e6, 1.0)
+            r = np.asarray(reward, float).reshape(n)
+            frac = np.mod(np.nan_to_num(r) * 1e6, 1.0)
             self.handedness = np.where(frac < 0.5, 1.0, -1.0)
-            self._push_rate(np.asarray(reward, float).reshape(n))
+            self._push_rate(r)
 
     def _push_rate(self, reward: np.ndarray) -> None:
+        heard = np.isfinite(reward) & (reward > 0)
+        if not heard.all():
+            # A rate not heard (NaN) or unusable (0) leaves that episode's rate memory as it was.
+            keep = {k: getattr(self, k).copy() for k in _RATE_FIELDS}
+            self._push_rate(np.where(heard, reward, 1.0))
+            for k, old in keep.items():
+                new = getattr(self, k)
+                mask = heard.reshape((-1,) + (1,) * (new.ndim - 1))
+                setattr(self, k, np.where(mask, new, old))
+            return
         lr = np.log(np.maximum(reward, 1e-300))
         had = self.rate_count > 0
         step = np.where(had, lr - self.log_rate[:, 0], 0.0)

@@ -238,6 +238,14 @@ class PolicyCore:
             self.warn(f'rss_{exc.key}', str(exc))
             return None
         if sample.key == self.last_key:
+            if (self._pending is not None and self._pending[1] != 'next'
+                    and self._pending[0].key == sample.key):
+                # R_0 went out before this node heard sim_node (it is not re-published):
+                # fly without it rather than wait forever; the rate fit starts at slot 1.
+                (first, kind), self._pending = self._pending, None
+                self.warn('reward_missing', f'no /uav/reward for {first.key} (R_0) by its '
+                          're-publication: flying without it')
+                return self._act(first, kind, None)
             return self._duplicate(sample)
         kind = self._classify(sample)
         if kind == 'older':
@@ -362,7 +370,7 @@ class PolicyCore:
         if reward is not None and not math.isfinite(reward):
             reward = None
         obs = Observation(s.slot - self._base, s.rss_dbw[None, :].copy(),
-                          np.array([0.0 if reward is None else reward]),
+                          np.array([math.nan if reward is None else reward]),  # nan: not heard
                           self._last_move[None, :].copy(), self._position[None, :].copy(),
                           None if self._start is None else self._start[None, :].copy())
         if kind == 'next' and self.factory.needs_reward and reward is None:
