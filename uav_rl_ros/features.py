@@ -69,8 +69,8 @@ def total_power_db(rss_dbw: np.ndarray) -> np.ndarray:
     return (m + 10.0 * np.log10(np.sum(10.0 ** ((rss_dbw - m) / 10.0), axis=-1, keepdims=True)))[..., 0]
 
 
-_RATE_FIELDS = ("rate_pos", "log_rate", "rate_count", "d_log_rate", "best_log_rate", "best_rate_pos",
-                "pred_err")
+_RATE_FIELDS = ("rate_pos", "log_rate", "rate_count", "d_log_rate", "best_log_rate",
+                "best_rate_pos", "pred_err")
 """The rate memory of DifferenceWindow (what `_push_rate` changes)."""
 
 
@@ -320,8 +320,8 @@ class DifferenceWindow:
             errs.append(np.where(n >= 3, (lr - pred) ** 2, np.nan))
         e = np.stack(errs, -1)
         ok = np.isfinite(e).all(axis=1)
-        self.pred_err = np.where(ok[:, None], PRED_DECAY * self.pred_err + (1 - PRED_DECAY) * np.nan_to_num(e),
-                                 self.pred_err)
+        ema = PRED_DECAY * self.pred_err + (1 - PRED_DECAY) * np.nan_to_num(e)
+        self.pred_err = np.where(ok[:, None], ema, self.pred_err)
 
     def rate_fit(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Weighted least-squares fit log R ~ c + g . q over the rate ring.
@@ -441,7 +441,7 @@ class DifferenceWindow:
 
 
 DISC_FULL_UNITS = 0.8
-"""|u| of a full step in the 'disc' action (networks.DISC_FULL; here to keep features torch-free)."""
+"""|u| of a full step in the 'disc' action (networks.DISC_FULL; here: features is torch-free)."""
 STATES = ("paper", "pooled", "pooled_best", "robust")
 RATE_STATES = ("robust",)
 """States built from the observed sum rate: whoever flies them needs /uav/reward."""

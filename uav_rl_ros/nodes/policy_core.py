@@ -97,7 +97,7 @@ class PolicyFactory:
 
     @property
     def needs_first_reward(self) -> bool:
-        """The policy reads R_0, the rate at the start point (its rate fit starts there)."""
+        """Return True when the policy reads R_0 (its rate fit starts at the start point)."""
         return self.needs_reward and self.name != 'es'
 
     def load(self, checkpoint: str = ''):
