@@ -222,21 +222,32 @@ class Trainer:
                 base = make_baseline(self.cfg.val_baseline, scn)
                 es = rollout(base, scn, users, VAL_SEED).returns / opt if margin else np.zeros(len(opt))
                 self._val.append((users, opt, es))
-        means, p05s, margins = [], [], []
+        all_ratios = []
         for scn, (users, opt, es) in zip(self.val_scns, self._val):
             if self.state_dim != state_dim(self.cfg.state, self.cfg.window, scn.num_users):
                 self.val_score = float("nan")
                 return float("nan"), float("nan")
             pol = DpgPolicy(self.agent, scn.horizon, scn.max_step, start=scn.start, area=scn.area)
-            ratios = rollout(pol, scn, users, VAL_SEED).returns / opt
-            means.append(ratios.mean())
-            p05s.append(np.percentile(ratios, 5))
-            # Paired over the same episodes; a margin within one standard error of zero is a tie,
-            # so a scenario whose readings are noise cannot decide the selection on its own.
-            d = ratios - es
+            all_ratios.append(rollout(pol, scn, users, VAL_SEED).returns / opt)
+        self.val_score = self.selection_score(all_ratios)
+        return (float(np.mean([r.mean() for r in all_ratios])),
+                float(np.min([np.percentile(r, 5) for r in all_ratios])))
+
+    def selection_score(self, ratios: list) -> float:
+        """What model selection compares, from J / J optimal per validation scenario.
+
+        'mean': the mean of the scenarios' means. 'margin_es': the worst paired margin over
+        the baseline on the same episodes plus its standard error -- a margin within one
+        standard error of zero is a tie, so a scenario whose readings are noise cannot
+        decide the selection on its own.
+        """
+        if self.cfg.val_select != "margin_es":
+            return float(np.mean([r.mean() for r in ratios]))
+        margins = []
+        for r, (_, _, base) in zip(ratios, self._val):
+            d = r - base
             margins.append(d.mean() + (d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else 0.0))
-        self.val_score = float(np.min(margins) if margin else np.mean(means))
-        return float(np.mean(means)), float(np.min(p05s))
+        return float(np.min(margins))
 
     def checkpoint(self, train_return: float) -> dict:
         vm, vp = self.validate()

@@ -370,22 +370,20 @@ class TrainerCore:
         return None
 
     def _score_of(self, spec: str) -> float:
-        """The validation score (as Trainer.validate computes it) of policy ``spec``."""
+        """Return the validation score (as Trainer.validate computes it) of policy ``spec``."""
         from ..evaluate import rollout
         from ..learner.train import VAL_SEED
         from ..policy_registry import make_policy, PolicySpecError
 
         tr = self.trainer
-        margin = self.cfg.val_select == 'margin_es'
-        scores = []
-        for scn, (users, opt, es) in zip(tr.val_scns, tr._val):
+        ratios = []
+        for scn, (users, opt, _) in zip(tr.val_scns, tr._val):
             try:
                 policy = make_policy(spec, scn)
             except (PolicySpecError, ValueError):
                 return float('nan')
-            ratios = rollout(policy, scn, users, VAL_SEED).returns / opt
-            scores.append(ratios.mean() - es if margin else ratios.mean())
-        return float(np.min(scores) if margin else np.mean(scores))
+            ratios.append(rollout(policy, scn, users, VAL_SEED).returns / opt)
+        return tr.selection_score(ratios)
 
     def checkpoint(self) -> Path:
         """Write checkpoint.safetensors (full) and policy.safetensors atomically.
