@@ -234,7 +234,7 @@ class Trainer:
                 float(np.min([np.percentile(r, 5) for r in all_ratios])))
 
     def selection_score(self, ratios: list) -> float:
-        """What model selection compares, from J / J optimal per validation scenario.
+        """Return what model selection compares, from J / J optimal per validation scenario.
 
         'mean': the mean of the scenarios' means. 'margin_es': the worst paired margin over
         the baseline on the same episodes plus its standard error -- a margin within one
