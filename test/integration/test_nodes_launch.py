@@ -125,6 +125,12 @@ def _launch_module():
 
 def test_launch_file_builds_under_ros():
     module = _launch_module()
+    from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
+
+    try:
+        get_package_share_directory("uav_rl_ros")
+    except PackageNotFoundError:
+        pytest.skip("uav_rl_ros is not in the ament index: colcon build it and source the workspace")
     from launch import LaunchContext, LaunchDescription
     from launch_ros.actions import Node
 
