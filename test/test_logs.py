@@ -25,7 +25,7 @@ import pytest
 from uav_rl_ros.bag import BagWriter, cdr, read_tracking_run
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.evaluate import eval_users
-from uav_rl_ros.features import DifferenceWindow, probe_angle
+from uav_rl_ros.features import DifferenceWindow
 from uav_rl_ros.learner import networks
 from uav_rl_ros.learner.agent import build_state
 from uav_rl_ros.learner.config import ConfigError, TrainConfig
@@ -76,7 +76,7 @@ def _fly_and_record(cfg, path, seed=0):
     win.reset(obs.rss_dbw, obs.reward)
 
     def state():
-        return build_state(win, cfg, T, V, probe_angle(np.asarray(scn.start, float), win.position, scn.area))
+        return build_state(win, cfg, T, V, scn.start, scn.area)
 
     s, frame = state()
     rng = np.random.default_rng(seed)

@@ -43,7 +43,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from .features import STATES, DifferenceWindow, probe_angle, state_dim
+from .features import STATES, DifferenceWindow, state_dim
 from .learner.networks import to_move
 from .scenarios import Scenario, draw_users, load_scenario
 from .sim import BatchedSim
@@ -99,9 +99,8 @@ class _Core:
         return self.observe()
 
     def observe(self) -> np.ndarray:
-        probe = probe_angle(self.start, self.win.position, self.scenario.area)
         s, self.frame = self.win.state(self.state, self.scenario.horizon, self.scenario.max_step,
-                                       self.rss_unit, probe_angle=probe)
+                                       self.rss_unit, start=self.start, area=self.scenario.area)
         return s.astype(np.float32)
 
     def step(self, u: np.ndarray):

@@ -426,16 +426,18 @@ class DifferenceWindow:
         return np.concatenate(parts, axis=1), phi
 
     def state(self, kind: str, horizon: int, max_step: float, rss_unit: str = "linear",
-              scale: float = 1.0, probe_angle: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+              scale: float = 1.0, start=None, area=None) -> tuple[np.ndarray, np.ndarray]:
         """Any of STATES with its frame angle (zero for 'paper', which has no egocentric frame).
 
-        `probe_angle` (N,): where 'robust' heads before its fit has three points (es_filtered
-        flies towards the area's centre); +x when not given.
+        `start` ((2,) or (N, 2)) and `area`: the UAV's start and flight area; 'robust' heads
+        for the area's centre (`probe_angle`, as es_filtered does) before its fit has three
+        points; +x when not given.
         """
         if kind == "paper":
             return self.paper_state(rss_unit, scale), np.zeros(self.num_envs)
         if kind == "robust":
-            probe = np.zeros(self.num_envs) if probe_angle is None else np.asarray(probe_angle, float)
+            probe = (np.zeros(self.num_envs) if start is None
+                     else probe_angle(start, self.position, area))
             return self.robust_state(horizon, max_step, probe)
         return self.pooled_state(horizon, max_step, best=kind == "pooled_best")
 

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from ..baselines import Policy
-from ..features import DifferenceWindow, probe_angle, state_dim
+from ..features import DifferenceWindow, state_dim
 from .checkpoint import CheckpointError, checkpoint_config, load_into, read_checkpoint
 from .config import TrainConfig
 from .dpg import DPGAgent
@@ -31,13 +31,13 @@ from .networks import to_move
 
 
 def build_state(window: DifferenceWindow, cfg: TrainConfig, horizon: int, max_step: float,
-                probe: np.ndarray | None = None):
+                start=None, area=None):
     """(state (N, D), frame angle (N,)): actions are read relative to the frame angle.
 
-    `probe` (N,): the heading towards the area's centre ('robust' flies it until its fit has
-    three points; `features.probe_angle`).
+    `start` and `area`: where the UAV began and flies ('robust' heads for the area's centre
+    until its fit has three points; `features.probe_angle`).
     """
-    return window.state(cfg.state, horizon, max_step, cfg.rss_unit, cfg.input_scale, probe)
+    return window.state(cfg.state, horizon, max_step, cfg.rss_unit, cfg.input_scale, start, area)
 
 
 class DpgPolicy(Policy):
@@ -71,9 +71,8 @@ class DpgPolicy(Policy):
             # Footnote 2: the first L moves are random, so the window is full of real differences.
             return self.rng.uniform(0, self.max_step, n), self.rng.uniform(0, 2 * np.pi, n)
         start = getattr(obs, "start", None)
-        probe = probe_angle(self.start if start is None else start, self.window.position,
-                            self.area)
-        s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step, probe)
+        s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step,
+                               self.start if start is None else start, self.area)
         with torch.no_grad():
             u = self._actor(self._feature(torch.as_tensor(s, dtype=torch.float64))).numpy()
         if self.noise_std > 0:

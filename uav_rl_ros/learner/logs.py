@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..features import DifferenceWindow, probe_angle
+from ..features import DifferenceWindow
 from .agent import build_state
 from .dpg import learning_reward
 from .config import ConfigError
@@ -98,11 +98,7 @@ def transitions(cfg, state_dim: int, rss: np.ndarray, moves: np.ndarray, reward:
     win = DifferenceWindow(cfg.window)
     win.reset(rss[:, 0], first_prev)
     start = np.broadcast_to(np.asarray(start, float), (N, 2))
-
-    def state():
-        return build_state(win, cfg, horizon, max_step, probe_angle(start, win.position, area))
-
-    s, frame = state()
+    s, frame = build_state(win, cfg, horizon, max_step, start, area)
     out_s, out_a, out_r, out_s2, out_d = [], [], [], [], []
     # The live learner stores no transition of the random warm-up moves (footnote 2).
     warm = cfg.window if cfg.random_warmup else 0
@@ -111,7 +107,7 @@ def transitions(cfg, state_dim: int, rss: np.ndarray, moves: np.ndarray, reward:
         th = moves[:, t, 1]
         a = move_to_action(z, th, frame, cfg.action, max_step)
         win.push(rss[:, t + 1], np.stack([z * np.cos(th), z * np.sin(th)], -1), reward[:, t])
-        s2, frame = state()
+        s2, frame = build_state(win, cfg, horizon, max_step, start, area)
         if t >= warm:
             out_s.append(s)
             out_a.append(a)

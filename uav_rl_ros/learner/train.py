@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from ..evaluate import eval_users, optimal_returns, rollout
-from ..features import DifferenceWindow, probe_angle, state_dim
+from ..features import DifferenceWindow, state_dim
 from ..scenarios import Scenario, UserDraw, draw_users, load_scenario
 from ..sim import BatchedSim
 from .agent import DpgPolicy, build_state
@@ -168,12 +168,7 @@ class Trainer:
         win.reset(obs.rss_dbw, obs.reward)
         start = getattr(obs, "start", None)
         start = np.asarray(scn.start, float) if start is None else start
-
-        def state():
-            probe = probe_angle(start, win.position, scn.area)
-            return build_state(win, cfg, scn.horizon, scn.max_step, probe)
-
-        s, frame = state()
+        s, frame = build_state(win, cfg, scn.horizon, scn.max_step, start, scn.area)
         s = self._pad(s)
         total = np.zeros(cfg.num_envs)
         lo, hi = agent.lo, agent.hi
@@ -187,7 +182,7 @@ class Trainer:
             prev_reward = obs.reward
             obs = sim.step(z, th + frame)
             win.push(obs.rss_dbw, obs.last_move, obs.reward)
-            s2, frame = state()
+            s2, frame = build_state(win, cfg, scn.horizon, scn.max_step, start, scn.area)
             s2 = self._pad(s2)
             total += obs.reward
             if not warm:

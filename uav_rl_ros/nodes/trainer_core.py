@@ -41,7 +41,7 @@ import time
 import numpy as np
 
 from .common import BadMessage, LateCopies, parse_episode_start, parse_rss, RssSample
-from ..features import RATE_STATES, DifferenceWindow, probe_angle
+from ..features import RATE_STATES, DifferenceWindow
 from ..learner.agent import build_state
 from ..learner.checkpoint import save_checkpoint
 from ..learner.dpg import learning_reward
@@ -207,8 +207,8 @@ class TrainerCore:
     # -- assembly -------------------------------------------------------------------------
 
     def _state(self):
-        probe = probe_angle(self.start, self.window.position, self.area)
-        s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step, probe)
+        s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step,
+                               self.start, self.area)
         s = np.asarray(s, np.float32)
         dim = self.trainer.state_dim
         if s.shape[1] > dim:
