@@ -146,7 +146,7 @@ def read_ours(path):
 
 
 def read_mcap(path):
-    """mcap's reader: every message's bytes, no decoding."""
+    """Count the messages read by mcap's reader: every message's bytes, no decoding."""
     from mcap.reader import make_reader
     with open(path, 'rb') as f:
         return sum(1 for _ in make_reader(f).iter_messages())
@@ -162,7 +162,7 @@ def read_mcap_ros2(path):
 
 
 def read_rosbags(bag_dir):
-    """rosbags' rosbag2 Reader and its Jazzy type store."""
+    """Count the messages decoded by rosbags' rosbag2 Reader and its Jazzy type store."""
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import get_typestore, Stores
     store = get_typestore(Stores.ROS2_JAZZY)

@@ -85,7 +85,8 @@ def main(argv=None) -> int:
           f"scenario {args.scenario}, state {args.state}")
     print(f"{'N':>5} {'vector_entry_point':>19} {'sync':>10} {'speed-up':>9}")
     for r in rows:
-        print(f"{r['num_envs']:>5} {r['vector_entry_point']:>19,.0f} {r['sync']:>10,.0f} {r['speedup']:>8.1f}x")
+        print(f"{r['num_envs']:>5} {r['vector_entry_point']:>19,.0f} {r['sync']:>10,.0f} "
+              f"{r['speedup']:>8.1f}x")
     return 0
 
 

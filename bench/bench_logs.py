@@ -95,11 +95,13 @@ def messages_each(path: Path) -> tuple[float, int]:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=10_000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--keep", type=Path, help="write the log into this directory and keep it")
-    ap.add_argument("--no-truth", action="store_true", help="leave out the per-episode truth metadata")
+    ap.add_argument("--no-truth", action="store_true",
+                    help="leave out the per-episode truth metadata")
     a = ap.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -122,17 +124,19 @@ def main() -> int:
             fills.append(t_fill)
             reads.append(read_once(path))
         t_fill, t_read = statistics.median(fills), statistics.median(reads)
-        print(f"fill_buffer_from_logs: {t_fill:.1f} s for {slots} transitions ({slots / t_fill:,.0f}/s; "
-              f"target <= 60 s); of which read_tracking_run ~{t_read:.1f} s, rebuilding "
-              f"~{t_fill - t_read:.1f} s  [median of {a.repeats}: {', '.join(f'{x:.1f}' for x in fills)}]")
+        print(f"fill_buffer_from_logs: {t_fill:.1f} s for {slots} transitions "
+              f"({slots / t_fill:,.0f}/s; target <= 60 s); of which read_tracking_run "
+              f"~{t_read:.1f} s, rebuilding ~{t_fill - t_read:.1f} s  "
+              f"[median of {a.repeats}: {', '.join(f'{x:.1f}' for x in fills)}]")
 
         bulk = [rss_bulk(path) for _ in range(a.repeats)]
         each = [messages_each(path) for _ in range(a.repeats)]
         tb = statistics.median(t for t, _ in bulk)
         te = statistics.median(t for t, _ in each)
-        print(f"read /uav/rss in bulk + decode: {bulk[0][1] / tb:,.0f} messages/s ({bulk[0][1]} in {tb:.2f} s)")
-        print(f"read all topics one by one (replay_node's path): {each[0][1] / te:,.0f} messages/s "
-              f"({each[0][1]} in {te:.2f} s)")
+        print(f"read /uav/rss in bulk + decode: {bulk[0][1] / tb:,.0f} messages/s "
+              f"({bulk[0][1]} in {tb:.2f} s)")
+        print(f"read all topics one by one (replay_node's path): "
+              f"{each[0][1] / te:,.0f} messages/s ({each[0][1]} in {te:.2f} s)")
     return 0
 
 

@@ -17,8 +17,8 @@
     python bench/bench_results.py --episodes 200 --seed 1 [--policy dpg:PATH] [--out results.json]
 
 For each built-in scenario it draws the users of `uav-rl eval --episodes N --seed S`,
-solves the SCA optimum of each episode once, and flies hover, random, oracle, es, es_filtered and the
-learned policy on exactly those users -- and, where the package ships a policy trained on
+solves the SCA optimum of each episode once, and flies hover, random, oracle, es, es_filtered
+and the learned policy on exactly those users -- and, where the package ships a policy trained on
 that scenario alone (`dpg:two-stage`), that one too ("dpg/scenario"); it prints mean /
 p05 ratios (J / J optimal) as a markdown table and writes everything to JSON. Same
 numbers as `uav-rl eval --json`.
@@ -40,10 +40,12 @@ POLICIES = ("dpg", "dpg/scenario", "es", "es_filtered", "oracle", "random", "hov
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--policy", default="dpg", help="the learned policy: dpg (shipped) or dpg:PATH")
+    ap.add_argument("--policy", default="dpg",
+                    help="the learned policy: dpg (shipped) or dpg:PATH")
     ap.add_argument("--scenarios", nargs="*", default=list(BUILTIN))
     ap.add_argument("--out", default="results.json")
     a = ap.parse_args(argv)
@@ -54,7 +56,8 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         opt, _ = optimal_returns(scn, users)
         solve_s = time.perf_counter() - t0
-        row = {"optimal_mean_return": float(opt.mean()), "solve_s_per_episode": solve_s / a.episodes}
+        row = {"optimal_mean_return": float(opt.mean()),
+               "solve_s_per_episode": solve_s / a.episodes}
         for pol in POLICIES:
             spec = {"dpg": a.policy, "dpg/scenario": f"dpg:{name}"}.get(pol, pol)
             if pol == "dpg/scenario" and name not in shipped_policy_names():
@@ -63,7 +66,8 @@ def main(argv=None) -> int:
             row[pol] = {"mean_ratio": float(r.mean()), "median_ratio": float(np.median(r)),
                         "p05_ratio": float(np.percentile(r, 5)), "min_ratio": float(r.min())}
         report["scenarios"][name] = row
-        print(f"{name}: " + "  ".join(f"{p} {row[p]['mean_ratio']:.4f}" for p in POLICIES if p in row),
+        print(f"{name}: " + "  ".join(f"{p} {row[p]['mean_ratio']:.4f}"
+                                      for p in POLICIES if p in row),
               flush=True)
     print(f"\nJ / J optimal, mean (p05), {a.episodes} episodes, seed {a.seed}:\n")
     print("| scenario | " + " | ".join(POLICIES) + " |")

@@ -47,7 +47,10 @@ def batched_pass(scn, users, z, th) -> np.ndarray:
 
 
 def naive_pass(scn, tracks, powers, z, th, episodes) -> list[float]:
-    """The same simulation written the obvious way: one episode, one slot, one user at a time."""
+    """Run the same simulation written the obvious way.
+
+    One episode, one slot, one user at a time.
+    """
     ch = scn.channel
     gamma0, sigma, beta, h2 = ch.gamma0, ch.sigma, ch.path_loss_exponent, ch.altitude ** 2
     (x_lo, x_hi), (y_lo, y_hi) = scn.area
@@ -75,7 +78,7 @@ def naive_pass(scn, tracks, powers, z, th, episodes) -> list[float]:
 
 
 def per_episode_pass(scn, users, z, th, episodes) -> np.ndarray:
-    """The same simulator driven one episode at a time (numpy over users, Python over episodes)."""
+    """Drive the same simulator one episode at a time (numpy over users, Python over episodes)."""
     from uav_rl_ros.scenarios import UserDraw
     totals = np.zeros(episodes)
     for n in range(episodes):
@@ -97,11 +100,13 @@ def timed(fn, repeats: int) -> tuple[float, object]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="spread")
     ap.add_argument("--episodes", type=int, default=1024, help="N for the batched simulator")
     ap.add_argument("--naive-episodes", type=int, default=128,
-                    help="episodes for the naive loop (its rate does not depend on N; fewer keeps it short)")
+                    help="episodes for the naive loop "
+                         "(its rate does not depend on N; fewer keeps it short)")
     ap.add_argument("--users", type=int, default=15)
     ap.add_argument("--horizon", type=int, default=75)
     ap.add_argument("--repeats", type=int, default=5)
@@ -119,7 +124,8 @@ def main(argv=None) -> int:
     z_l, th_l = z.tolist(), th.tolist()
 
     t_batch, j_batch = timed(lambda: batched_pass(scn, users, z, th), a.repeats)
-    t_naive, j_naive = timed(lambda: naive_pass(scn, tracks_l, powers_l, z_l, th_l, nn), max(1, a.repeats // 2))
+    t_naive, j_naive = timed(lambda: naive_pass(scn, tracks_l, powers_l, z_l, th_l, nn),
+                             max(1, a.repeats // 2))
     t_epi, j_epi = timed(lambda: per_episode_pass(scn, users, z, th, nn), max(1, a.repeats // 2))
     err = max(np.max(np.abs(np.array(j_naive) - j_batch[:nn]) / np.abs(j_batch[:nn])),
               np.max(np.abs(j_epi - j_batch[:nn]) / np.abs(j_batch[:nn])))
@@ -129,10 +135,13 @@ def main(argv=None) -> int:
     rate_batch = a.episodes * a.users * scn.horizon / t_batch
     rate_naive = nn * a.users * scn.horizon / t_naive
     print(f"scenario {scn.name}: K = {a.users}, T = {scn.horizon}; returns agree to {err:.1e}")
-    print(f"batched  N = {a.episodes:5d}: {t_batch * 1e3:9.1f} ms per pass, {rate_batch:12.4g} user-slot updates/s")
-    print(f"naive    N = {nn:5d}: {t_naive * 1e3:9.1f} ms per pass, {rate_naive:12.4g} user-slot updates/s")
+    print(f"batched  N = {a.episodes:5d}: {t_batch * 1e3:9.1f} ms per pass, "
+          f"{rate_batch:12.4g} user-slot updates/s")
+    print(f"naive    N = {nn:5d}: {t_naive * 1e3:9.1f} ms per pass, "
+          f"{rate_naive:12.4g} user-slot updates/s")
     rate_epi = nn * a.users * scn.horizon / t_epi
-    print(f"per-episode loop N = {nn:5d}: {t_epi * 1e3:9.1f} ms per pass, {rate_epi:12.4g} user-slot updates/s")
+    print(f"per-episode loop N = {nn:5d}: {t_epi * 1e3:9.1f} ms per pass, "
+          f"{rate_epi:12.4g} user-slot updates/s")
     print(f"speed-up vs the per-episode loop {rate_batch / rate_epi:.0f}x (target >= 100x)")
     print(f"speed-up vs the pure-Python per-user loop {rate_batch / rate_naive:.0f}x")
     return 0

@@ -31,9 +31,10 @@ Rows:
   updates per transition;
 - paper (--paper): config/train_paper.yaml for its full episode budget (or --paper-budget).
 
-The SB3 learners train on `env.UavTrackingEnv(<train scenario>, state=<the config's>, window=L)`, one
-episode at a time; ours flies num_envs episodes at once (and sees K drawn from num_users_range
-and the mid-episode relocations of relocate_prob, which the gymnasium env does not offer).
+The SB3 learners train on `env.UavTrackingEnv(<train scenario>, state=<the config's>,
+window=L)`, one episode at a time; ours flies num_envs episodes at once (and sees K drawn from
+num_users_range and the mid-episode relocations of relocate_prob, which the gymnasium env does
+not offer).
 Budgets are not stopped mid-step: ours checks its clock after each batch of episodes.
 
     .venv/bin/python bench/bench_train.py --budget-min 10 [--seed 0] [--only ours,sb3] [--paper]
@@ -72,7 +73,8 @@ LEARNERS = ("ours-forward", "ours-random", "sb3-default", "sb3-matched", "paper"
 GROUPS = {"ours": ("ours-forward", "ours-random"), "sb3": ("sb3-default", "sb3-matched"),
           "all": LEARNERS[:4]}
 LABELS = {"ours-forward": "ours (forward init)", "ours-random": "ours (random init)",
-          "sb3-default": "sb3 TD3 defaults", "sb3-matched": "sb3 TD3 matched", "paper": "paper config"}
+          "sb3-default": "sb3 TD3 defaults", "sb3-matched": "sb3 TD3 matched",
+          "paper": "paper config"}
 
 
 def say(*a) -> None:
@@ -80,7 +82,10 @@ def say(*a) -> None:
 
 
 class Validator:
-    """The trainer's validation set, flown by any Policy (its optima are solved once, cached on disk)."""
+    """The trainer's validation set, flown by any Policy.
+
+    Its optima are solved once and cached on disk.
+    """
 
     def __init__(self, cfg: TrainConfig):
         self.scenario = load_scenario(cfg.val_scenario)
@@ -113,11 +118,13 @@ class Curve:
 
 
 def summarise(curve: Curve, wall_s: float, env_steps: int, updates: int, extra: dict) -> dict:
-    hit = next((r for r in curve.rows if np.isfinite(r["val_mean_ratio"]) and r["val_mean_ratio"] >= TARGET), None)
+    hit = next((r for r in curve.rows
+                if np.isfinite(r["val_mean_ratio"]) and r["val_mean_ratio"] >= TARGET), None)
     final = curve.rows[-1]
     return {"learner": curve.label, "time_to_target_s": None if hit is None else hit["wall_s"],
             "initial_val_mean_ratio": curve.rows[0]["val_mean_ratio"],
-            "final_val_mean_ratio": final["val_mean_ratio"], "final_val_p05_ratio": final["val_p05_ratio"],
+            "final_val_mean_ratio": final["val_mean_ratio"],
+            "final_val_p05_ratio": final["val_p05_ratio"],
             "best_val_mean_ratio": max(r["val_mean_ratio"] for r in curve.rows),
             "train_wall_s": round(wall_s, 2), "validation_s_excluded": round(curve.val_s, 2),
             "env_steps": int(env_steps), "updates": int(updates),
@@ -128,7 +135,8 @@ def summarise(curve: Curve, wall_s: float, env_steps: int, updates: int, extra: 
 
 # ---------------------------------------------------------------------------- ours
 
-def run_ours(label: str, cfg: TrainConfig, budget_s: float, val_every_s: float, check: Validator | None) -> dict:
+def run_ours(label: str, cfg: TrainConfig, budget_s: float, val_every_s: float,
+             check: Validator | None) -> dict:
     """Trainer.run_batch / Trainer.validate under a clock that stops while validating.
 
     (Trainer.train() itself counts validation and checkpoint writing in its wall_s.)
@@ -140,7 +148,8 @@ def run_ours(label: str, cfg: TrainConfig, budget_s: float, val_every_s: float, 
         curve = Curve(label)
         curve.add(0.0, 0, 0, tr.validate)
         if check is not None:
-            # The yardstick the SB3 rows use must be the trainer's own: same users, optima, rollout.
+            # The yardstick the SB3 rows use must be the trainer's own:
+            # same users, same optima, same rollout.
             vm, _ = check(DpgPolicy(tr.agent, check.scenario.horizon, check.scenario.max_step))
             if vm != curve.rows[0]["val_mean_ratio"]:
                 raise SystemExit(f"bench validator disagrees with Trainer.validate: {vm} != "
@@ -190,16 +199,17 @@ def sb3_matched_kwargs(cfg: TrainConfig) -> dict:
 
     # Ours makes updates_per_step updates per batched step of num_envs transitions.
     train_freq = max(1, round(cfg.num_envs / cfg.updates_per_step))
-    return {"learning_rate": cfg.critic_lr, "buffer_size": cfg.buffer_size, "learning_starts": cfg.learning_starts,
-            "batch_size": cfg.batch_size, "tau": cfg.tau, "gamma": cfg.gamma, "train_freq": train_freq,
-            "gradient_steps": 1, "policy_delay": cfg.policy_delay, "target_policy_noise": cfg.target_noise,
+    return {"learning_rate": cfg.critic_lr, "buffer_size": cfg.buffer_size,
+            "learning_starts": cfg.learning_starts, "batch_size": cfg.batch_size, "tau": cfg.tau,
+            "gamma": cfg.gamma, "train_freq": train_freq, "gradient_steps": 1,
+            "policy_delay": cfg.policy_delay, "target_policy_noise": cfg.target_noise,
             "target_noise_clip": cfg.target_noise_clip,
             "action_noise": NormalActionNoise(np.zeros(2), np.full(2, cfg.exploration_noise)),
             "policy_kwargs": {"net_arch": list(cfg.hidden)}}
 
 
-def run_sb3(label: str, cfg: TrainConfig, matched: bool, seed: int, budget_s: float, val_every_s: float,
-            validator: Validator) -> dict:
+def run_sb3(label: str, cfg: TrainConfig, matched: bool, seed: int, budget_s: float,
+            val_every_s: float, validator: Validator) -> dict:
     import gymnasium as gym
     from stable_baselines3 import TD3
     from stable_baselines3.common.callbacks import BaseCallback
@@ -246,8 +256,9 @@ def run_sb3(label: str, cfg: TrainConfig, matched: bool, seed: int, budget_s: fl
         hp.update(actor_lr=cfg.actor_lr, critic_lr=cfg.critic_lr, reward_scale=cfg.reward_scale)
     else:
         model = TD3("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
-        hp = {"defaults": True, "learning_rate": model.learning_rate, "batch_size": model.batch_size,
-              "gamma": model.gamma, "tau": model.tau, "learning_starts": model.learning_starts,
+        hp = {"defaults": True, "learning_rate": model.learning_rate,
+              "batch_size": model.batch_size, "gamma": model.gamma, "tau": model.tau,
+              "learning_starts": model.learning_starts,
               "train_freq": f"{model.train_freq.frequency} {model.train_freq.unit.value}",
               "net_arch": model.policy.net_arch, "action_noise": None}
     torch.set_num_threads(THREADS)
@@ -281,8 +292,9 @@ def table(rows: list[dict]) -> str:
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         hit = "not reached" if r["time_to_target_s"] is None else f"{r['time_to_target_s']:.1f} s"
-        lines.append(f"| {LABELS.get(r['learner'], r['learner'])} | {hit} | {fmt(r['initial_val_mean_ratio'])} "
-                     f"| {fmt(r['final_val_mean_ratio'])} | {fmt(r['best_val_mean_ratio'])} "
+        lines.append(f"| {LABELS.get(r['learner'], r['learner'])} | {hit} "
+                     f"| {fmt(r['initial_val_mean_ratio'])} | {fmt(r['final_val_mean_ratio'])} "
+                     f"| {fmt(r['best_val_mean_ratio'])} "
                      f"| {fmt(r['env_steps_per_s'], '.0f')} | {fmt(r['updates_per_s'], '.0f')} "
                      f"| {r['train_wall_s']:.0f} | {r['env_steps']} | {r['updates']} |")
     return "\n".join(lines)
@@ -307,14 +319,17 @@ def fail(msg: str) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--budget-min", type=float, default=10.0, help="training minutes per learner (default 10)")
+    ap.add_argument("--budget-min", type=float, default=10.0,
+                    help="training minutes per learner (default 10)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--only", default="all",
-                    help=f"comma list of {', '.join(LEARNERS)} or groups {', '.join(GROUPS)} (default all but paper)")
+                    help=f"comma list of {', '.join(LEARNERS)} or groups {', '.join(GROUPS)} "
+                         "(default all but paper)")
     ap.add_argument("--paper", action="store_true", help="also train config/train_paper.yaml")
     ap.add_argument("--paper-budget", type=float, default=0.0,
                     help="minutes for --paper (default 0: its full episode budget)")
-    ap.add_argument("--val-every-s", type=float, default=30.0, help="seconds of training between validations")
+    ap.add_argument("--val-every-s", type=float, default=30.0,
+                    help="seconds of training between validations")
     ap.add_argument("--config", default=str(REPO / "config" / "train_default.yaml"))
     ap.add_argument("--paper-config", default=str(REPO / "config" / "train_paper.yaml"))
     ap.add_argument("--out", default="bench_train.json")
@@ -328,7 +343,8 @@ def main(argv=None) -> int:
     chosen: list[str] = []
     for name in filter(None, (s.strip() for s in a.only.split(","))):
         if name not in LEARNERS and name not in GROUPS:
-            fail(f"--only: unknown learner {name!r} (choose from {', '.join(LEARNERS + tuple(GROUPS))})")
+            fail(f"--only: unknown learner {name!r} "
+                 f"(choose from {', '.join(LEARNERS + tuple(GROUPS))})")
         chosen += [n for n in GROUPS.get(name, (name,)) if n not in chosen]
     if a.paper and "paper" not in chosen:
         chosen.append("paper")
@@ -348,12 +364,13 @@ def main(argv=None) -> int:
                    torch_threads=THREADS)
     paper_budget = f"{a.paper_budget:g} min" if a.paper_budget > 0 else "its full episode budget"
     say(f"bench_train: {' '.join(chosen)}; {budget_s:.0f} s of training per learner"
-        f"{f' (paper: {paper_budget})' if 'paper' in chosen else ''}, validation every {a.val_every_s:g} s "
-        f"(not counted), seed {a.seed}; torch {torch.__version__}, torch threads {THREADS} for every learner "
+        f"{f' (paper: {paper_budget})' if 'paper' in chosen else ''}, "
+        f"validation every {a.val_every_s:g} s (not counted), seed {a.seed}; "
+        f"torch {torch.__version__}, torch threads {THREADS} for every learner "
         f"(torch.set_num_threads({THREADS})), device cpu; {os.cpu_count()} CPUs, load "
         f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    say(f"yardstick: Trainer.validate -- mean J/J_opt over {base.val_episodes} '{base.val_scenario}' episodes "
-        f"(VAL_SEED {VAL_SEED}); target {TARGET}")
+    say(f"yardstick: Trainer.validate -- mean J/J_opt over {base.val_episodes} "
+        f"'{base.val_scenario}' episodes (VAL_SEED {VAL_SEED}); target {TARGET}")
     t = time.monotonic()
     validator = Validator(base)
     say(f"validation optima ready in {time.monotonic() - t:.1f} s")
@@ -364,25 +381,29 @@ def main(argv=None) -> int:
         if name == "ours-forward":
             rows.append(run_ours(name, base, budget_s, a.val_every_s, validator))
         elif name == "ours-random":
-            rows.append(run_ours(name, replace(base, actor_init="random"), budget_s, a.val_every_s, validator))
+            rows.append(run_ours(name, replace(base, actor_init="random"), budget_s,
+                                 a.val_every_s, validator))
         elif name in ("sb3-default", "sb3-matched"):
-            rows.append(run_sb3(name, base, name == "sb3-matched", a.seed, budget_s, a.val_every_s, validator))
+            rows.append(run_sb3(name, base, name == "sb3-matched", a.seed, budget_s,
+                                a.val_every_s, validator))
         else:
             pb = a.paper_budget * 60.0 if a.paper_budget > 0 else float("inf")
-            pcfg = replace(paper, seed=a.seed, time_budget_min=a.paper_budget, val_every_s=a.val_every_s,
-                           torch_threads=THREADS)
+            pcfg = replace(paper, seed=a.seed, time_budget_min=a.paper_budget,
+                           val_every_s=a.val_every_s, torch_threads=THREADS)
             row = run_ours(name, pcfg, pb, a.val_every_s, None)
             rows.append(row)
-            say(f"paper config: final validation mean ratio {fmt(row['final_val_mean_ratio'])} after "
-                f"{row['episodes']} episodes, {row['train_wall_s']:.0f} s")
+            say(f"paper config: final validation mean ratio {fmt(row['final_val_mean_ratio'])} "
+                f"after {row['episodes']} episodes, {row['train_wall_s']:.0f} s")
 
     say("")
     say(table(rows))
-    say(f"\ntorch threads: {THREADS} for every learner. 'time to {TARGET}' is the training time of the first "
-        f"validation at or above it (validations every {a.val_every_s:g} s, plus one at 0 s).")
-    report = {"budget_min": a.budget_min, "seed": a.seed, "val_every_s": a.val_every_s, "target": TARGET,
-              "torch_threads": THREADS, "torch": torch.__version__, "python": platform.python_version(),
-              "cpus": os.cpu_count(), "val_scenario": base.val_scenario, "val_episodes": base.val_episodes,
+    say(f"\ntorch threads: {THREADS} for every learner. 'time to {TARGET}' is the training time "
+        f"of the first validation at or above it (validations every {a.val_every_s:g} s, plus one "
+        f"at 0 s).")
+    report = {"budget_min": a.budget_min, "seed": a.seed, "val_every_s": a.val_every_s,
+              "target": TARGET, "torch_threads": THREADS, "torch": torch.__version__,
+              "python": platform.python_version(), "cpus": os.cpu_count(),
+              "val_scenario": base.val_scenario, "val_episodes": base.val_episodes,
               "val_seed": VAL_SEED, "rows": rows}
     Path(a.out).write_text(json.dumps(jsonable(report), indent=1))
     say(f"wrote {a.out}")

@@ -255,7 +255,7 @@ class UavTrackingVectorEnv(VectorEnv):
 
 
 def to_sb3(env: UavTrackingVectorEnv):
-    """The batched env as a Stable-Baselines3 VecEnv (SB3 resets itself: its autoreset)."""
+    """Wrap the batched env as a Stable-Baselines3 VecEnv (SB3 resets itself: its autoreset)."""
     from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
     class _Sb3VecEnv(VecEnv):

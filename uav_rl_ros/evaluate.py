@@ -84,7 +84,7 @@ class EvalResult:
 
 
 def eval_users(scenario: Scenario, episodes: int, seed: int) -> UserDraw:
-    """The users of an evaluation run: the same for every policy given the seed."""
+    """Draw the users of an evaluation run: the same for every policy given the seed."""
     return draw_users(scenario, episodes, np.random.default_rng(seed))
 
 
@@ -132,7 +132,7 @@ def _truth_key(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray, start
 
 def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray,
                     use_cache: bool = True, start=None, draw: ChannelDraw | None = None):
-    """The yardstick of one episode: (J, trajectory (T+1, 2)).
+    """Return the yardstick of one episode: (J, trajectory (T+1, 2)).
 
     The trajectory is the SCA optimum of the paper's path loss from `start` (default: the
     scenario's), cached on disk by the hash of that truth. J is its objective where the
@@ -238,7 +238,10 @@ def _best_hover(scenario: Scenario, tracks, powers, start, draw):
 
 def optimal_returns(scenario: Scenario, users: UserDraw,
                     progress=None) -> tuple[np.ndarray, np.ndarray]:
-    """The yardstick of every episode of `users` (`optimal_episode`): (J (N,), trajectories)."""
+    """Return the yardstick of every episode of `users`: (J (N,), trajectories).
+
+    Each episode's J and trajectory are `optimal_episode`'s.
+    """
     js, trajs = [], []
     starts = users.start_points(scenario)
     for i in range(users.powers.shape[0]):

@@ -101,7 +101,10 @@ def learning_curve_figure(path, curves: dict) -> Path:
 
 
 def margin_curve_figure(path, rows: list, label: str) -> Path:
-    """The model-selection score of a run against its validations: worst paired margin + s.e."""
+    """Plot the model-selection score of a run against its validations.
+
+    The score is the worst paired margin + s.e.
+    """
     fig, ax = plt.subplots(figsize=(5.0, 3.4), dpi=120)
     ep = [r["episodes"] for r in rows]
     ax.plot(ep, [r["val_score"] for r in rows], marker=".", label=label)

@@ -28,8 +28,8 @@ import numpy as np
 from .baselines import BASELINES, Policy, make_baseline
 from .scenarios import Scenario
 
-__all__ = ["POLICIES", "Policy", "PolicySpecError", "check_policy_spec", "make_policy", "policy_seed",
-           "file_problem"]
+__all__ = ["POLICIES", "Policy", "PolicySpecError", "check_policy_spec", "make_policy",
+           "policy_seed", "file_problem"]
 
 POLICIES = ("hover", "random", "oracle", "es", "optimal", "dpg", "dpg:PATH", "dpg:NAME")
 """What `--policy` accepts, as `uav-rl --help` lists it."""
@@ -75,12 +75,12 @@ def check_policy_spec(text: str) -> str:
 
 
 def policy_seed(seed: int) -> int:
-    """The seed of a policy's own randomness, a stream apart from the user draws of `seed`."""
+    """Return a policy's own seed: a stream of randomness apart from the user draws of `seed`."""
     return int(np.random.SeedSequence([seed, 2]).generate_state(1)[0])
 
 
 def make_policy(spec: str, scenario: Scenario, seed: int = 0):
-    """The policy named by `spec`; 'optimal' is returned as the string itself."""
+    """Make the policy named by `spec`; 'optimal' is returned as the string itself."""
     name, _, path = spec.partition(":")
     if name in BASELINES and not path:
         return make_baseline(name, scenario, seed=policy_seed(seed))

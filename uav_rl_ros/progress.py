@@ -76,5 +76,8 @@ class Progress:
 
 def progress(total: int | None, desc: str = "", enabled: bool | None = None,
              stream: TextIO | None = None, unit: str = "it") -> Progress:
-    """A `Progress` over `total` units, drawn only on a terminal unless `enabled` overrides it."""
+    """Make a `Progress` over `total` units.
+
+    It is drawn only on a terminal unless `enabled` overrides that.
+    """
     return Progress(total, desc, enabled, stream, unit)

@@ -82,7 +82,7 @@ class BatchedSim:
         self.q = np.zeros((num_envs, 2))
         self.t = 0
         self.true_rate = np.zeros(num_envs)
-        """(N,) the large-scale sum rate of the last slot: what J sums (see the module docstring)."""
+        """(N,) large-scale sum rate of the last slot: what J sums (see the module docstring)."""
 
     @property
     def horizon(self) -> int:

@@ -134,7 +134,7 @@ class Episode:
 
     @property
     def partial(self) -> bool:
-        """True for an episode cut short or missing its events."""
+        """Return True for an episode cut short or missing its events."""
         return not self.complete
 
     @property
@@ -271,7 +271,7 @@ def _last_per_row(js, n, first=False):
 
 
 def _first_new_move(js, moves, n):
-    """Indices of the move kept for each row: the first one, except a late copy.
+    """Return the indices of the move kept for each row: the first one, except a late copy.
 
     After a retransmission policy_node answers each copy of an rss with the same move,
     and those answers may be recorded after the next rss (see msg_docs/topics.md). So in
@@ -354,7 +354,8 @@ def _episodes(path, datas, truth):
     keep = np.r_[True, (eps[1:] != eps[:-1]) | (slots[1:] != slots[:-1])]
     if not keep.all():
         eps, slots, rss_rank, rss_log = eps[keep], slots[keep], rss_rank[keep], rss_log[keep]
-        values = values[keep] if isinstance(values, np.ndarray) else [v for v, k in zip(values, keep) if k]
+        values = (values[keep] if isinstance(values, np.ndarray)
+                  else [v for v, k in zip(values, keep) if k])
     n = len(rss_rank)
 
     reward_row = np.full(n, np.nan)
