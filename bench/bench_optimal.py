@@ -33,28 +33,20 @@ import numpy as np
 from uav_rl_ros.optimal import OptimalSolveError, solve_optimal
 
 
-def paper_draw(rng):
-    k = 15
-    return dict(users=rng.uniform(80, 100, (k, 2)), powers=np.ones(k), start=(10.0, 10.0), horizon=75,
-                max_step=2.0, altitude=30.0)
+def draw_maker(k: int, side: tuple, horizon: int, random_powers: bool, **channel):
+    """Make a draw: rng -> solve_optimal keywords, K users uniform in side^2, start (10, 10)."""
+    def make(rng):
+        users = rng.uniform(*side, (k, 2))      # before the powers: the draws stay the same
+        powers = rng.uniform(0.5, 2.0, k) if random_powers else np.ones(k)
+        return dict(users=users, powers=powers, start=(10.0, 10.0), horizon=horizon,
+                    max_step=2.0, altitude=30.0, **channel)
+    return make
 
 
-def wide_draw(rng):
-    k = 15
-    return dict(users=rng.uniform(0, 120, (k, 2)), powers=rng.uniform(0.5, 2.0, k), start=(10.0, 10.0),
-                horizon=75, max_step=2.0, altitude=30.0, path_loss_exponent=3.0, snr_ref=1e4)
-
-
-def large_paper_draw(rng):
-    k = 100
-    return dict(users=rng.uniform(80, 100, (k, 2)), powers=np.ones(k), start=(10.0, 10.0), horizon=300,
-                max_step=2.0, altitude=30.0)
-
-
-def large_spread_draw(rng):
-    k = 100
-    return dict(users=rng.uniform(0, 300, (k, 2)), powers=rng.uniform(0.5, 2.0, k), start=(10.0, 10.0),
-                horizon=300, max_step=2.0, altitude=30.0)
+paper_draw = draw_maker(15, (80, 100), 75, False)
+wide_draw = draw_maker(15, (0, 120), 75, True, path_loss_exponent=3.0, snr_ref=1e4)
+large_paper_draw = draw_maker(100, (80, 100), 300, False)
+large_spread_draw = draw_maker(100, (0, 300), 300, True)
 
 
 def run(name, make, draws, solver, seed):

@@ -128,18 +128,18 @@ class ChannelParams:
 
     @property
     def is_deterministic(self) -> bool:
-        """True when a slot's reading draws nothing at random: only the episode's draw matters."""
+        """Tell whether a slot's reading draws nothing at random (only the episode's does)."""
         return (self.iid_shadowing_std_db == 0 and self.fading == "none"
                 and self.rss_noise_std_db == 0 and self.rate_noise_std_rel == 0)
 
     @property
     def needs_episode_draw(self) -> bool:
-        """True when each episode draws its own large-scale channel (`draw_episode_channel`)."""
+        """Tell whether each episode draws its own large-scale channel (`draw_episode_channel`)."""
         return self.correlated_shadowing or self.los_model == "realised"
 
     @property
     def is_paper_large_scale(self) -> bool:
-        """True when the large-scale channel is the paper's p gamma0 / d^beta, which the SCA models."""
+        """Tell whether the large-scale channel is the paper's p gamma0 / d^beta (SCA's model)."""
         return not self.correlated_shadowing and self.los_model == "none"
 
 
@@ -290,7 +290,7 @@ def draw_shadowing_fields(decorrelation_m: float, count: int, rng: np.random.Gen
 
 def shadowing_std_normal(q: np.ndarray, wavenumbers: np.ndarray, phases: np.ndarray,
                          rows: np.ndarray | None = None) -> np.ndarray:
-    """The unit-variance field value of every user at the UAV position q, shape (..., K).
+    """Return the unit-variance field value of every user at the UAV position q, (..., K).
 
     wavenumbers (N, K, M, 2) and phases (N, K, M) from `draw_shadowing_fields`; q (..., 2);
     rows (...) the episode of each q (default: q is (N, 2) and row i is episode i).
@@ -324,7 +324,7 @@ class ChannelDraw:
     """(N, K) uniforms of the realised LoS state: LoS iff u < P_LoS(theta)."""
 
     def select(self, idx) -> "ChannelDraw":
-        """The draw of some episodes (a slice, an index array or a list)."""
+        """Select the draw of some episodes (a slice, an index array or a list)."""
         return ChannelDraw(*(None if a is None else a[idx]
                              for a in (self.wavenumbers, self.phases, self.los_u)))
 
@@ -337,7 +337,7 @@ def episode_draw_bytes(ch: ChannelParams, num_users: int) -> int:
 
 def draw_episode_channel(ch: ChannelParams, n: int, k: int,
                          rng: np.random.Generator) -> ChannelDraw | None:
-    """The large-scale channel of N episodes (None when the channel has nothing to draw).
+    """Draw the large-scale channel of N episodes (None when the channel has nothing to draw).
 
     Draws nothing from `rng` unless correlated shadowing or the realised LoS is on, so
     the paper's channel leaves every other stream as it was.
@@ -417,7 +417,7 @@ class SlotMeasurement:
 
 def measure(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelParams,
             rng: np.random.Generator, draw: ChannelDraw | None = None) -> SlotMeasurement:
-    """What the UAV measures in one slot, and the large-scale rate of the slot."""
+    """Return what the UAV measures in one slot, and the slot's large-scale rate."""
     received = large_scale_gain(q, users, powers, ch, draw)
     true_rate = rate_terms(received, ch).sum(axis=-1)
     reward = true_rate
@@ -442,6 +442,6 @@ def measure(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelPar
 def observe(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelParams,
             rng: np.random.Generator,
             draw: ChannelDraw | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """What the UAV measures in one slot: (RSS per user in dBW, observed sum rate)."""
+    """Return what the UAV measures in one slot: (RSS per user in dBW, observed sum rate)."""
     m = measure(q, users, powers, ch, rng, draw)
     return m.rss_dbw, m.reward

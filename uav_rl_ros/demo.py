@@ -58,7 +58,7 @@ def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
 
 
 def _exited_early(name: str, rc: int, log: Path) -> CliError:
-    """The error for a node that exited before the episode ended: its own last log line.
+    """Build the error for a node that exited before the episode ended: its last log line.
 
     A node's exit code 2 is a user error it has named (a bad checkpoint, a bad parameter),
     so the demo passes both on rather than blaming a timeout.

@@ -60,7 +60,7 @@ def parse_problem(e: Exception) -> str:
 
 
 def memory_limit_bytes() -> int:
-    """What one allocation sized by a file may take: half of this machine's physical memory."""
+    """Return what one allocation sized by a file may take: half the physical memory."""
     try:
         return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 2
     except (ValueError, OSError, AttributeError):
@@ -81,4 +81,5 @@ def too_big(nbytes: float, limit: int | None = None) -> str | None:
     limit = memory_limit_bytes() if limit is None else limit
     if nbytes <= limit:
         return None
-    return f"needs {format_bytes(nbytes)} of memory, more than the {format_bytes(limit)} allowed here"
+    return (f"needs {format_bytes(nbytes)} of memory, more than the {format_bytes(limit)} "
+            "allowed here")

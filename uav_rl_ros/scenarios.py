@@ -81,7 +81,8 @@ class Scenario:
     positions: tuple | None = None
     """Explicit user positions, K x 2, metres (placement 'explicit')."""
     powers: tuple | float = 1.0
-    """p_k in W: one number for all, a list of K, or ('db_range', low_db, high_db) drawn per episode."""
+    """p_k in W: one number for all, a list of K, or ('db_range', low_db, high_db) drawn
+    per episode."""
     start: tuple = (10.0, 10.0)
     """q_0, metres (the start of every episode unless `random_start`)."""
     random_start: bool = False
@@ -105,7 +106,7 @@ class Scenario:
 
 
 def config_dir() -> Path:
-    """The package's config/ directory, from a source tree, a pip install or a colcon install."""
+    """Find the package's config/ directory: a source tree, a pip or a colcon install."""
     here = Path(__file__).resolve().parent
     candidates = [here.parent / "config",
                   Path(sys.prefix) / "share" / "uav_rl_ros" / "config"]
@@ -119,7 +120,7 @@ def config_dir() -> Path:
 
 
 def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
-    """A built-in name, a path to a YAML/JSON file, or an already-parsed dict."""
+    """Load a built-in name, a path to a YAML/JSON file, or an already-parsed dict."""
     if isinstance(name_or_path, dict):
         return scenario_from_dict(name_or_path)
     s = str(name_or_path)
@@ -204,6 +205,20 @@ def _unknown(d, allowed, where):
                                 f"(allowed: {', '.join(sorted(allowed))})")
 
 
+def _section(v, name, allowed, shape=""):
+    """Check that field ``name`` is a mapping with only ``allowed`` keys; return it."""
+    if not isinstance(v, dict):
+        raise ScenarioError(f"scenario field {name!r}: expected a mapping{shape}, got {v!r}")
+    _unknown(v, allowed, name + ".")
+    return v
+
+
+def _choice(v, name, allowed):
+    if v not in allowed:
+        raise ScenarioError(f"scenario field {name!r}: expected one of {allowed}, got {v!r}")
+    return v
+
+
 def scenario_from_dict(data: dict) -> Scenario:
     _unknown(data, _TOP_KEYS, "")
     d = Scenario()
@@ -236,10 +251,7 @@ def scenario_from_dict(data: dict) -> Scenario:
                              ("ref_gain_db", None, False), ("noise_power_db", None, False)):
         if key in data:
             ch[key] = _num(data[key], key, lo=lo, lo_open=lo_open)
-    chan = data.get("channel") or {}
-    if not isinstance(chan, dict):
-        raise ScenarioError(f"scenario field 'channel': expected a mapping, got {chan!r}")
-    _unknown(chan, _CHANNEL_KEYS, "channel.")
+    chan = _section(data.get("channel") or {}, "channel", _CHANNEL_KEYS)
     for key in ("shadowing_std_db", "rss_noise_std_db", "rate_noise_std_rel"):
         if key in chan:
             ch[key] = _num(chan[key], f"channel.{key}", lo=0)
@@ -251,16 +263,10 @@ def scenario_from_dict(data: dict) -> Scenario:
     if "rician_k_db" in chan:
         ch["rician_k_db"] = _num(chan["rician_k_db"], "channel.rician_k_db")
     if "fading" in chan:
-        if chan["fading"] not in FADING:
-            raise ScenarioError(f"scenario field 'channel.fading': expected one of {FADING}, "
-                                f"got {chan['fading']!r}")
-        ch["fading"] = chan["fading"]
+        ch["fading"] = _choice(chan["fading"], "channel.fading", FADING)
     kw["channel"] = ChannelParams(**ch)
 
-    users = data.get("users", {})
-    if not isinstance(users, dict):
-        raise ScenarioError(f"scenario field 'users': expected a mapping, got {users!r}")
-    _unknown(users, _USER_KEYS, "users.")
+    users = _section(data.get("users", {}), "users", _USER_KEYS)
     if "positions" in users:
         pos = users["positions"]
         if not isinstance(pos, (list, tuple)) or not pos:
@@ -313,15 +319,10 @@ def scenario_from_dict(data: dict) -> Scenario:
     mob = data.get("mobility") or {}
     if isinstance(mob, str):
         mob = {"model": mob}
-    if not isinstance(mob, dict):
-        raise ScenarioError(f"scenario field 'mobility': expected a mapping, got {mob!r}")
-    _unknown(mob, _MOBILITY_KEYS, "mobility.")
+    _section(mob, "mobility", _MOBILITY_KEYS)
     mkw = {}
     if "model" in mob:
-        if mob["model"] not in MOBILITY_MODELS:
-            raise ScenarioError(f"scenario field 'mobility.model': expected one of "
-                                f"{MOBILITY_MODELS}, got {mob['model']!r}")
-        mkw["model"] = mob["model"]
+        mkw["model"] = _choice(mob["model"], "mobility.model", MOBILITY_MODELS)
     if "switch_slot" in mob:
         mkw["switch_slot"] = _num(mob["switch_slot"], "mobility.switch_slot", lo=1, integer=True)
     if "region" in mob:
@@ -350,18 +351,12 @@ def _shadowing(chan: dict) -> dict:
     """channel.shadowing: {model: iid|correlated, std_db: S, decorrelation_m: D}."""
     if "shadowing" not in chan:
         return {}
-    sh = chan["shadowing"]
-    if not isinstance(sh, dict):
-        raise ScenarioError(f"scenario field 'channel.shadowing': expected a mapping "
-                            f"{{model, std_db, decorrelation_m}}, got {sh!r}")
-    _unknown(sh, _SHADOWING_KEYS, "channel.shadowing.")
+    sh = _section(chan["shadowing"], "channel.shadowing", _SHADOWING_KEYS,
+                  " {model, std_db, decorrelation_m}")
     if "shadowing_std_db" in chan:
         raise ScenarioError("scenario field 'channel.shadowing_std_db': give either it "
                             "(the i.i.d. shadowing) or channel.shadowing, not both")
-    model = sh.get("model", "iid")
-    if model not in _ch.SHADOWING_MODELS:
-        raise ScenarioError(f"scenario field 'channel.shadowing.model': expected one of "
-                            f"{_ch.SHADOWING_MODELS}, got {model!r}")
+    model = _choice(sh.get("model", "iid"), "channel.shadowing.model", _ch.SHADOWING_MODELS)
     out = {"shadowing_model": model}
     if "std_db" in sh:
         out["shadowing_std_db"] = _num(sh["std_db"], "channel.shadowing.std_db", lo=0)
@@ -381,23 +376,13 @@ def _los(chan: dict) -> dict:
     """
     if "los" not in chan:
         return {}
-    los = chan["los"]
-    if not isinstance(los, dict):
-        raise ScenarioError(f"scenario field 'channel.los': expected a mapping "
-                            f"{{model, environment}}, got {los!r}")
-    _unknown(los, _LOS_KEYS, "channel.los.")
+    los = _section(chan["los"], "channel.los", _LOS_KEYS, " {model, environment}")
     out = {}
     if "model" in los:
-        if los["model"] not in _ch.LOS_MODELS:
-            raise ScenarioError(f"scenario field 'channel.los.model': expected one of "
-                                f"{_ch.LOS_MODELS}, got {los['model']!r}")
-        out["los_model"] = los["model"]
+        out["los_model"] = _choice(los["model"], "channel.los.model", _ch.LOS_MODELS)
     if "environment" in los:
-        envs = tuple(_ch.LOS_ENVIRONMENTS)
-        if los["environment"] not in envs:
-            raise ScenarioError(f"scenario field 'channel.los.environment': expected one of "
-                                f"{envs}, got {los['environment']!r}")
-        out["los_environment"] = los["environment"]
+        out["los_environment"] = _choice(los["environment"], "channel.los.environment",
+                                         tuple(_ch.LOS_ENVIRONMENTS))
     return out
 
 
@@ -434,7 +419,7 @@ class UserDraw:
     """The large-scale channel of each episode (None: nothing drawn, e.g. the paper's channel)."""
 
     def select(self, idx) -> "UserDraw":
-        """Some of the episodes (a slice or an index array), everything they carry with them."""
+        """Select some episodes (a slice or an index array), with all they carry."""
         return UserDraw(self.tracks[idx], self.powers[idx],
                         None if self.starts is None else self.starts[idx],
                         None if self.channel is None else self.channel.select(idx))

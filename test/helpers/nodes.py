@@ -19,8 +19,9 @@
 - ``fly``: the closed loop SimCore -> PolicyCore in one process, no middleware;
 - ``NodeProc``: a node as a real OS process whose stderr is drained by a thread (so a
   chatty node never blocks on a full pipe) and can be waited on for a line;
-- ``Wire``: a plain cyclonedds participant with the test's own IDL types (not the
-  project's), for reading and writing the suite's topics from outside.
+- ``LoggedNodes``: the node processes of one test, each logging to a file;
+- ``Wire``: a plain cyclonedds participant (the package's IDL types, not its transport),
+  for reading and writing the suite's topics from outside.
 """
 
 import os
@@ -30,7 +31,6 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -204,98 +204,73 @@ class NodeProc:
             self.proc.wait()
 
 
-# --- the wire, seen with the test's own type definitions ---------------------------------
+class LoggedNodes:
+    """Node processes of one test, on one private ROS domain, each logging to a file in
+    ``folder`` (also their working directory); ``close`` kills what is still running."""
 
-def _wire_types():
-    from cyclonedds.idl import IdlStruct
-    from cyclonedds.idl import types as t
+    def __init__(self, folder: Path):
+        self.dir = Path(folder)
+        self.env = node_env()
+        self.procs = []
 
-    @dataclass
-    class Vector3(IdlStruct, typename='geometry_msgs::msg::dds_::Vector3_'):
-        x: t.float64 = 0.0
-        y: t.float64 = 0.0
-        z: t.float64 = 0.0
+    def start(self, module: str, *ros_args: str, name: str | None = None) -> subprocess.Popen:
+        """``python -m uav_rl_ros.nodes.<module> --ros-args ROS_ARGS``; its ``.log``: the file."""
+        log = self.dir / f"{name or module}.log"
+        cmd = [sys.executable, '-m', f'uav_rl_ros.nodes.{module}', '--ros-args', *ros_args]
+        with open(log, 'w') as out:
+            p = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=self.env,
+                                 cwd=self.dir)
+        p.log = log
+        self.procs.append(p)
+        return p
 
-    @dataclass
-    class Twist(IdlStruct, typename='geometry_msgs::msg::dds_::Twist_'):
-        linear: Vector3 = field(default_factory=Vector3)
-        angular: Vector3 = field(default_factory=Vector3)
+    @staticmethod
+    def wait_for(p: subprocess.Popen, text: str, timeout: float = 60, count: int = 1) -> str:
+        """Wait until ``text`` stands ``count`` times in the log of ``p``; return the log."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            out = p.log.read_text()
+            if out.count(text) >= count:
+                return out
+            if p.poll() is not None:
+                raise AssertionError(f'{p.args[2]} exited ({p.returncode}) before {text!r}:\n'
+                                     f'{out}')
+            time.sleep(0.05)
+        raise AssertionError(f'no {text!r} from {p.args[2]} in {timeout} s:\n'
+                             f'{p.log.read_text()}')
 
-    @dataclass
-    class String(IdlStruct, typename='std_msgs::msg::dds_::String_'):
-        data: str = ''
+    @staticmethod
+    def stop(p: subprocess.Popen, sig=signal.SIGINT, timeout: float = 20) -> int:
+        if p.poll() is None:
+            p.send_signal(sig)
+        return p.wait(timeout)
 
-    @dataclass
-    class Float64(IdlStruct, typename='std_msgs::msg::dds_::Float64_'):
-        data: t.float64 = 0.0
-
-    @dataclass
-    class Dim(IdlStruct, typename='std_msgs::msg::dds_::MultiArrayDimension_'):
-        label: str = ''
-        size: t.uint32 = 0
-        stride: t.uint32 = 0
-
-    @dataclass
-    class Layout(IdlStruct, typename='std_msgs::msg::dds_::MultiArrayLayout_'):
-        dim: t.sequence[Dim] = field(default_factory=list)
-        data_offset: t.uint32 = 0
-
-    @dataclass
-    class F64Array(IdlStruct, typename='std_msgs::msg::dds_::Float64MultiArray_'):
-        layout: Layout = field(default_factory=Layout)
-        data: t.sequence[t.float64] = field(default_factory=list)
-
-    @dataclass
-    class Time(IdlStruct, typename='builtin_interfaces::msg::dds_::Time_'):
-        sec: t.int32 = 0
-        nanosec: t.uint32 = 0
-
-    @dataclass
-    class Header(IdlStruct, typename='std_msgs::msg::dds_::Header_'):
-        stamp: Time = field(default_factory=Time)
-        frame_id: str = ''
-
-    @dataclass
-    class Point(IdlStruct, typename='geometry_msgs::msg::dds_::Point_'):
-        x: t.float64 = 0.0
-        y: t.float64 = 0.0
-        z: t.float64 = 0.0
-
-    @dataclass
-    class PointStamped(IdlStruct, typename='geometry_msgs::msg::dds_::PointStamped_'):
-        header: Header = field(default_factory=Header)
-        point: Point = field(default_factory=Point)
-
-    @dataclass
-    class Gid(IdlStruct, typename='rmw_dds_common::msg::dds_::Gid_'):
-        data: t.array[t.uint8, 16] = field(default_factory=lambda: bytes(16))
-
-    @dataclass
-    class NodeInfo(IdlStruct, typename='rmw_dds_common::msg::dds_::NodeEntitiesInfo_'):
-        node_namespace: t.bounded_str[256] = ''
-        node_name: t.bounded_str[256] = ''
-        reader_gid_seq: t.sequence[Gid] = field(default_factory=list)
-        writer_gid_seq: t.sequence[Gid] = field(default_factory=list)
-
-    @dataclass
-    class ParticipantInfo(IdlStruct,
-                          typename='rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_'):
-        gid: Gid = field(default_factory=Gid)
-        node_entities_info_seq: t.sequence[NodeInfo] = field(default_factory=list)
-
-    classes = (Vector3, Twist, String, Float64, Dim, Layout, F64Array, Time, Header, Point,
-               PointStamped, ParticipantInfo)
-    return {c.__name__: c for c in classes}
+    def close(self):
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
 
 
-_TYPES = None
-
+# --- the wire, seen from a plain cyclonedds participant ----------------------------------
 
 def wire_types() -> dict:
-    global _TYPES
-    if _TYPES is None:
-        _TYPES = _wire_types()
-    return _TYPES
+    """The wire classes a plain participant reads and writes, by short name.
+
+    These are the package's IDL types (uav_rl_ros.wire.msgs): test_transport_msgs checks
+    them against rosbags' Jazzy typestore field by field and byte by byte, so a second
+    copy here would test nothing more. What the node tests check is the rest: that the
+    nodes put these types on the topics, with ROS 2's names and QoS, read from a
+    participant that does not go through the project's transport. The short aliases
+    (F64Array, Layout, Dim, NodeInfo, ParticipantInfo) are the names the tests use.
+    """
+    from uav_rl_ros.wire import msgs
+
+    types = {name.rsplit('/', 1)[1]: cls for name, cls in msgs.TYPES.items()}
+    types.update(F64Array=msgs.Float64MultiArray, Layout=msgs.MultiArrayLayout,
+                 Dim=msgs.MultiArrayDimension, NodeInfo=msgs.NodeEntitiesInfo,
+                 ParticipantInfo=msgs.ParticipantEntitiesInfo)
+    return types
 
 
 class Wire:
@@ -359,15 +334,19 @@ def take(reader, n: int = 1000) -> list:
     return [s for s in reader.take(N=n) if type(s).__name__ != 'InvalidSample']
 
 
-def wait_for(fn, timeout: float = 20.0, what: str = 'condition'):
-    """Poll ``fn`` until it returns something truthy; return that."""
+def wait_for(fn, timeout: float = 20.0, what='condition'):
+    """Poll ``fn`` until it returns something truthy; return that.
+
+    ``what`` names what is awaited in the failure, or is a function that says it then
+    (to report what was seen by the timeout).
+    """
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         got = fn()
         if got:
             return got
         time.sleep(0.02)
-    raise AssertionError(f'timed out waiting for {what}')
+    raise AssertionError(f'timed out waiting for {what() if callable(what) else what}')
 
 
 def matched(endpoint) -> bool:

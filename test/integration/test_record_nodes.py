@@ -32,57 +32,16 @@ from pathlib import Path
 import pytest
 import yaml
 
+from helpers.nodes import LoggedNodes
+
 from uav_rl_ros.bag import open_bag
-from uav_rl_ros.transport.testing import loopback_env
 
 HORIZON, USERS = 20, 6
 
 
-class Nodes:
-    """Node processes of one test, on one private ROS domain; all stopped at the end."""
-
-    def __init__(self, tmp_path: Path):
-        self.dir = tmp_path
-        self.env = loopback_env()
-        self.env["PYTHONUNBUFFERED"] = "1"
-        self.procs = []
-
-    def start(self, module: str, *ros_args: str, name: str | None = None) -> subprocess.Popen:
-        log = self.dir / f"{name or module}.log"
-        cmd = [sys.executable, "-m", f"uav_rl_ros.nodes.{module}", "--ros-args", *ros_args]
-        p = subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=self.env,
-                             cwd=self.dir)
-        p.log = log
-        self.procs.append(p)
-        return p
-
-    @staticmethod
-    def wait_for(p: subprocess.Popen, text: str, timeout: float = 60, count: int = 1) -> str:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            out = p.log.read_text()
-            if out.count(text) >= count:
-                return out
-            if p.poll() is not None:
-                raise AssertionError(f"{p.args[2]} exited ({p.returncode}) before {text!r}:\n{out}")
-            time.sleep(0.05)
-        raise AssertionError(f"no {text!r} from {p.args[2]} in {timeout} s:\n{p.log.read_text()}")
-
-    def stop(self, p: subprocess.Popen, sig=signal.SIGINT, timeout: float = 20) -> int:
-        if p.poll() is None:
-            p.send_signal(sig)
-        return p.wait(timeout)
-
-    def close(self):
-        for p in self.procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait(10)
-
-
 @pytest.fixture
 def nodes(tmp_path):
-    n = Nodes(tmp_path)
+    n = LoggedNodes(tmp_path)
     yield n
     n.close()
 

@@ -16,62 +16,26 @@
 from __future__ import annotations
 
 import signal
-import subprocess
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from helpers.nodes import LoggedNodes
+
 from uav_rl_ros.bag import open_bag
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.learner.logs import simulate_to_bag
 from uav_rl_ros.nodes.replay_node import FAST_DEPTH, contract_qos, publisher_qos
 from uav_rl_ros.scenarios import load_scenario
-from uav_rl_ros.transport.testing import loopback_env
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "rosbag2_mcap"
 
 
-class Nodes:
-    """Node processes of one test, on one private ROS domain; all stopped at the end."""
-
-    def __init__(self, tmp_path: Path):
-        self.dir = tmp_path
-        self.env = loopback_env()
-        self.env["PYTHONUNBUFFERED"] = "1"
-        self.procs = []
-
-    def start(self, module: str, *ros_args: str, name: str) -> subprocess.Popen:
-        log = self.dir / f"{name}.log"
-        cmd = [sys.executable, "-m", f"uav_rl_ros.nodes.{module}", "--ros-args", *ros_args]
-        p = subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=self.env, cwd=self.dir)
-        p.log = log
-        self.procs.append(p)
-        return p
-
-    @staticmethod
-    def wait_for(p, text: str, timeout: float = 60):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if text in p.log.read_text():
-                return
-            if p.poll() is not None:
-                raise AssertionError(f"exited ({p.returncode}) before {text!r}:\n{p.log.read_text()}")
-            time.sleep(0.05)
-        raise AssertionError(f"no {text!r} in {timeout} s:\n{p.log.read_text()}")
-
-    def close(self):
-        for p in self.procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait(10)
-
-
 @pytest.fixture
 def nodes(tmp_path):
-    n = Nodes(tmp_path)
+    n = LoggedNodes(tmp_path)
     yield n
     n.close()
 

@@ -13,11 +13,11 @@
 # limitations under the License.
 
 """The DDS backend between real OS processes, checked from the wire side with a plain
-cyclonedds participant that uses its own type definitions (not the project's): topic
-names, DDS type names, USER_DATA, QoS, ``ros_discovery_info`` and latched delivery."""
+cyclonedds participant (the package's IDL types, pinned to rosbags' Jazzy ones in
+test_transport_msgs, but not its transport): topic names, DDS type names, USER_DATA, QoS,
+``ros_discovery_info`` and latched delivery."""
 
 import json
-import os
 import select
 import signal
 import subprocess
@@ -34,7 +34,7 @@ from cyclonedds.domain import DomainParticipant
 from cyclonedds.qos import Policy, Qos
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
-from helpers.nodes import wire_types
+from helpers.nodes import node_env, wait_for, wire_types
 
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI, loopback_env
 
@@ -42,7 +42,7 @@ REPO = Path(__file__).resolve().parents[2]
 TWIST_HASH = 'RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a'
 
 
-# --- the test's own view of the wire types (helpers.nodes holds the one copy) ---------
+# --- the wire types, by the names helpers.nodes gives them ---------------------------
 
 _WIRE = wire_types()
 WTwist, WString = _WIRE["Twist"], _WIRE["String"]
@@ -111,13 +111,6 @@ def _script(tmp_path, name, text):
     return str(path)
 
 
-def _env(domain):
-    env = loopback_env(domain)
-    env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
-
-
 def _start(script, args, env):
     return subprocess.Popen([sys.executable, script] + args, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
@@ -147,16 +140,6 @@ def _stop(proc, sig=signal.SIGTERM):
     return proc.returncode, err
 
 
-def _poll(fn, timeout=15.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = fn()
-        if got:
-            return got
-        time.sleep(0.05)
-    return None
-
-
 @pytest.fixture
 def wire(monkeypatch):
     """A plain cyclonedds participant on a fresh loopback domain: (participant, domain)."""
@@ -175,7 +158,7 @@ def _reliable(*extra):
 
 def test_two_processes_exchange_twist_and_array(tmp_path, wire):
     dp, domain = wire
-    env = _env(domain)
+    env = node_env(domain)
     wire_cmd = DataReader(dp, Topic(dp, 'rt/cmd', WTwist), qos=_reliable())
     responder = _start(_script(tmp_path, 'responder.py', RESPONDER),
                        ['--ros-args', '-p', 'gain:=3'], env)
@@ -189,8 +172,8 @@ def test_two_processes_exchange_twist_and_array(tmp_path, wire):
         for (slot, rss), (x, z) in zip(result['sent'], result['replies']):
             assert x == pytest.approx(3.0 * sum(rss))  # gain from -p, int promoted
             assert z == slot
-        seen = _poll(lambda: wire_cmd.take(N=100) or None)
-        assert seen, 'the plain DDS reader saw no Twist on rt/cmd'
+        seen = wait_for(lambda: wire_cmd.take(N=100), 15.0,
+                        'a Twist on rt/cmd at the plain DDS reader')
         pairs = {(s.linear.x, s.angular.z) for s in seen}
         assert pairs <= {tuple(r) for r in result['replies']}
     finally:
@@ -214,7 +197,7 @@ def test_wire_names_qos_and_discovery_info(tmp_path, wire):
                              qos=latched_qos)
     responder = _start(_script(tmp_path, 'responder.py', RESPONDER),
                        ['--ros-args', '-r', '__ns:=/uav7', '-r', 'cmd:=cmd_remapped',
-                        '-r', '__node:=resp2'], _env(domain))
+                        '-r', '__node:=resp2'], node_env(domain))
     try:
         assert _read_line(responder, 'READY').split() == ['READY', '/uav7/cmd_remapped']
         seen_pubs, seen_subs = {}, {}
@@ -229,7 +212,7 @@ def test_wire_names_qos_and_discovery_info(tmp_path, wire):
                 and 'rt/uav7/cmd_remapped' in seen_pubs and 'rt/uav7/rss' in seen_subs \
                 and 'rt/uav7/status' in seen_pubs
 
-        assert _poll(collect), f'topics seen: {sorted(seen_pubs)} {sorted(seen_subs)}'
+        wait_for(collect, 15.0, lambda: f'topics; seen: {sorted(seen_pubs)} {sorted(seen_subs)}')
         assert not {'rt/cmd', 'rt/uav7/cmd', 'rt/cmd_remapped'} & set(seen_pubs)
         cmd = seen_pubs['rt/uav7/cmd_remapped']
         assert cmd.type_name == 'geometry_msgs::msg::dds_::Twist_'
@@ -245,8 +228,8 @@ def test_wire_names_qos_and_discovery_info(tmp_path, wire):
         rss = seen_subs['rt/uav7/rss']
         assert rss.type_name == 'std_msgs::msg::dds_::Float64MultiArray_'
 
-        participant = _poll(lambda: _find(parts, lambda p: p.key == cmd.participant_key))
-        assert participant is not None
+        participant = wait_for(lambda: _find(parts, lambda p: p.key == cmd.participant_key),
+                               15.0, "the responder's participant")
         assert participant.qos[Policy.Userdata].data == b'enclave=/;'
 
         def node_entry():
@@ -257,9 +240,7 @@ def test_wire_names_qos_and_discovery_info(tmp_path, wire):
                         return sample, n
             return None
 
-        found = _poll(node_entry)
-        assert found, 'ros_discovery_info never listed node resp2'
-        sample, entry = found
+        sample, entry = wait_for(node_entry, 15.0, 'node resp2 in ros_discovery_info')
         assert entry.node_namespace == '/uav7'
         assert bytes(sample.gid.data) == cmd.participant_key.bytes
         writer_gids = {bytes(g.data) for g in entry.writer_gid_seq}
@@ -280,8 +261,8 @@ def test_wire_names_qos_and_discovery_info(tmp_path, wire):
 
         # Latched: a reader that joins now still gets the 'ready' sample.
         late = DataReader(dp, Topic(dp, 'rt/uav7/status', WString), qos=latched_qos)
-        got = _poll(lambda: late.take(N=5))
-        assert got and got[0].data == 'ready'
+        got = wait_for(lambda: late.take(N=5), 15.0, 'the latched status at a late reader')
+        assert got[0].data == 'ready'
     finally:
         rc, err = _stop(responder, signal.SIGINT)
     assert rc == 0 and 'Traceback' not in err, err
@@ -318,7 +299,7 @@ NODE_WITH_CHECK = textwrap.dedent('''
     ([], {'ROS_DOMAIN_ID': 'seven'}, ["'seven'"]),
 ])
 def test_user_errors_exit_2_with_one_line(tmp_path, args, env_extra, fragments):
-    env = _env(loopback_env()['ROS_DOMAIN_ID'])
+    env = node_env()
     env.update(env_extra)
     proc = subprocess.run([sys.executable, _script(tmp_path, 'checker.py', NODE_WITH_CHECK),
                            '--ros-args'] + args, capture_output=True, text=True, env=env,
@@ -336,7 +317,7 @@ def test_params_file_and_validator_accept_good_values(tmp_path):
     params.write_text('/checker:\n  ros__parameters:\n    slot_rate: 20\n    name: sim\n')
     script = _script(tmp_path, 'checker.py', NODE_WITH_CHECK)
     proc = _start(script, ['--ros-args', '--params-file', str(params)],
-                  _env(loopback_env()['ROS_DOMAIN_ID']))
+                  node_env())
     line = _read_line(proc, 'VALUES')
     rc, err = _stop(proc, signal.SIGTERM)
     assert line == "VALUES {'slot_rate': 20.0, 'name': 'sim', 'k': 1}"

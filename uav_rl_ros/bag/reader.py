@@ -635,7 +635,7 @@ class Bag:
 
     @property
     def files(self) -> list:
-        """The .mcap files, in order."""
+        """List the .mcap files, in order."""
         return [f.path for f in self._files]
 
     def _topics(self):

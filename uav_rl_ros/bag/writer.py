@@ -31,6 +31,7 @@ writing thread, to bound what a power loss takes without stalling the hot path.
 The CDR encoders of the tracking types are re-exported here from ``cdr``.
 """
 
+from dataclasses import dataclass
 import os
 from pathlib import Path
 import struct
@@ -80,16 +81,14 @@ def _compressor(name):
     raise ValueError(f'unknown compression {name!r}; expected one of {", ".join(COMPRESSIONS)}')
 
 
+@dataclass(slots=True, eq=False)
 class _Topic:
-    __slots__ = ('name', 'ros_type', 'channel_id', 'qos', 'type_hash', 'count')
-
-    def __init__(self, name, ros_type, channel_id, qos, type_hash):
-        self.name = name
-        self.ros_type = ros_type
-        self.channel_id = channel_id
-        self.qos = qos
-        self.type_hash = type_hash
-        self.count = 0
+    name: str
+    ros_type: str
+    channel_id: int
+    qos: list
+    type_hash: str
+    count: int = 0
 
 
 class BagWriter:

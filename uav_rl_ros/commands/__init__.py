@@ -42,7 +42,7 @@ def load_commands() -> dict:
 
 
 def version() -> str:
-    """The installed package's version, from setup.py, or 'unknown' when run from a bare tree."""
+    """Return the installed package's version, from setup.py, or 'unknown' in a bare tree."""
     from importlib.metadata import PackageNotFoundError, version as _version
     try:
         return _version("uav_rl_ros")

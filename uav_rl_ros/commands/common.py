@@ -74,7 +74,7 @@ seed_int = _int_at_least(0, "an integer >= 0")
 
 
 def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0 (a timeout, a time budget)."""
+    """Argparse type: a finite number > 0 (a timeout, a time budget)."""
     try:
         v = float(text)
     except ValueError:
@@ -85,7 +85,7 @@ def positive_float(text: str) -> float:
 
 
 def existing_file(text: str) -> str:
-    """argparse type: a path to a file that exists (a directory is named as such)."""
+    """Argparse type: a path to a file that exists (a directory is named as such)."""
     why = file_problem(text)
     if why:
         raise argparse.ArgumentTypeError(f"{text!r}: {why}")
@@ -93,14 +93,14 @@ def existing_file(text: str) -> str:
 
 
 def out_dir(text: str) -> str:
-    """argparse type: an output folder, existing or not, but not an existing file."""
+    """Argparse type: an output folder, existing or not, but not an existing file."""
     if os.path.exists(text) and not os.path.isdir(text):
         raise argparse.ArgumentTypeError(f"{text!r}: exists and is not a directory")
     return text
 
 
 def figure_file(text: str) -> str:
-    """argparse type: a figure to write; its suffix picks the format (none: .png is added)."""
+    """Argparse type: a figure to write; its suffix picks the format (none: .png is added)."""
     if os.path.isdir(text):
         raise argparse.ArgumentTypeError(
             f"{text!r}: is a directory; give a file name such as run.png")
@@ -118,7 +118,7 @@ def figure_file(text: str) -> str:
 
 
 def scenario_arg(text: str) -> Scenario:
-    """argparse type: a built-in scenario name or a path to a YAML/JSON scenario file."""
+    """Argparse type: a built-in scenario name or a path to a YAML/JSON scenario file."""
     try:
         return load_scenario(text)
     except ScenarioError as e:
@@ -126,7 +126,7 @@ def scenario_arg(text: str) -> Scenario:
 
 
 def policy_arg(text: str) -> str:
-    """argparse type: a policy spec; checks the name and that a dpg checkpoint file exists."""
+    """Argparse type: a policy spec; checks the name and that a dpg checkpoint file exists."""
     try:
         return check_policy_spec(text)
     except PolicySpecError as e:

@@ -42,7 +42,7 @@ from .common import CliError, Subcommand, figure_file
 # ------------------------------------------------------------------------ the hidden truth
 
 def truth_scenario(truth: dict):
-    """The Scenario of a recorded episode's truth record, or None without a usable one.
+    """Rebuild the Scenario of a recorded episode's truth record (None without a usable one).
 
     Accepts a scenario in the file form (what ``load_scenario`` reads) and in the form
     of ``Scenario.to_dict()``; the recorded ``start`` wins over the scenario's own.

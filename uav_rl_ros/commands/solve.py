@@ -84,10 +84,12 @@ def _run_optimal(args: argparse.Namespace) -> int:
     print(f"  J           {objective:.6f} bit/s/Hz summed over {scn.horizon} slots"
           + ("" if ch.is_paper_large_scale
              else " (on the episode's true channel; see docs/channels.md)"))
-    print(f"  iterations  {res.iterations}")
-    print(f"  status      {res.status}")
-    print(f"  solve time  {res.solve_time_s:.3f} s")
-    print(f"  hover point ({hover[0]:.2f}, {hover[1]:.2f}) m, reached at slot {out['hover_slot']}")
+    for label, value in (
+            ("iterations", res.iterations), ("status", res.status),
+            ("solve time", f"{res.solve_time_s:.3f} s"),
+            ("hover point", f"({hover[0]:.2f}, {hover[1]:.2f}) m, reached at slot "
+                            f"{out['hover_slot']}")):
+        print(f"  {label:<11} {value}")
     return 0
 
 

@@ -43,7 +43,8 @@ class TrainConfig:
     train_scenarios: list = field(default_factory=lambda: ["anywhere"])
     """Scenarios (built-in names or files) episodes are drawn from, round-robin per batch."""
     num_users_range: list = field(default_factory=lambda: [15, 15])
-    """K is drawn uniformly from [min, max] per batch of episodes (the pooled state allows any K)."""
+    """K is drawn uniformly from [min, max] per batch of episodes (the pooled state allows any
+    K)."""
     scenario_family: str = "none"
     """'none' (train on train_scenarios as they are) or 'robust' (each batch's scenario is drawn
     from the class of learner/family.py -- start, layout, K, powers, altitude, path loss,
@@ -77,7 +78,8 @@ class TrainConfig:
     window: int = 4
     """L, slots in the difference window."""
     rss_unit: str = "db"
-    """'linear' (the paper's e_t) or 'db' (invariant to unknown powers and gains); 'paper' state only."""
+    """'linear' (the paper's e_t) or 'db' (invariant to unknown powers and gains); 'paper' state
+    only."""
     input_scale: float = 1.0
     """Multiplier on the paper state's differences, so inputs are O(1)."""
     action: str = "disc"
@@ -102,9 +104,11 @@ class TrainConfig:
     dither of the filtered extremum-seeking move; 'robust' state and 'disc' action only; see
     networks.Actor)."""
     residual_scale: float = 1.0
-    """actor_base 'es': log2 of the largest factor the actor may scale es's step by (1: 0.5x to 2x)."""
+    """actor_base 'es': log2 of the largest factor the actor may scale es's step by (1: 0.5x to
+    2x)."""
     residual_penalty: float = 0.0
-    """actor_base 'es': weight of |gains|^2 in the actor loss (a trust region around es_filtered)."""
+    """actor_base 'es': weight of |gains|^2 in the actor loss (a trust region around
+    es_filtered)."""
     twin_critic: bool = True
     """TD3's clipped double-Q (two critics, the target takes the minimum)."""
     # -- optimisation
@@ -143,9 +147,9 @@ class TrainConfig:
     """TD3 target policy smoothing noise std (0 = off)."""
     target_noise_clip: float = 0.5
     disc_penalty: float = 0.0
-    """'disc'/'disc_log' action: weight of (|mu| - DISC_FULL)^2 on actor outputs beyond the full-step
-    radius. Every |u| >= DISC_FULL is the same full step, so out there the critic gives the
-    actor no gradient to slow down with; the penalty keeps it on the edge (0 = off)."""
+    """'disc'/'disc_log' action: weight of (|mu| - DISC_FULL)^2 on actor outputs beyond the
+    full-step radius. Every |u| >= DISC_FULL is the same full step, so out there the critic
+    gives the actor no gradient to slow down with; the penalty keeps it on the edge (0 = off)."""
     reward_transform: str = "linear"
     """'linear' (R_t, the paper), 'log' (log R_t: every slot's move matters on the same scale,
     whether the UAV is 100 m away or overhead) or 'log_diff' (log R_{t+1} - log R_t)."""
@@ -176,15 +180,16 @@ class TrainConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad(name, "must be > 0")
-        for name in ("window", "batch_size", "buffer_size", "num_envs", "policy_delay", "target_period",
-                     "feature_dim", "val_episodes", "torch_threads"):
+        for name in ("window", "batch_size", "buffer_size", "num_envs", "policy_delay",
+                     "target_period", "feature_dim", "val_episodes", "torch_threads"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 bad(name, "must be an integer >= 1")
         if not isinstance(self.episodes, int) or self.episodes < 0:
             bad("episodes", "must be an integer >= 0")
         for name, allowed in (("state", STATES), ("rss_unit", ("linear", "db")),
-                              ("action", ("polar_sigmoid", "disc", "disc_log")), ("feature", ("gru", "none")),
+                              ("action", ("polar_sigmoid", "disc", "disc_log")),
+                              ("feature", ("gru", "none")),
                               ("target_update", ("hard", "soft")),
                               ("actor_init", ("random", "forward")),
                               ("val_select", ("mean", "margin_es")),
@@ -210,7 +215,8 @@ class TrainConfig:
         if self.window > 1000:
             bad("window", "must be <= 1000")
         r = self.num_users_range
-        if not (isinstance(r, list) and len(r) == 2 and all(isinstance(x, int) and x >= 1 for x in r) and r[0] <= r[1]):
+        if not (isinstance(r, list) and len(r) == 2
+                and all(isinstance(x, int) and x >= 1 for x in r) and r[0] <= r[1]):
             bad("num_users_range", "must be [min, max] with 1 <= min <= max")
         if self.actor_base == "es" and (self.state != "robust" or self.action != "disc"):
             bad("actor_base", "'es' needs state 'robust' and action 'disc'")
@@ -218,10 +224,11 @@ class TrainConfig:
             bad("val_family", "must be an integer in [0, 64]")
         if self.state == "paper" and r[0] != r[1]:
             bad("num_users_range", "the paper state has a fixed K")
-        for name in ("exploration_noise", "target_noise", "target_noise_clip", "grad_clip", "time_budget_min",
-                     "learning_starts", "updates_per_step", "val_every_s", "val_every_episodes", "input_scale",
-                     "exploration_noise_final", "noise_decay_episodes", "critic_warmup", "disc_penalty",
-                     "residual_scale", "residual_penalty"):
+        for name in ("exploration_noise", "target_noise", "target_noise_clip", "grad_clip",
+                     "time_budget_min", "learning_starts", "updates_per_step", "val_every_s",
+                     "val_every_episodes", "input_scale", "exploration_noise_final",
+                     "noise_decay_episodes", "critic_warmup", "disc_penalty", "residual_scale",
+                     "residual_penalty"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(name, "must be a finite number >= 0")
@@ -261,7 +268,8 @@ class TrainConfig:
             # loaders.load_yaml reads 1e-3 as a number (YAML 1.2), as the scenario loader does.
             data = load_yaml(p.read_text()) or {}
         except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as e:
-            raise ConfigError(f"config file {str(p)!r}: cannot be parsed: {parse_problem(e)}") from None
+            raise ConfigError(f"config file {str(p)!r}: cannot be parsed: "
+                              f"{parse_problem(e)}") from None
         if not isinstance(data, dict):
             raise ConfigError(f"config file {str(p)!r}: top level must be a mapping")
         return cls.from_dict(data)

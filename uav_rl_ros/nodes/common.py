@@ -15,9 +15,11 @@
 """Plain helpers the node cores and wrappers share: the /uav/rss layout, episode events.
 
 Nothing here touches a middleware: the functions take and return lists, floats and
-dicts, so the cores that use them are tested with plain pytest.
+dicts, so the cores that use them are tested with plain pytest. (``bad_parameter``, for
+the wrappers, imports the transport only when it has an error to raise.)
 """
 
+import contextlib
 from dataclasses import dataclass
 import functools
 import json
@@ -28,7 +30,7 @@ import numpy as np
 __all__ = [
     'RSS_OFFSET', 'THROTTLE_S', 'BadMessage', 'RssSample', 'parse_rss', 'rss_data',
     'parse_event', 'EpisodeStart', 'parse_episode_start', 'MAX_STEP_LIMIT', 'guarded',
-    'LateCopies',
+    'LateCopies', 'bad_parameter',
 ]
 
 RSS_OFFSET = 2
@@ -220,3 +222,17 @@ def guarded(key: str):
                 return None
         return callback
     return wrap
+
+
+@contextlib.contextmanager
+def bad_parameter(name: str, value, *errors):
+    """Turn ``errors`` raised in the block into a ParameterError about parameter ``name``.
+
+    run_node prints it as one line, ``parameter 'name' = value: why``, and exits 2.
+    """
+    try:
+        yield
+    except errors as exc:
+        from ..transport import ParameterError   # here: the cores import no middleware
+        raise ParameterError(f"parameter {name!r} = {value!r}: "
+                             f"{' '.join(str(exc).split())}") from None

@@ -27,7 +27,7 @@ hidden truth. The logic is :class:`~uav_rl_ros.nodes.policy_core.PolicyCore`.
 import math
 import sys
 
-from .common import guarded, parse_event, THROTTLE_S
+from .common import bad_parameter, guarded, parse_event, THROTTLE_S
 from .policy_core import POLICIES, PolicyCore, PolicyError, PolicyFactory
 from .. import transport
 
@@ -81,13 +81,10 @@ class PolicyNode:
         self.logger = self.node.logger
         p = self.node.declare_parameters(DEFAULTS, validate=check_parameters)
         area = p['area']
-        try:
+        with bad_parameter('checkpoint', p['checkpoint'], PolicyError):
             factory = PolicyFactory(p['policy'], p['checkpoint'], p['seed'],
                                     p['exploration_noise'], p['start'],
                                     ((area[0], area[1]), (area[2], area[3])))
-        except PolicyError as exc:
-            raise transport.ParameterError(f"parameter 'checkpoint' = {p['checkpoint']!r}: "
-                                           f'{exc}') from None
         self.core = PolicyCore(factory, p['horizon'], p['max_step'], warn=self._warn,
                                info=self.logger.info)
         n = self.node

@@ -22,7 +22,7 @@ truth, which sim_node latches on ``/sim/truth``, becomes the MCAP metadata recor
 ``uav_rl_ros.episode.<id>`` (scenario, users, powers, start, channel; each value JSON),
 which is where ``uav-rl replay`` finds it to recompute the optimum.
 
-Parameters:
+Parameters (``-p NAME:=VALUE``):
 
 - ``output`` (string, default ``tracking_<date>_<time>.mcap`` in the working directory,
   or ``tracking_<date>_<time>`` with ``bag_dir``): the file, or the bag directory.
@@ -46,7 +46,7 @@ published later) still lands in its own slot.
 SIGINT/SIGTERM close the bag cleanly (summary, ``rosbag2`` metadata record, and
 ``metadata.yaml`` for a bag directory).
 
-Example:
+For example:
 
     recorder_node --ros-args -p output:=run.mcap
     recorder_node --ros-args -p output:=run_bag -p bag_dir:=true -r __ns:=/uav2
@@ -64,6 +64,7 @@ from ..bag.cdr import decode_string
 from ..bag.errors import CdrError
 from ..bag.tracking import EPISODE_METADATA_PREFIX, truth_record
 from ..bag.writer import COMPRESSIONS
+from .common import bad_parameter
 
 __all__ = ['TOPICS', 'TRUTH_TOPIC', 'TrackingRecorder', 'default_output', 'main',
            'truth_metadata']
@@ -118,8 +119,10 @@ def default_output(bag_dir: bool, now=None) -> str:
 
 
 def truth_metadata(text: str):
-    """``(record name, {key: JSON text})`` for one /sim/truth message, or raise ValueError
-    (the record is ``bag.tracking.truth_record``'s, which readers decode the same way)."""
+    """Return ``(record name, {key: JSON text})`` of a /sim/truth message; or ValueError.
+
+    The record is ``bag.tracking.truth_record``'s, which readers decode the same way.
+    """
     episode, data = truth_record(text)
     return f'{EPISODE_METADATA_PREFIX}{episode}', data
 
@@ -199,15 +202,13 @@ class RecorderNode:
         names = {rel: self.node.resolve_topic(rel) for rel, _, _ in wanted + [TRUTH_TOPIC]}
         output = p['output'] or default_output(p['bag_dir'])
         ns = self.node.namespace
-        try:
+        with bad_parameter('output', output, BagError):
             self.recorder = TrackingRecorder(
                 output, {names[rel]: (ros_type, profile) for rel, ros_type, profile in wanted},
                 bag_dir=p['bag_dir'], compression=p['compression'],
                 flush_interval_s=p['flush_interval_s'], overwrite=p['overwrite'],
                 custom_data={'recorded_by': 'uav_rl_ros recorder_node', 'namespace': ns},
                 repeat_topics=[names['uav/rss']] if p['drop_repeats'] else [])
-        except BagError as err:
-            raise transport.ParameterError(f"parameter 'output' = {output!r}: {err}") from None
         self.output = os.path.abspath(output)
         for rel, ros_type, profile in wanted:
             self.node.create_subscription(ros_type, rel, self._writer_for(names[rel]),

@@ -19,7 +19,7 @@ unchanged (``publish_raw``) with each topic's recorded type and offered QoS. Rec
 names are published relative to the node namespace, so ``-r __ns:=/replay`` moves the
 whole set and ``-r /uav/rss:=/other/rss`` moves one topic.
 
-Parameters:
+Parameters (``-p NAME:=VALUE``):
 
 - ``bag`` (string, required): a ``.mcap`` file or a rosbag2 bag directory.
 - ``rate`` (float, 1.0): playback speed; 1.0 keeps the recorded timing (log times),
@@ -33,7 +33,7 @@ Parameters:
 Topics whose type the transport cannot publish are skipped with a warning. The node
 exits when the bag is done (code 0); a bad bag or parameter exits with code 2.
 
-Example:
+For example:
 
     replay_node --ros-args -p bag:=run.mcap -p rate:=2.0
     replay_node --ros-args -p bag:=run.mcap -p rate:=0 -r __ns:=/replay
@@ -45,6 +45,7 @@ from .. import transport
 from ..bag import BagError, open_bag
 from ..bag.qos import PROFILES
 from ..transport.common import shutdown_event
+from .common import bad_parameter
 from .recorder_node import TOPICS, TRUTH_TOPIC
 
 __all__ = ['ReplayNode', 'main', 'publisher_qos']
@@ -64,7 +65,7 @@ CONTRACT['trainer/checkpoint'] = ('std_msgs/msg/String', 'latched')
 
 
 def contract_qos(name: str, ros_type: str) -> list:
-    """The contract's offered profile of a recorded topic, [] for a topic outside it.
+    """Return the contract's offered profile of a recorded topic, [] for one outside it.
 
     Matched by the name's tail (``/uav2/uav/path`` is ``uav/path`` under ``/uav2``) and the type.
     """
@@ -87,7 +88,7 @@ def _check(values):
 
 
 def publisher_qos(recorded: list, fast: bool) -> 'transport.QoS':
-    """The transport QoS of a recorded topic from its offered profiles (first publisher)."""
+    """Return the transport QoS of a recorded topic from its offered profiles (the first)."""
     qos = recorded[0] if recorded else {}
     depth = qos.get('depth')
     depth = depth if isinstance(depth, int) and not isinstance(depth, bool) and depth > 0 else 10
@@ -107,10 +108,8 @@ class ReplayNode:
         p = self.node.declare_parameters(DEFAULTS, validate=_check)
         self.rate, self.loop, self.delay = p['rate'], p['loop'], p['delay']
         self.wait_subscribers = p['wait_subscribers']
-        try:
+        with bad_parameter('bag', p['bag'], BagError):
             self.bag = open_bag(p['bag'])
-        except BagError as err:
-            raise transport.ParameterError(f"parameter 'bag' = {p['bag']!r}: {err}") from None
         only = [t for t in p['topics'] if t]
         unknown = [t for t in only if t not in self.bag.topics]
         if unknown:

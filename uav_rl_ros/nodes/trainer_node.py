@@ -30,7 +30,7 @@ import math
 import os
 import sys
 
-from .common import guarded, parse_event, THROTTLE_S
+from .common import bad_parameter, guarded, parse_event, THROTTLE_S
 from .. import transport
 from ..scenarios import config_dir
 
@@ -84,16 +84,11 @@ class TrainerNode:
         self.logger = self.node.logger
         p = self.node.declare_parameters(DEFAULTS, validate=check_parameters)
         config = p['config'] or default_config()
-        try:
+        with bad_parameter('config', config, ConfigError):
             cfg = TrainConfig.from_yaml(config)
-        except ConfigError as exc:
-            raise transport.ParameterError(f"parameter 'config' = {config!r}: {exc}") from None
-        try:
+        with bad_parameter('out_dir', p['out_dir'], CheckpointError):
             self.core = TrainerCore(cfg, p['out_dir'], log=self.logger.info, warn=self._warn,
                                     resume=p['resume'])
-        except CheckpointError as exc:
-            raise transport.ParameterError(f"parameter 'out_dir' = {p['out_dir']!r}: "
-                                           f'{exc}') from None
         if p['logs_dir']:
             self._fill_from_logs(p['logs_dir'])
         n = self.node
@@ -125,11 +120,8 @@ class TrainerNode:
             raise transport.ParameterError(f"parameter 'logs_dir' = {path!r}: reading MCAP "
                                            f'logs is not available in this build ({exc})'
                                            ) from None
-        try:
+        with bad_parameter('logs_dir', path, OSError, ValueError):
             added = fill_buffer_from_logs(self.core.trainer, path)
-        except (OSError, ValueError) as exc:
-            raise transport.ParameterError(f"parameter 'logs_dir' = {path!r}: "
-                                           f"{' '.join(str(exc).split())}") from None
         self.logger.info(f'replay buffer: {added} transitions from {path}')
 
     def _warn(self, key: str, text: str):

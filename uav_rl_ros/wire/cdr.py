@@ -43,8 +43,11 @@ _U32 = struct.Struct('<I')
 
 
 def _spec(annotation):
-    """Describe one field annotation as ('prim', code, size) | ('str', bound) |
-    ('seq', elem, bound) | ('arr', elem, length) | ('struct', cls)."""
+    """Describe one field annotation as a spec tuple.
+
+    ('prim', code, size) | ('str', bound) | ('seq', elem, bound) | ('arr', elem, length)
+    | ('struct', cls).
+    """
     if annotation is bool:
         return ('prim', '?', 1)
     if annotation is str:
@@ -104,8 +107,11 @@ def _flatten(cls, expr):
 
 
 def _prim_groups(leaves):
-    """Split leaves into runs: a run of primitives whose alignments never exceed that
-    of the run's first member, so all in-run padding is known statically."""
+    """Split leaves into runs of primitives and single other leaves.
+
+    A run's alignments never exceed that of its first member, so all in-run padding is
+    known statically.
+    """
     runs, run, run_align, offset = [], [], 0, 0
     for expr, spec in leaves:
         if spec[0] != 'prim':
@@ -143,12 +149,9 @@ def _align_de(lines, indent, align):
 
 
 def _ser_leaf(g, lines, indent, expr, spec, serializers):
+    # Never a primitive: _prim_groups packs those, and sequences of them go in bulk.
     kind = spec[0]
-    if kind == 'prim':
-        s = g.const(struct.Struct('<' + spec[1]))
-        _align_ser(lines, indent, spec[2])
-        lines.append(f'{indent}b += {s}.pack({expr})')
-    elif kind == 'str':
+    if kind == 'str':
         lines.append(f'{indent}_s = {expr}.encode()')
         if spec[1] is not None:
             lines.append(f'{indent}if len(_s) > {spec[1]}:')
@@ -156,8 +159,7 @@ def _ser_leaf(g, lines, indent, expr, spec, serializers):
         lines.append(f'{indent}b += _Z[(4 - len(b)) & 3]')
         lines.append(f'{indent}b += _U32.pack(len(_s) + 1); b += _s; b += b"\\0"')
     elif kind == 'struct':
-        fn = serializers(spec[1])
-        lines.append(f'{indent}{fn}(b, {expr})')
+        lines.append(f'{indent}{serializers(spec[1])}(b, {expr})')
     elif kind in ('seq', 'arr'):
         elem, bound = spec[1], spec[2]
         var = f'_q{len(lines)}'
@@ -186,18 +188,14 @@ def _ser_leaf(g, lines, indent, expr, spec, serializers):
 
 
 def _de_leaf(g, lines, indent, target, spec, deserializers):
+    # Never a primitive, as in _ser_leaf.
     kind = spec[0]
-    if kind == 'prim':
-        s = g.const(struct.Struct('<' + spec[1]))
-        _align_de(lines, indent, spec[2])
-        lines.append(f'{indent}{target}, = {s}.unpack_from(d, o); o += {spec[2]}')
-    elif kind == 'str':
+    if kind == 'str':
         lines.append(f'{indent}o = (o + 3) & -4; _n, = _U32.unpack_from(d, o); o += 4')
         lines.append(f'{indent}if o + _n > len(d): raise _err("string runs past the end")')
         lines.append(f'{indent}{target} = str(d[o:o + _n - 1], "utf-8") if _n else ""; o += _n')
     elif kind == 'struct':
-        fn = deserializers(spec[1])
-        lines.append(f'{indent}{target}, o = {fn}(d, o)')
+        lines.append(f'{indent}{target}, o = {deserializers(spec[1])}(d, o)')
     elif kind in ('seq', 'arr'):
         elem = spec[1]
         if kind == 'seq':

@@ -362,8 +362,10 @@ class ListParametersResult(IdlStruct,
 # fields of the .srv half. Topics: rq/<service>Request and rr/<service>Reply.
 
 def _service_half(service: str, half: str, fields: dict) -> type:
-    """``rcl_interfaces/srv/<service>`` request or response (``half``) with the request
-    header first; ``fields``: name -> (annotation, default factory)."""
+    """Build the wire class of ``rcl_interfaces/srv/<service>`` ``half``, header first.
+
+    ``half`` is 'Request' or 'Response'; ``fields``: name -> (annotation, default factory).
+    """
     annotations = {'client_guid': t.uint64, 'sequence_number': t.int64}
     annotations.update({name: ann for name, (ann, _) in fields.items()})
     defaults = {'client_guid': 0, 'sequence_number': 0}
@@ -398,7 +400,7 @@ SERVICES: dict[str, tuple[type, type]] = {
 
 
 def service_class(service: str, half: str) -> type:
-    """The wire class of ``rcl_interfaces/srv/<service>`` ``half`` ('Request'/'Response')."""
+    """Return one half, 'Request' or 'Response', of ``rcl_interfaces/srv/<service>``."""
     request, response = SERVICES[f'rcl_interfaces/srv/{service}']
     return request if half == 'Request' else response
 
@@ -406,7 +408,7 @@ def service_class(service: str, half: str) -> type:
 # --- registry ------------------------------------------------------------------------
 
 def ros_type_name(cls: type) -> str:
-    """The ROS name of one of these classes, from its DDS type name."""
+    """Return the ROS name of one of these classes, from its DDS type name."""
     pkg, kind, _, name = cls.__idl_typename__.split('::')
     return f'{pkg}/{kind}/{name[:-1]}'
 
