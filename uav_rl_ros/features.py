@@ -56,6 +56,10 @@ FIT_FORGET = 0.85       # weight of a point per slot of age: recent slots count 
 FIT_SHORT = 4           # points of the fit on clean readings (plain es's memory)
 PRED_DECAY = 0.8        # running mean of each fit's squared one-slot-ahead prediction error
 JUMP_LOG = float(np.log(2.0))   # log R changed by more than any V-metre move can: the users moved
+# A change of log R by more than this and by SHIFT_NOISE_K times the reading noise is a
+# level change (a link turned LoS/NLoS), not a slope: see _push_rate.
+SHIFT_FLOOR = 0.1
+SHIFT_NOISE_K = 12.0
 ES_GAIN = 400.0         # Newton-like step V-capped: z = gain * |grad log R| (settles near the peak)
 # rad, alternating either side of the ascent direction (keeps the fit 2-D; plain es's 0.2
 # costs 2 % of every step's progress: 0.981 -> 0.991 on homogeneous)
@@ -139,16 +143,25 @@ class DifferenceWindow:
         lr = np.log(np.maximum(reward, 1e-300))
         had = self.rate_count > 0
         step = np.where(had, lr - self.log_rate[:, 0], 0.0)
-        small = had & (np.abs(step) <= JUMP_LOG)     # a jump says nothing about either fit
+        # A change larger than a V-metre move makes on a smooth map and far above the reading
+        # noise: a link turned LoS/NLoS, or the users moved. Fitting through it would tilt
+        # the slope towards the edge for FIT_MEMORY slots. Reading noise almost never trips it
+        # (SHIFT_NOISE_K times a median-based sigma: averaged fading has heavy tails), so the
+        # long fit still averages it. Realised LoS urban 0.937 -> 0.958, dense urban
+        # 0.903 -> 0.960 (es_filtered, 100 episodes); fading within 0.005.
+        limit = np.where(self.rate_count >= 5,    # rate_noise needs five points
+                         np.maximum(SHIFT_FLOOR, SHIFT_NOISE_K * self.rate_noise()), JUMP_LOG)
+        jumped = had & (np.abs(step) > np.minimum(limit, JUMP_LOG))
+        # A users-moved jump says nothing about either fit; a smaller level change still counts
+        # against both, which favours the short fit on maps with edges (high-rise 0.83 -> 0.85).
+        small = had & (np.abs(step) <= JUMP_LOG)
         if small.any():
             before = self.pred_err.copy()
             self._predict_errors(lr)
             self.pred_err = np.where(small[:, None], self.pred_err, before)
-        jumped = had & (np.abs(step) > JUMP_LOG)
         if jumped.any():
-            # A level change (users moved, a link turned LoS/NLoS): move the older points by the
-            # jump less what the fitted slope predicts for this move, so the series stays
-            # continuous and the slope it carries is kept.
+            # A level change: move the older points by the jump less what the fitted slope
+            # predicts for this move, so the series stays continuous and keeps its slope.
             g = self.rate_fit()[0]
             expected = np.einsum("ni,ni->n", g, self.position - self.rate_pos[:, 0])
             self.log_rate += np.where(jumped, step - expected, 0.0)[:, None]
