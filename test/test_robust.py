@@ -58,33 +58,34 @@ def test_rate_fit_recovers_the_slope_and_judges_the_noise():
     assert np.median(ts) < 5.0
 
 
-def test_a_jump_in_the_rate_shifts_the_history_and_keeps_the_slope():
+def _level_change(steps, level):
+    """Walk a clean plane for `steps` slots, then step 1.5 m and hear log R raised by `level`."""
     grad = np.array([0.02, 0.0])
     w = DifferenceWindow(4)
-    _walk(w, grad, 0.0, 6, np.random.default_rng(0))
+    _walk(w, grad, 0.0, steps, np.random.default_rng(0))
     pos = w.position[0] + [1.5, 0.0]
-    # x 7 at once (users moved, or links turned LoS): more than any 2 m move can do.
-    w.push(np.zeros((1, 1)), np.array([[1.5, 0.0]]), np.exp([0.5 + 2.0 + grad @ pos]))
-    assert w.rate_count[0] == 8 and w.d_log_rate[0, 0] == pytest.approx(np.log(2.0))
+    w.push(np.zeros((1, 1)), np.array([[1.5, 0.0]]), np.exp([0.5 + level + grad @ pos]))
     g, _, _, _, valid = w.rate_fit()
     assert valid[0] and np.allclose(g[0], grad, atol=1e-6)
+    return w
+
+
+def test_a_jump_in_the_rate_shifts_the_history_and_keeps_the_slope():
+    # x 7 at once (users moved, or links turned LoS): more than any 2 m move can do.
+    w = _level_change(6, 2.0)
+    assert w.rate_count[0] == 8 and w.d_log_rate[0, 0] == pytest.approx(np.log(2.0))
     assert w.best_log_rate[0] == pytest.approx(w.log_rate[0, 0])     # the old peak is forgotten
 
 
 def test_a_small_level_change_on_a_clean_map_shifts_the_history_but_noise_does_not():
     # A link turning LoS moves log R by 0.2, far less than the users-moved jump (log 2) but
-    # far above a clean map's noise: the fit keeps the slope instead of tilting towards it.
-    grad = np.array([0.02, 0.0])
-    w = DifferenceWindow(4)
-    _walk(w, grad, 0.0, 8, np.random.default_rng(0))
-    pos = w.position[0] + [1.5, 0.0]
-    w.push(np.zeros((1, 1)), np.array([[1.5, 0.0]]), np.exp([0.5 + 0.2 + grad @ pos]))
-    g, _, _, _, valid = w.rate_fit()
-    assert valid[0] and np.allclose(g[0], grad, atol=1e-6)
+    # far above a clean map's noise: the fit keeps the slope instead of tilting towards it
+    # (asserted in _level_change).
+    _level_change(8, 0.2)
     # The same change of 0.2 amid reading noise of 0.05 is not taken for a level change:
     # the history is fitted through as it was heard (none of it moved).
     w = DifferenceWindow(4)
-    _walk(w, grad, 0.05, 11, np.random.default_rng(1))
+    _walk(w, np.array([0.02, 0.0]), 0.05, 11, np.random.default_rng(1))
     before = w.log_rate[0].copy()
     w.push(np.zeros((1, 1)), np.array([[1.5, 0.0]]), np.exp([w.log_rate[0, 0] + 0.2]))
     assert np.array_equal(w.log_rate[0, 1:], before[:-1])
