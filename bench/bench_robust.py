@@ -70,7 +70,8 @@ def suite() -> list[dict]:
     cases = []
     for paper in ("homogeneous", "heterogeneous", "two-stage"):
         for sym in SYMMETRIES:
-            cases.append(case(f"{paper}/{sym}", "the physics is the same under every symmetry of the map; "
+            cases.append(case(f"{paper}/{sym}",
+                              "the physics is the same under every symmetry of the map; "
                               "a policy that learned 'fly north-east' is not", base(paper), sym))
     cases += [
         case("start_anywhere", "any start with users anywhere: no preferred heading to learn",
@@ -80,21 +81,29 @@ def suite() -> list[dict]:
         case("K_varies", "K changes between episodes (blocks of K = 1, 5, 15, 50, 100)", anyw,
              counts=[1, 5, 15, 50, 100]),
         *[case(f"spread{s}dB", "unknown, unequal powers pull the optimum off the centroid",
-               merge(anyw, {"users": {"powers": {"low_db": -s, "high_db": 0.0}}})) for s in (0, 10, 20)],
+               merge(anyw, {"users": {"powers": {"low_db": -s, "high_db": 0.0}}}))
+          for s in (0, 10, 20)],
         *[case(f"clusters{c}", "several groups: the optimum lies between them, not on one",
                merge(anyw, {"users": {"clusters": c, "cluster": 15}})) for c in (2, 3)],
         *[case(f"waypoint{v}", "users that keep moving: the peak drifts during the episode",
-               merge(anyw, {"mobility": {"model": "random_waypoint", "speed": v, "pause": 5}})) for v in (0.5, 1.0)],
-        *[case(f"rss_noise{s}dB", "RSS readings with receiver error: the policy must filter, not amplify",
+               merge(anyw, {"mobility": {"model": "random_waypoint", "speed": v, "pause": 5}}))
+          for v in (0.5, 1.0)],
+        *[case(f"rss_noise{s}dB",
+               "RSS readings with receiver error: the policy must filter, not amplify",
                merge(het, {"channel": {"rss_noise_std_db": s}})) for s in (0.5, 1.0, 3.0)],
-        *[case(f"shadow{s}dB_{d}m", "spatially correlated shadowing: a rugged map with local peaks",
-               merge(het, {"channel": {"shadowing": {"model": "correlated", "std_db": s, "decorrelation_m": d}}}))
+        *[case(f"shadow{s}dB_{d}m",
+               "spatially correlated shadowing: a rugged map with local peaks",
+               merge(het, {"channel": {"shadowing": {"model": "correlated", "std_db": s,
+                                                     "decorrelation_m": d}}}))
           for s in (4, 8) for d in (20, 50)],
-        *[case(f"los_{env}", "elevation-dependent LoS probability: the gain is no longer a power of distance",
+        *[case(f"los_{env}",
+               "elevation-dependent LoS probability: the gain is no longer a power of distance",
                merge(het, {"channel": {"los": {"model": "realised", "environment": env}}}))
           for env in ("suburban", "urban", "dense_urban", "high_rise")],
-        *[case(f"fading_M{m}", "Rayleigh fading averaged over M pilots: reading noise as a receiver has it",
-               merge(het, {"channel": {"fading": "rayleigh", "fading_samples": m}})) for m in (10, 100)],
+        *[case(f"fading_M{m}",
+               "Rayleigh fading averaged over M pilots: reading noise as a receiver has it",
+               merge(het, {"channel": {"fading": "rayleigh", "fading_samples": m}}))
+          for m in (10, 100)],
         *[case(f"altitude{h}", "a flatter map: smaller gradients, slower to find the peak",
                merge(het, {"altitude": h})) for h in (50, 100)],
         *[case(f"pathloss{b}", "a steeper path loss: a different shape of the map",
@@ -133,26 +142,31 @@ def run_case(c: dict, episodes: int, seed: int, spec: str, opt_cache: dict) -> d
     d = ratios["dpg"] - ratios["es_filtered"]
     row = {"case": c["name"], "why": c["why"], "episodes": int(d.size),
            "optimal_mean_return": float(np.concatenate(opts).mean()),
-           "dpg_minus_es_filtered": float(d.mean()), "dpg_minus_es_filtered_se": float(d.std(ddof=1) / np.sqrt(d.size)),
+           "dpg_minus_es_filtered": float(d.mean()),
+           "dpg_minus_es_filtered_se": float(d.std(ddof=1) / np.sqrt(d.size)),
            "dpg_minus_es": float((ratios["dpg"] - ratios["es"]).mean())}
     for p, r in ratios.items():
         row[p] = {"mean": float(r.mean()), "p05": float(np.percentile(r, 5))}
     return row
 
 
-GROUPS = (("homogeneous/", "homogeneous, 8 symmetries"), ("heterogeneous/", "heterogeneous, 8 symmetries"),
+GROUPS = (("homogeneous/", "homogeneous, 8 symmetries"),
+          ("heterogeneous/", "heterogeneous, 8 symmetries"),
           ("two-stage/", "two-stage, 8 symmetries"), ("start_", "random start, users anywhere"),
           ("K", "K = 1 ... 100, and varying"), ("spread", "power spread 0 / 10 / 20 dB"),
           ("clusters", "2 and 3 clusters"), ("waypoint", "random waypoint 0.5 / 1 m per slot"),
-          ("rss_noise", "RSS noise 0.5 / 1 / 3 dB"), ("shadow", "correlated shadowing 4 / 8 dB, 20 / 50 m"),
-          ("los_", "LoS/NLoS: suburban ... high-rise"), ("fading", "Rayleigh averaged over M = 10 / 100"),
+          ("rss_noise", "RSS noise 0.5 / 1 / 3 dB"),
+          ("shadow", "correlated shadowing 4 / 8 dB, 20 / 50 m"),
+          ("los_", "LoS/NLoS: suburban ... high-rise"),
+          ("fading", "Rayleigh averaged over M = 10 / 100"),
           ("altitude", "altitude 50 / 100 m"), ("pathloss", "path-loss exponent 2.5 / 3"),
           ("horizon", "horizon 50 / 150"))
 
 
 def compact_table(rows: list[dict]) -> str:
     """One line per group of cases: the range of each policy's mean ratio and the verdicts."""
-    lines = ["| cases | n | dpg | es | es_filtered | oracle | dpg vs es_filtered |", "|---|---|---|---|---|---|---|"]
+    lines = ["| cases | n | dpg | es | es_filtered | oracle | dpg vs es_filtered |",
+             "|---|---|---|---|---|---|---|"]
     for prefix, label in GROUPS:
         grp = [r for r in rows if r["case"].startswith(prefix)]
         if not grp:
@@ -162,28 +176,31 @@ def compact_table(rows: list[dict]) -> str:
             lo, hi = (f"{f([r[p]['mean'] for r in grp]):.3f}" for f in (min, max))
             return lo if lo == hi else f"{lo}-{hi}"
         verdicts = [verdict(r) for r in grp]
-        counts = ", ".join(f"{verdicts.count(v)} {v}" for v in ("above", "tie", "BELOW") if verdicts.count(v))
-        lines.append(f"| {label} | {len(grp)} | {rng('dpg')} | {rng('es')} | {rng('es_filtered')} | "
-                     f"{rng('oracle')} | {counts} |")
+        counts = ", ".join(f"{verdicts.count(v)} {v}" for v in ("above", "tie", "BELOW")
+                           if verdicts.count(v))
+        lines.append(f"| {label} | {len(grp)} | {rng('dpg')} | {rng('es')} | "
+                     f"{rng('es_filtered')} | {rng('oracle')} | {counts} |")
     return "\n".join(lines)
 
 
 def markdown(rows: list[dict], skipped: list[dict], a) -> str:
     """docs/robustness.md: the compact table, then every case with its figures and reason."""
     out = ["# The robustness suite\n",
-           f"`python bench/bench_robust.py --episodes {a.episodes} --seed {a.seed} --policy {a.policy} "
-           f"--markdown docs/robustness.md` (this file and `docs/robust.json`). J / J optimal, mean "
-           f"(p05) over {a.episodes} seeded episodes per case, every policy on the same episodes; "
-           "`dpg - es_filtered` is paired per episode, with its standard error; 'tie' is within one "
-           "standard error. The yardstick on channels the SCA cannot model (shadowing, LoS) is "
-           "explained in channels.md; a ratio above 1 is possible there.\n",
+           f"`python bench/bench_robust.py --episodes {a.episodes} --seed {a.seed} "
+           f"--policy {a.policy} --markdown docs/robustness.md` (this file and "
+           f"`docs/robust.json`). J / J optimal, mean (p05) over {a.episodes} seeded episodes "
+           "per case, every policy on the same episodes; `dpg - es_filtered` is paired per "
+           "episode, with its standard error; 'tie' is within one standard error. The "
+           "yardstick on channels the SCA cannot model (shadowing, LoS) is explained in "
+           "channels.md; a ratio above 1 is possible there.\n",
            compact_table(rows), "",
-           "| case | dpg | es | es_filtered | oracle | hover | random | dpg - es_filtered (s.e.) | | why it is in the suite |",
+           "| case | dpg | es | es_filtered | oracle | hover | random "
+           "| dpg - es_filtered (s.e.) | | why it is in the suite |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cells = " | ".join(f"{r[p]['mean']:.3f} ({r[p]['p05']:.3f})" for p in POLICIES)
-        out.append(f"| {r['case']} | {cells} | {r['dpg_minus_es_filtered']:+.4f} ({r['dpg_minus_es_filtered_se']:.4f}) "
-                   f"| {verdict(r)} | {r['why']} |")
+        out.append(f"| {r['case']} | {cells} | {r['dpg_minus_es_filtered']:+.4f} "
+                   f"({r['dpg_minus_es_filtered_se']:.4f}) | {verdict(r)} | {r['why']} |")
     for sk in skipped:
         out.append(f"| {sk['case']} | skipped: {sk['why']} |")
     return "\n".join(out) + "\n"
@@ -195,16 +212,20 @@ def verdict(row: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--policy", default="dpg", help="the learned policy: dpg (shipped default) or dpg:PATH")
+    ap.add_argument("--policy", default="dpg",
+                    help="the learned policy: dpg (shipped default) or dpg:PATH")
     ap.add_argument("--only", nargs="*", help="case names, or prefixes ending in '/' or '*'")
     ap.add_argument("--out", default="docs/robust.json")
-    ap.add_argument("--markdown", help="also write the per-case table, with why each case is in, here")
+    ap.add_argument("--markdown",
+                    help="also write the per-case table, with why each case is in, here")
     a = ap.parse_args(argv)
     if a.episodes < 2 or a.seed < 0:
-        print(f"bench_robust: --episodes must be >= 2 and --seed >= 0, got {a.episodes}, {a.seed}", file=sys.stderr)
+        print(f"bench_robust: --episodes must be >= 2 and --seed >= 0, got {a.episodes}, {a.seed}",
+              file=sys.stderr)
         return 2
     cases = suite()
     if a.only:
@@ -214,7 +235,8 @@ def main(argv=None) -> int:
                         for o in a.only)]
     rows, skipped, cache = [], [], {}
     print(f"{len(cases)} cases, {a.episodes} episodes each, seed {a.seed}, policy {a.policy}")
-    print("| case | dpg | es | es_filtered | oracle | hover | random | dpg - es_filtered (s.e.) | |")
+    print("| case | dpg | es | es_filtered | oracle | hover | random "
+          "| dpg - es_filtered (s.e.) | |")
     print("|---|---|---|---|---|---|---|---|---|")
     t0 = time.perf_counter()
     for c in cases:
@@ -231,13 +253,14 @@ def main(argv=None) -> int:
     below = [r["case"] for r in rows if verdict(r) == "BELOW"]
     summary = {"cases": len(rows), "skipped": len(skipped), "below_es_filtered": below,
                "wall_s": round(time.perf_counter() - t0, 1)}
-    print(f"\n{len(rows)} cases run, {len(skipped)} skipped; dpg below es_filtered (beyond one s.e.) on: "
-          f"{', '.join(below) or 'none'}")
+    print(f"\n{len(rows)} cases run, {len(skipped)} skipped; "
+          f"dpg below es_filtered (beyond one s.e.) on: {', '.join(below) or 'none'}")
     print("\n" + compact_table(rows))
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"episodes": a.episodes, "seed": a.seed, "policy": a.policy, "summary": summary,
-                               "rows": rows, "skipped": skipped}, indent=1))
+    out.write_text(json.dumps({"episodes": a.episodes, "seed": a.seed, "policy": a.policy,
+                               "summary": summary, "rows": rows, "skipped": skipped},
+                              indent=1))
     print(f"wrote {out}")
     if a.markdown:
         Path(a.markdown).write_text(markdown(rows, skipped, a))

@@ -39,16 +39,7 @@ PEP257_IGNORE = ("D100", "D101", "D102", "D103", "D104", "D105", "D106", "D107",
                  "D203", "D213", "D404")
 
 DEBT: dict[str, dict[str, int]] = {
-    "bench/bench_robust.py": {"E501": 28},
     "bench/bench_soak.py": {"E501": 2},
-    "uav_rl_ros/features.py": {"D401": 3, "E501": 23},
-    "uav_rl_ros/learner/agent.py": {"D401": 4},
-    "uav_rl_ros/learner/buffer.py": {"E501": 1},
-    "uav_rl_ros/learner/dpg.py": {"D401": 1, "E501": 11},
-    "uav_rl_ros/learner/family.py": {"E501": 1},
-    "uav_rl_ros/learner/logs.py": {"D401": 1, "E501": 14},
-    "uav_rl_ros/learner/networks.py": {"D401": 1, "E501": 1},
-    "uav_rl_ros/learner/train.py": {"E501": 13},
     "uav_rl_ros/transport/__init__.py": {"D205": 3, "D209": 3, "D400": 3, "D401": 2, "D415": 3},
     "uav_rl_ros/transport/common.py": {"D204": 1, "D205": 8, "D209": 8, "D400": 8, "D401": 3, "D415": 8},
     "uav_rl_ros/transport/dds_backend.py": {"D205": 6, "D209": 5, "D400": 6, "D401": 3, "D415": 6},

@@ -30,9 +30,9 @@ Three states:
   user order and to unknown powers and gains, and has the same size for any K.
 - 'pooled_best': 'pooled' plus a memory of the best total power heard
   since the users last moved and where it was heard (the gap to it in dB and the way
-  back to it in the egocentric frame). The window alone forgets a peak L slots after passing it, so a
-  policy could not tell "hovering at the peak" from "hovering anywhere"; with the memory
-  it can come back to the peak and stay there.
+  back to it in the egocentric frame). The window alone forgets a peak L slots after
+  passing it, so a policy could not tell "hovering at the peak" from "hovering anywhere";
+  with the memory it can come back to the peak and stay there.
 - 'robust' (our default): built from the observed sum rate R_t and the UAV's own moves
   only, so a noisy or biased RSS reading cannot mislead it. A weighted least-squares fit
   of log R over the last FIT_MEMORY positions gives the ascent direction, its
@@ -60,17 +60,20 @@ JUMP_LOG = float(np.log(2.0))   # log R changed by more than any V-metre move ca
 # level change (a link turned LoS/NLoS), not a slope: see _push_rate.
 SHIFT_FLOOR = 0.1
 SHIFT_NOISE_K = 12.0
-ES_GAIN = 400.0         # Newton-like step V-capped: z = gain * |grad log R| (settles near the peak)
+# Newton-like step V-capped: z = gain * |grad log R| (settles near the peak)
+ES_GAIN = 400.0
 # rad, alternating either side of the ascent direction (keeps the fit 2-D; plain es's 0.2
 # costs 2 % of every step's progress: 0.981 -> 0.991 on homogeneous)
 ES_DITHER = 0.1
-ES_T_HALF = 0.5         # t-statistic of the fitted gradient at which es_filtered takes half its step
+# t-statistic of the fitted gradient at which es_filtered takes half its step
+ES_T_HALF = 0.5
 
 
 def total_power_db(rss_dbw: np.ndarray) -> np.ndarray:
     """10 log10(sum_k e_k) from per-user dBW, computed stably (log-sum-exp)."""
     m = rss_dbw.max(axis=-1, keepdims=True)
-    return (m + 10.0 * np.log10(np.sum(10.0 ** ((rss_dbw - m) / 10.0), axis=-1, keepdims=True)))[..., 0]
+    return (m + 10.0 * np.log10(np.sum(10.0 ** ((rss_dbw - m) / 10.0), axis=-1,
+                                       keepdims=True)))[..., 0]
 
 
 _RATE_FIELDS = ("rate_pos", "log_rate", "rate_count", "d_log_rate", "best_log_rate",
@@ -81,7 +84,8 @@ _RATE_FIELDS = ("rate_pos", "log_rate", "rate_count", "d_log_rate", "best_log_ra
 class DifferenceWindow:
     """Batched ring of the last L RSS differences and moves (zero-padded at the start)."""
 
-    def __init__(self, window: int, num_envs: int = 1, num_users: int | None = None, jump_db: float = JUMP_DB):
+    def __init__(self, window: int, num_envs: int = 1, num_users: int | None = None,
+                 jump_db: float = JUMP_DB):
         self.window = window
         self.jump_db = jump_db
         self.num_envs = num_envs
@@ -177,7 +181,7 @@ class DifferenceWindow:
         self.best_rate_pos = np.where(better[:, None], self.position, self.best_rate_pos)
 
     def add_rate(self, reward: np.ndarray) -> None:
-        """The observed sum rate of the current slot, when it arrives after that slot's RSS.
+        """Add the observed sum rate of the current slot, when it arrives after that slot's RSS.
 
         reset(rss) or push(rss, move) without a reward, then add_rate(R): the same window
         as reset(rss, R) or push(rss, move, R) (trainer_node hears the two on two topics).
@@ -188,8 +192,9 @@ class DifferenceWindow:
         else:
             self._push_rate(reward)
 
-    def push(self, rss_dbw: np.ndarray, move_xy: np.ndarray, reward: np.ndarray | None = None) -> None:
-        """Slot t: the RSS (and observed sum rate) after the move `move_xy` (metres) that the UAV flew."""
+    def push(self, rss_dbw: np.ndarray, move_xy: np.ndarray,
+             reward: np.ndarray | None = None) -> None:
+        """Slot t: the RSS (and observed sum rate) after the UAV's move `move_xy` (metres)."""
         total = total_power_db(rss_dbw)
         self.d_rss_db = np.roll(self.d_rss_db, 1, axis=1)
         self.d_rss_lin = np.roll(self.d_rss_lin, 1, axis=1)
@@ -244,17 +249,24 @@ class DifferenceWindow:
         return g, np.where(valid, collinear, 1.0), valid
 
     def frame_angle(self, g: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        """The egocentric frame: the fitted ascent direction, else the last move, else +x."""
+        """Return the egocentric frame.
+
+        It is the fitted ascent direction, else the last move, else +x.
+        """
         last = self.moves[:, 0]
-        ang = np.where(np.linalg.norm(last, axis=-1) > 1e-9, np.arctan2(last[:, 1], last[:, 0]), 0.0)
-        return np.where(valid & (np.linalg.norm(g, axis=-1) > 1e-9), np.arctan2(g[:, 1], g[:, 0]), ang)
+        ang = np.where(np.linalg.norm(last, axis=-1) > 1e-9, np.arctan2(last[:, 1], last[:, 0]),
+                       0.0)
+        return np.where(valid & (np.linalg.norm(g, axis=-1) > 1e-9), np.arctan2(g[:, 1], g[:, 0]),
+                        ang)
 
-    def pooled_state(self, horizon: int, max_step: float, best: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """((N, 4L + 8) state, or 4L + 11 with `best`, (N,) frame angle): the K-invariant, egocentric state.
+    def pooled_state(self, horizon: int, max_step: float,
+                     best: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Return the K-invariant, egocentric state and its frame angle.
 
-        Vectors (moves, position) are rotated into the frame of the fitted ascent direction,
-        and the policy's action is read in that frame too (see `networks.to_move`), so
-        "keep climbing" is the same output wherever the users are.
+        Shapes: ((N, 4L + 8) state, or 4L + 11 with `best`, (N,) frame angle). Vectors
+        (moves, position) are rotated into the frame of the fitted ascent direction, and the
+        policy's action is read in that frame too (see `networks.to_move`), so "keep climbing"
+        is the same output wherever the users are.
         """
         n = self.num_envs
         g, collinear, valid = self.ls_gradient()
@@ -299,15 +311,16 @@ class DifferenceWindow:
         return g, a, a_inv, res, wsum[:, 0]
 
     def _fit_weights(self, long: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Weights (N, M) and point counts (N,) of the short (`long` False) or long fit, per episode.
+        """Weights (N, M) and point counts (N,) of the short or long fit, per episode.
 
-        Short: the last FIT_SHORT points, as plain es (a longer memory only lags on a clean or
-        changing map). Long: every point, the older down-weighted by FIT_FORGET, to average out
-        reading noise.
+        The short fit where `long` is False. Short: the last FIT_SHORT points, as plain es (a
+        longer memory only lags on a clean or changing map). Long: every point, the older
+        down-weighted by FIT_FORGET, to average out reading noise.
         """
         age = np.arange(FIT_MEMORY)
         inside = age[None, :] < self.rate_count[:, None]
-        w = np.where(long[:, None], FIT_FORGET ** age[None, :], (age < FIT_SHORT)[None, :] * 1.0) * inside
+        w = np.where(long[:, None], FIT_FORGET ** age[None, :],
+                     (age < FIT_SHORT)[None, :] * 1.0) * inside
         return w, np.minimum(self.rate_count, np.where(long, FIT_MEMORY, FIT_SHORT))
 
     def long_fit_better(self) -> np.ndarray:
@@ -348,9 +361,11 @@ class DifferenceWindow:
         g, a, a_inv, res, wsum = self._wls(w, n)
         dof = np.maximum(n - 3, 1)
         var = (w * res * res).sum(axis=1) / wsum * n / dof
-        # Sandwich covariance of g for weights that are not precisions: A^-1 (sum w^2 pc pc^T) A^-1 var.
+        # Sandwich covariance of g for weights that are not precisions:
+        # A^-1 (sum w^2 pc pc^T) A^-1 var.
         p = self.rate_pos
-        pc = p - (w[..., None] * p).sum(axis=1, keepdims=True) / np.maximum(wsum, 1e-12)[:, None, None]
+        pc = p - ((w[..., None] * p).sum(axis=1, keepdims=True)
+                  / np.maximum(wsum, 1e-12)[:, None, None])
         b = np.einsum("nm,nmi,nmj->nij", w * w, pc, pc)
         cov = np.einsum("nij,njk,nkl->nil", a_inv, b, a_inv) * var[:, None, None]
         gn = np.linalg.norm(g, axis=-1)
@@ -385,12 +400,13 @@ class DifferenceWindow:
 
     def es_proposal(self, probe_angle: np.ndarray, max_step: float,
                     fit=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The filtered extremum-seeking move: (step z (N,), frame angle (N,), heading in the frame (N,)).
+        """Return the filtered extremum-seeking move.
 
-        Along the fitted ascent direction of log R (else `probe_angle`, before three points or
-        after the users moved), an alternating dither either side of it, and a Newton-like step
-        ES_GAIN |g| capped at V and shrunk by t^2 / (t^2 + ES_T_HALF^2), so a slope the readings
-        do not support moves the UAV little.
+        The move is (step z (N,), frame angle (N,), heading in the frame (N,)). Along the
+        fitted ascent direction of log R (else `probe_angle`, before three points or after the
+        users moved), an alternating dither either side of it, and a Newton-like step ES_GAIN
+        |g| capped at V and shrunk by t^2 / (t^2 + ES_T_HALF^2), so a slope the readings do not
+        support moves the UAV little.
         """
         g, t, _, _, valid = self.rate_fit() if fit is None else fit
         gn = np.linalg.norm(g, axis=-1)
@@ -401,8 +417,12 @@ class DifferenceWindow:
         sign = self.handedness * (1.0 if self.slot % 2 == 0 else -1.0)
         return z, frame, sign * ES_DITHER
 
-    def robust_state(self, horizon: int, max_step: float, probe_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """((N, 3L + 15) state, (N,) frame angle): the rate-based egocentric state (see module doc)."""
+    def robust_state(self, horizon: int, max_step: float,
+                     probe_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the rate-based egocentric state (see module doc) and its frame angle.
+
+        Shapes: ((N, 3L + 15) state, (N,) frame angle).
+        """
         n = self.num_envs
         fit = self.rate_fit()
         g, t, sd, collinear, valid = fit
@@ -412,7 +432,8 @@ class DifferenceWindow:
         def rot(v):  # world -> frame, v (N, ..., 2)
             shape = (n,) + (1,) * (v.ndim - 2)
             cc, ss = c.reshape(shape), s.reshape(shape)
-            return np.stack([cc * v[..., 0] + ss * v[..., 1], -ss * v[..., 0] + cc * v[..., 1]], -1)
+            return np.stack([cc * v[..., 0] + ss * v[..., 1],
+                             -ss * v[..., 0] + cc * v[..., 1]], -1)
 
         has = self.rate_count > 0
         gap = np.where(has, np.clip(self.log_rate[:, 0] - self.best_log_rate, -1.0, 0.0), 0.0)

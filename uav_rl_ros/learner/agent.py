@@ -83,7 +83,7 @@ class DpgPolicy(Policy):
 
 
 def shipped_policy_path(name: str = "default") -> Path:
-    """The file of a policy shipped in the package: 'default', or one per scenario."""
+    """Return the file of a policy shipped in the package: 'default', or one per scenario."""
     return Path(str(resources.files("uav_rl_ros") / "policies" / f"{name}.safetensors"))
 
 
@@ -93,13 +93,13 @@ def shipped_policy_names() -> list[str]:
 
 
 def scenario_policy_path(scenario: str) -> Path | None:
-    """The shipped policy trained on this scenario alone ('two-stage'), or None."""
+    """Return the shipped policy trained on this scenario alone ('two-stage'), or None."""
     path = shipped_policy_path(scenario)
     return path if scenario != "default" and path.is_file() else None
 
 
 def resolve_checkpoint(text: str) -> str:
-    """A checkpoint argument: a file path, or the name of a shipped policy ('two-stage').
+    """Resolve a checkpoint argument: a file path, or the name of a shipped policy ('two-stage').
 
     A file of that name wins; the name is tried only when no such file exists.
     """
@@ -110,7 +110,7 @@ def resolve_checkpoint(text: str) -> str:
 
 
 def load_agent(path) -> tuple[DPGAgent, dict]:
-    """A policy-only agent (actor and feature network) from any of our checkpoints."""
+    """Load a policy-only agent (actor and feature network) from any of our checkpoints."""
     tensors, meta = read_checkpoint(path)
     cfg, sdim, progress = checkpoint_config(meta, path)
     agent = DPGAgent(cfg, sdim)

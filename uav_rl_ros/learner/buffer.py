@@ -32,7 +32,8 @@ class Batch(NamedTuple):
 class ReplayBuffer:
     """Fixed-capacity ring; the oldest transitions are overwritten first."""
 
-    def __init__(self, capacity: int, state_dim: int, action_dim: int = 2, seed: int | None = None):
+    def __init__(self, capacity: int, state_dim: int, action_dim: int = 2,
+                 seed: int | None = None):
         self.capacity = capacity
         self.state = np.zeros((capacity, state_dim), np.float32)
         self.next_state = np.zeros((capacity, state_dim), np.float32)

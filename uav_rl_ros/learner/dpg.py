@@ -34,16 +34,18 @@ from .networks import DISC_ACTIONS, DISC_FULL, Actor, Critic, FeatureNet, action
 
 
 def learning_reward(cfg: TrainConfig, reward: np.ndarray, prev_reward: np.ndarray) -> np.ndarray:
-    """The reward the learner stores for R_{t+1} (the slot's sum rate), per `reward_transform`.
+    """Return the reward the learner stores for R_{t+1} (the slot's sum rate).
 
-    'linear' is the paper's R_t; 'log' and 'log_diff' (the potential-based shaping
-    log R_{t+1} - log R_t) put moves far from and close to the users on one scale.
+    It is computed per `reward_transform`: 'linear' is the paper's R_t; 'log' and 'log_diff'
+    (the potential-based shaping log R_{t+1} - log R_t) put moves far from and close to the
+    users on one scale.
     """
     r = np.asarray(reward, float)
     if cfg.reward_transform == "log":
         r = np.log(np.maximum(r, 1e-12))
     elif cfg.reward_transform == "log_diff":
-        r = np.log(np.maximum(r, 1e-12)) - np.log(np.maximum(np.asarray(prev_reward, float), 1e-12))
+        r = (np.log(np.maximum(r, 1e-12))
+             - np.log(np.maximum(np.asarray(prev_reward, float), 1e-12)))
     return r * cfg.reward_scale
 
 
@@ -54,8 +56,10 @@ class DPGAgent(nn.Module):
         self.state_dim = state_dim
         self.feature = FeatureNet(cfg.feature, state_dim, cfg.window, cfg.feature_dim)
         f = self.feature.out_dim
-        self.actor = Actor(f, cfg.hidden, cfg.action, cfg.residual_scale if cfg.actor_base == "es" else 0.0)
-        self.critics = nn.ModuleList([Critic(f, cfg.hidden) for _ in range(2 if cfg.twin_critic else 1)])
+        self.actor = Actor(f, cfg.hidden, cfg.action,
+                           cfg.residual_scale if cfg.actor_base == "es" else 0.0)
+        self.critics = nn.ModuleList([Critic(f, cfg.hidden)
+                                      for _ in range(2 if cfg.twin_critic else 1)])
         self.feature_targ = copy.deepcopy(self.feature)
         self.actor_targ = copy.deepcopy(self.actor)
         self.critics_targ = copy.deepcopy(self.critics)
@@ -63,7 +67,8 @@ class DPGAgent(nn.Module):
             m.requires_grad_(False)
         shared = list(self.feature.parameters())
         self.actor_opt = torch.optim.Adam(list(self.actor.parameters()) + shared, lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(list(self.critics.parameters()) + shared, lr=cfg.critic_lr)
+        self.critic_opt = torch.optim.Adam(list(self.critics.parameters()) + shared,
+                                           lr=cfg.critic_lr)
         self.lo, self.hi = action_bounds(cfg.action)
         self.updates = 0
         if cfg.actor_init == "forward" and cfg.action in DISC_ACTIONS and cfg.actor_base == "none":
@@ -78,7 +83,8 @@ class DPGAgent(nn.Module):
     # ------------------------------------------------------------------ acting
 
     @torch.no_grad()
-    def act(self, state: np.ndarray, noise_std: float = 0.0, rng: np.random.Generator | None = None) -> np.ndarray:
+    def act(self, state: np.ndarray, noise_std: float = 0.0,
+            rng: np.random.Generator | None = None) -> np.ndarray:
         """mu(F(S_t)) + N_t in the normalised action space, clipped to its box."""
         u = self.actor(self.feature(torch.as_tensor(state, dtype=torch.float32))).numpy()
         if noise_std > 0:
@@ -94,7 +100,8 @@ class DPGAgent(nn.Module):
             f2 = self.feature_targ(s2)
             a2 = self.actor_targ(f2)
             if cfg.target_noise > 0:
-                eps = (torch.randn_like(a2) * cfg.target_noise).clamp(-cfg.target_noise_clip, cfg.target_noise_clip)
+                eps = (torch.randn_like(a2) * cfg.target_noise).clamp(-cfg.target_noise_clip,
+                                                                      cfg.target_noise_clip)
                 a2 = (a2 + eps).clamp(self.lo, self.hi)
             q2 = torch.stack([q(f2, a2) for q in self.critics_targ]).min(0).values
             y = r + cfg.gamma * (1.0 - term) * q2
@@ -104,7 +111,8 @@ class DPGAgent(nn.Module):
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         if cfg.grad_clip > 0:
-            nn.utils.clip_grad_norm_(list(self.critics.parameters()) + list(self.feature.parameters()), cfg.grad_clip)
+            nn.utils.clip_grad_norm_(list(self.critics.parameters())
+                                     + list(self.feature.parameters()), cfg.grad_clip)
         self.critic_opt.step()
         self.updates += 1
         info = {"critic_loss": critic_loss.item()}
@@ -114,14 +122,18 @@ class DPGAgent(nn.Module):
             mu = self.actor(f)
             actor_loss = -self.critics[0](f, mu).mean()
             if cfg.residual_penalty > 0 and self.actor.residual_scale > 0:
-                # A trust region around es_filtered: change its gains only where the critic says it pays.
-                actor_loss = actor_loss + cfg.residual_penalty * self.actor.net(f).square().sum(-1).mean()
+                # A trust region around es_filtered: change its gains only where the critic
+                # says it pays.
+                actor_loss = (actor_loss
+                              + cfg.residual_penalty * self.actor.net(f).square().sum(-1).mean())
             if cfg.disc_penalty > 0 and cfg.action in DISC_ACTIONS:
-                actor_loss = actor_loss + cfg.disc_penalty * torch.relu(mu.norm(dim=-1) - DISC_FULL).square().mean()
+                actor_loss = actor_loss + cfg.disc_penalty * torch.relu(
+                    mu.norm(dim=-1) - DISC_FULL).square().mean()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             if cfg.grad_clip > 0:
-                nn.utils.clip_grad_norm_(list(self.actor.parameters()) + list(self.feature.parameters()), cfg.grad_clip)
+                nn.utils.clip_grad_norm_(list(self.actor.parameters())
+                                         + list(self.feature.parameters()), cfg.grad_clip)
             self.actor_opt.step()
             info["actor_loss"] = actor_loss.item()
             if cfg.target_update == "soft":

@@ -69,7 +69,8 @@ def family_dict(rng: np.random.Generator) -> dict:
                                 "decorrelation_m": float(rng.uniform(10.0, 60.0))}
     if rng.random() < 0.25:
         channel["los"] = {"model": str(rng.choice(["mean_excess", "realised"])),
-                          "environment": str(rng.choice(["suburban", "urban", "dense_urban", "high_rise"]))}
+                          "environment": str(rng.choice(["suburban", "urban", "dense_urban",
+                                                         "high_rise"]))}
     if rng.random() < 0.3:
         channel["rss_noise_std_db"] = float(rng.uniform(0.0, 3.0))
     start = "uniform" if rng.random() < 0.5 else [float(v) for v in rng.uniform(0.0, 100.0, 2)]

@@ -43,7 +43,7 @@ class LogsError(ConfigError):
 
 
 def log_files(path) -> list[Path]:
-    """The .mcap files of a file, a bag directory or a directory tree of them."""
+    """Return the .mcap files of a file, a bag directory or a directory tree of them."""
     p = Path(path)
     if p.is_file():
         return [p]
@@ -85,7 +85,8 @@ def episode_arrays(ep, max_step_default: float = 2.0):
 
 
 def transitions(cfg, state_dim: int, rss: np.ndarray, moves: np.ndarray, reward: np.ndarray,
-                horizon: int, max_step: float, complete: np.ndarray, reward0: np.ndarray | None = None,
+                horizon: int, max_step: float, complete: np.ndarray,
+                reward0: np.ndarray | None = None,
                 start=(10.0, 10.0), area=((0.0, 100.0), (0.0, 100.0))):
     """Batched rebuild: rss (N, n, K), moves (N, n-1, 2), reward (N, n-1) -> buffer arrays.
 
@@ -94,7 +95,8 @@ def transitions(cfg, state_dim: int, rss: np.ndarray, moves: np.ndarray, reward:
     where the UAV began and flies, for the 'robust' state's first probe towards the centre.
     """
     N, n, _ = rss.shape
-    first_prev = reward[:, 0] if reward0 is None else np.where(np.isfinite(reward0), reward0, reward[:, 0])
+    first_prev = (reward[:, 0] if reward0 is None
+                  else np.where(np.isfinite(reward0), reward0, reward[:, 0]))
     win = DifferenceWindow(cfg.window)
     win.reset(rss[:, 0], first_prev)
     start = np.broadcast_to(np.asarray(start, float), (N, 2))
@@ -114,7 +116,8 @@ def transitions(cfg, state_dim: int, rss: np.ndarray, moves: np.ndarray, reward:
             out_s2.append(s2)
             # Without a recorded R_0 (older sim_node, or a reader that does not pass it
             # on), a shaped first reward (log_diff) is taken as 0.
-            out_r.append(learning_reward(cfg, reward[:, t], reward[:, t - 1] if t > 0 else first_prev))
+            out_r.append(learning_reward(cfg, reward[:, t],
+                                         reward[:, t - 1] if t > 0 else first_prev))
             last = (t == n - 2)
             out_d.append(np.where(complete & last & (n - 1 == horizon), 1.0, 0.0))
         s = s2
@@ -159,7 +162,8 @@ def fill_buffer_from_logs(trainer, path) -> int:
             # R_0, the /uav/reward before slot 0's /uav/rss, where the reader provides it.
             r0 = getattr(ep, "reward0", None)
             r0 = float(r0) if isinstance(r0, (int, float, np.floating)) else np.nan
-            # Where the UAV began (its own position, not hidden): the start event's, else /uav/pose.
+            # Where the UAV began (its own position, not hidden): the start event's,
+            # else /uav/pose.
             start = (ep.start_event or {}).get("start")
             if not (isinstance(start, list) and len(start) == 2):
                 start = ep.pose[0] if np.isfinite(ep.pose[0]).all() else (10.0, 10.0)
@@ -177,8 +181,8 @@ def fill_buffer_from_logs(trainer, path) -> int:
             complete = np.array([e[3] for e in chunk])
             reward0 = np.array([e[4] for e in chunk])
             starts = np.stack([e[5] for e in chunk])
-            S, A, R, S2, D = transitions(cfg, trainer.state_dim, rss, moves, reward, horizon, v, complete,
-                                         reward0, starts)
+            S, A, R, S2, D = transitions(cfg, trainer.state_dim, rss, moves, reward, horizon, v,
+                                         complete, reward0, starts)
             trainer.buffer.add(S, A, R, S2, D)
             added += len(R)
     if skipped:
@@ -192,7 +196,8 @@ def _block_users(scenario, n: int, seed: int, block: int):
     from ..evaluate import eval_users
 
     # Block 0 is exactly `uav-rl eval --seed seed`'s users; later blocks get their own seeds.
-    s = seed if block == 0 else int(np.random.SeedSequence([seed, 3, block]).generate_state(1)[0])
+    s = (seed if block == 0
+         else int(np.random.SeedSequence([seed, 3, block]).generate_state(1)[0]))
     return eval_users(scenario, n, s), s
 
 
@@ -213,7 +218,8 @@ def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, blo
     """
     import json
 
-    from ..bag.cdr import encode_float64, encode_point_stamped, encode_rss, encode_string, encode_twist
+    from ..bag.cdr import (encode_float64, encode_point_stamped, encode_rss, encode_string,
+                           encode_twist)
     from ..bag.writer import BagWriter
     from ..sim import BatchedSim, sanitize_move
 
@@ -236,7 +242,8 @@ def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, blo
         while done < episodes:
             n = min(block, episodes - done)
             users, s = _block_users(scn, n, seed, b)
-            sim = BatchedSim(scn, n, seed=np.random.SeedSequence([s, 1]).generate_state(1)[0], users=users)
+            sim = BatchedSim(scn, n, seed=np.random.SeedSequence([s, 1]).generate_state(1)[0],
+                             users=users)
             obs = sim.reset()
             policy.reset(n)
             rew0 = obs.reward.copy()
@@ -251,7 +258,8 @@ def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, blo
                 rew.append(obs.reward)
                 true.append(sim.true_rate)       # what J counts (the readings may be noisy)
                 traj.append(sim.q.copy())
-            rss, rew, mv, traj = np.stack(rss, 1), np.stack(rew, 1), np.stack(mv, 1), np.stack(traj, 1)
+            rss, rew, mv, traj = (np.stack(rss, 1), np.stack(rew, 1), np.stack(mv, 1),
+                                  np.stack(traj, 1))
             true = np.stack(true, 1)
             scn_dict = scn.to_dict()
             for i in range(n):
@@ -259,27 +267,34 @@ def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, blo
                 J = float(true[i].sum())
                 start = [float(v) for v in sim.start[i]]
                 head = {"episode": ep, "slot": 0, "horizon": T, "num_users": K}
-                w.write("/uav/episode", encode_string(json.dumps({"event": "start", **head, "max_step": V,
-                                                                  "start": start})), t_ns)
+                w.write("/uav/episode",
+                        encode_string(json.dumps({"event": "start", **head, "max_step": V,
+                                                  "start": start})), t_ns)
                 if truth:
                     w.add_metadata(f"uav_rl_ros.episode.{ep}", {
-                        "scenario": json.dumps(scn_dict), "channel": json.dumps(scn_dict["channel"]),
-                        "start": json.dumps(start), "users": json.dumps(users.tracks[i].tolist()),
+                        "scenario": json.dumps(scn_dict),
+                        "channel": json.dumps(scn_dict["channel"]),
+                        "start": json.dumps(start),
+                        "users": json.dumps(users.tracks[i].tolist()),
                         "powers": json.dumps(users.powers[i].tolist())})
                 for t in range(T + 1):
                     base = t_ns + t * period
-                    w.write("/uav/reward", encode_float64(rew[i, t - 1] if t else rew0[i]), base + 1000)
+                    w.write("/uav/reward", encode_float64(rew[i, t - 1] if t else rew0[i]),
+                            base + 1000)
                     if record_pose:
-                        w.write("/uav/pose", encode_point_stamped(traj[i, t, 0], traj[i, t, 1],
-                                                                  scn.channel.altitude, stamp_ns=base), base + 2000)
+                        w.write("/uav/pose",
+                                encode_point_stamped(traj[i, t, 0], traj[i, t, 1],
+                                                     scn.channel.altitude, stamp_ns=base),
+                                base + 2000)
                     w.write("/uav/rss", encode_rss(ep, t, rss[i, t]), base + 3000)
                     if t < T:
-                        w.write("/uav/cmd_move", encode_twist(mv[i, t, 0], mv[i, t, 1]), base + 4000)
+                        w.write("/uav/cmd_move", encode_twist(mv[i, t, 0], mv[i, t, 1]),
+                                base + 4000)
                 end = {"event": "end", **head, "slot": T, "return": J}
                 w.write("/uav/episode", encode_string(json.dumps(end)), t_ns + T * period + 5000)
                 t_ns += (T + 1) * period
-            for key, arr in (("returns", true.sum(1)), ("rewards", rew), ("moves", mv), ("rss", rss),
-                             ("trajectories", traj)):
+            for key, arr in (("returns", true.sum(1)), ("rewards", rew), ("moves", mv),
+                             ("rss", rss), ("trajectories", traj)):
                 out[key].append(arr)
             done += n
             b += 1

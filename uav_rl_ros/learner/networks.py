@@ -77,7 +77,8 @@ class Actor(nn.Module):
         super().__init__()
         self.action = action
         self.residual_scale = float(residual_scale)
-        self.net = mlp([in_dim, *hidden, 2], nn.Sigmoid() if action == "polar_sigmoid" else nn.Tanh())
+        self.net = mlp([in_dim, *hidden, 2],
+                       nn.Sigmoid() if action == "polar_sigmoid" else nn.Tanh())
         if self.residual_scale > 0:
             with torch.no_grad():
                 self.net[-2].weight.zero_()
@@ -89,7 +90,7 @@ class Actor(nn.Module):
         return self.from_gains(f, self.net(f))
 
     def from_gains(self, f: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
-        """The 'disc' action of gains g (..., 2) applied to the es move carried in f."""
+        """Return the 'disc' action of gains g (..., 2) applied to the es move carried in f."""
         ux, uy = f[..., -2], f[..., -1]
         r = torch.sqrt(ux * ux + uy * uy) * torch.exp2(self.residual_scale * g[..., 0])
         r = torch.clamp(r, max=DISC_FULL)

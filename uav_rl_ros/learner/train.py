@@ -35,8 +35,8 @@ from ..scenarios import Scenario, UserDraw, draw_users, load_scenario
 from ..sim import BatchedSim
 from .agent import DpgPolicy, build_state
 from .buffer import ReplayBuffer
-from .checkpoint import (CheckpointError, atomic_write, checkpoint_config, load_into, read_checkpoint,
-                         save_checkpoint)
+from .checkpoint import (CheckpointError, atomic_write, checkpoint_config, load_into,
+                         read_checkpoint, save_checkpoint)
 from .config import TrainConfig
 from .dpg import DPGAgent, learning_reward
 from .family import draw_family_scenario
@@ -44,10 +44,12 @@ from .networks import to_move
 
 CHECKPOINT = "checkpoint.safetensors"
 POLICY = "policy.safetensors"
-VAL_SEED = 900_001          # validation users; evaluation seeds are small integers, training draws its own
+# validation users; evaluation seeds are small integers, training draws its own
+VAL_SEED = 900_001
 CURVE_FIELDS = ["wall_s", "episodes", "updates", "train_return", "val_mean_ratio", "val_p05_ratio"]
 # Fields that may differ between a checkpoint and the command that resumes it.
-BUDGET_FIELDS = {"episodes", "time_budget_min", "val_every_s", "val_every_episodes", "torch_threads"}
+BUDGET_FIELDS = {"episodes", "time_budget_min", "val_every_s", "val_every_episodes",
+                 "torch_threads"}
 
 
 def _relocate(users: UserDraw, scn: Scenario, rng: np.random.Generator) -> UserDraw:
@@ -104,8 +106,9 @@ class Trainer:
         diff = [k for k in mine if k not in BUDGET_FIELDS and mine[k] != theirs.get(k)]
         if diff or sdim != self.state_dim:
             k = diff[0] if diff else "state_dim"
-            raise CheckpointError(f"checkpoint {str(path)!r}: was trained with {k}={theirs.get(k, sdim)!r}, "
-                                  f"this run asks for {mine.get(k, self.state_dim)!r}; use another --out")
+            raise CheckpointError(f"checkpoint {str(path)!r}: was trained with "
+                                  f"{k}={theirs.get(k, sdim)!r}, this run asks for "
+                                  f"{mine.get(k, self.state_dim)!r}; use another --out")
         load_into(self.agent, tensors, path, full=True)
         self.progress = progress
         self.agent.updates = int(progress.get("updates", 0))
@@ -151,7 +154,10 @@ class Trainer:
         return out
 
     def noise_std(self) -> float:
-        """Exploration noise, annealed linearly so late training sees (almost) the deterministic policy."""
+        """Exploration noise, annealed linearly.
+
+        Annealed so that late training sees (almost) the deterministic policy.
+        """
         cfg = self.cfg
         if cfg.noise_decay_episodes <= 0:
             return cfg.exploration_noise
@@ -215,7 +221,8 @@ class Trainer:
                 users = eval_users(scn, self.cfg.val_episodes, VAL_SEED)
                 opt = optimal_returns(scn, users)[0]
                 base = make_baseline(self.cfg.val_baseline, scn)
-                es = rollout(base, scn, users, VAL_SEED).returns / opt if margin else np.zeros(len(opt))
+                es = (rollout(base, scn, users, VAL_SEED).returns / opt if margin
+                      else np.zeros(len(opt)))
                 self._val.append((users, opt, es))
         all_ratios = []
         for scn, (users, opt, es) in zip(self.val_scns, self._val):
@@ -246,11 +253,13 @@ class Trainer:
 
     def checkpoint(self, train_return: float) -> dict:
         vm, vp = self.validate()
-        row = {"wall_s": round(self.wall_s, 2), "episodes": self.episodes, "updates": self.agent.updates,
-               "train_return": train_return, "val_mean_ratio": vm, "val_p05_ratio": vp}
+        row = {"wall_s": round(self.wall_s, 2), "episodes": self.episodes,
+               "updates": self.agent.updates, "train_return": train_return,
+               "val_mean_ratio": vm, "val_p05_ratio": vp}
         self.curve.append(row)
-        progress = {"episodes": self.episodes, "updates": self.agent.updates, "wall_s": self.wall_s,
-                    "batches": self.batches, "val_mean_ratio": vm, "val_p05_ratio": vp}
+        progress = {"episodes": self.episodes, "updates": self.agent.updates,
+                    "wall_s": self.wall_s, "batches": self.batches, "val_mean_ratio": vm,
+                    "val_p05_ratio": vp}
         # Model selection on the validation set: policy.safetensors is the best seen so far.
         best = self.best_val if np.isfinite(self.best_val) else -np.inf
         score = self.val_score
@@ -268,10 +277,12 @@ class Trainer:
         return row
 
     def _write_curve(self) -> None:
-        lines = [",".join(CURVE_FIELDS)] + [",".join(str(r[k]) for k in CURVE_FIELDS) for r in self.curve]
+        lines = [",".join(CURVE_FIELDS)] + [",".join(str(r[k]) for k in CURVE_FIELDS)
+                                            for r in self.curve]
         atomic_write(self.out / "curve.csv", ("\n".join(lines) + "\n").encode())
-        atomic_write(self.out / "curve.json", json.dumps({"config": self.cfg.to_dict(), "curve": self.curve},
-                                                         indent=1).encode())
+        atomic_write(self.out / "curve.json",
+                     json.dumps({"config": self.cfg.to_dict(), "curve": self.curve},
+                                indent=1).encode())
 
     # ------------------------------------------------------------------ main loop
 
@@ -296,14 +307,15 @@ class Trainer:
             # The training clock counts rollouts and updates only, not validation or checkpoints.
             self.wall_s += time.monotonic() - t0
             bar(cfg.num_envs)
-            due_ep = cfg.val_every_episodes > 0 and self.episodes - last_val_ep >= cfg.val_every_episodes
+            due_ep = (cfg.val_every_episodes > 0
+                      and self.episodes - last_val_ep >= cfg.val_every_episodes)
             due_s = cfg.val_every_s > 0 and self.wall_s - last_val >= cfg.val_every_s
             if due_ep or due_s or row is None:
                 row = self.checkpoint(ret)
                 last_val, last_val_ep = self.wall_s, self.episodes
                 self.log(f"episode {self.episodes:6d}  updates {self.agent.updates:7d}  "
-                         f"return {ret:.4f}  val ratio {row['val_mean_ratio']:.4f} (p05 {row['val_p05_ratio']:.4f})"
-                         f"  {self.wall_s:.0f} s")
+                         f"return {ret:.4f}  val ratio {row['val_mean_ratio']:.4f} "
+                         f"(p05 {row['val_p05_ratio']:.4f})  {self.wall_s:.0f} s")
         bar.close()
         if row is None or row["episodes"] != self.episodes:
             row = self.checkpoint(ret)
