@@ -142,7 +142,8 @@ class Episode:
         """Return the hidden truth decoded, or None without a truth record.
 
         Keys: ``scenario`` and ``channel`` dicts, ``users`` (T+1, K, 2), ``powers`` and
-        ``start`` arrays.
+        ``start`` arrays; where the channel is drawn per episode, ``draw`` (seed, episodes,
+        index: msg_docs/topics.md), from which replay rebuilds that channel.
         """
         if self._truth is None and self.truth_record is not None:
             self._truth = _decode_truth(self.truth_record)

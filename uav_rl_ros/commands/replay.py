@@ -15,9 +15,13 @@
 """`uav-rl replay`: what a recorded tracking run did, and how close it came to the optimum.
 
 For every episode of a bag it prints the slots flown, the return J (the recorded
-``/uav/reward`` summed), the SCA optimum recomputed from the episode's recorded hidden
-truth (the ``uav_rl_ros.episode.<id>`` metadata) and their ratio; ``--plot`` draws one
-episode's recorded trajectory against the optimal one, with the users.
+``/uav/reward`` summed; where the readings carry fading or noise, the end event's
+return, the large-scale J), the optimum recomputed from the episode's recorded hidden
+truth (the ``uav_rl_ros.episode.<id>`` metadata) with ``uav-rl eval``'s yardstick, and
+their ratio; ``--plot`` draws one episode's recorded trajectory against the optimal one,
+with the users. On a channel the SCA cannot model (correlated shadowing, LoS excess
+loss) the yardstick is scored on the episode's own channel, rebuilt from the truth's
+``draw`` record; a bag without it gets the SCA optimum on path loss, and a note says so.
 
 Exit codes: 0 for a tracking run (also one cut short by a crash: it is reported as
 truncated and its complete episodes are shown); 2 for a bag that is readable but not a
@@ -100,46 +104,192 @@ def _truth_arrays(ep):
 
 
 def recorded_trajectory(ep, scn) -> np.ndarray:
-    """(n, 2) UAV positions of an episode: /uav/pose, else dead reckoning of the moves."""
+    """(n, 2) UAV positions of an episode: /uav/pose, else dead reckoning of the moves.
+
+    With the scenario known the moves are flown as the sim flies them (z clipped to
+    [0, V], a non-finite move a hover, the UAV kept in the area), so the path is the
+    flown one, not just the commanded one.
+    """
+    from ..sim import polar_to_xy, sanitize_move
+
     pose = ep.pose
     if np.isfinite(pose).all():
         return pose
     start = np.asarray(scn.start if scn is not None else (0.0, 0.0), float)
-    moves = np.nan_to_num(ep.moves)
-    steps = np.stack([moves[:, 0] * np.cos(moves[:, 1]), moves[:, 0] * np.sin(moves[:, 1])], -1)
-    q = np.vstack([start, start + np.cumsum(steps, axis=0)])
+    z, th = np.nan_to_num(ep.moves).T
+    if scn is not None:
+        z, th = sanitize_move(z, th, scn.max_step)
+    steps = polar_to_xy(z, th)
+    if scn is not None and scn.bounds:
+        (x0, x1), (y0, y1) = scn.area
+        q = [start]
+        for d in steps:
+            q.append(np.clip(q[-1] + d, (x0, y0), (x1, y1)))
+        q = np.array(q)
+    else:
+        q = np.vstack([start, start + np.cumsum(steps, axis=0)])
     return np.where(np.isfinite(pose), pose, q)
+
+
+# ------------------------------------------------------------------------ the yardstick
+
+NO_SEED = ('J optimal of {n} episode(s) is the SCA optimum on path loss only: the bag '
+           'lacks the seed of their channel draw (correlated shadowing / realised LoS), '
+           'so their true channel cannot be rebuilt')
+BAD_SEED = ('J optimal of {n} episode(s) is the SCA optimum on path loss only: their '
+            "recorded channel seed does not reproduce the recorded users")
+
+
+def episode_draw(truth: dict, scn, blocks: dict | None = None):
+    """Return the UserDraw (one episode) named by the truth's ``draw`` record, or a reason.
+
+    ``draw`` {seed, episodes, index} (sim_node writes it) names episode ``index`` of
+    ``eval_users(scenario, episodes, seed)``: regenerated, it gives the episode's users,
+    start and large-scale channel (shadowing fields, LoS states) exactly. The reason is
+    'no seed' without a record and 'bad seed' when the regenerated users are not the
+    recorded ones. ``blocks`` keeps the last block regenerated (episodes share blocks).
+    """
+    from ..evaluate import eval_users
+    from ..scenarios import ScenarioError
+
+    rec = truth.get('draw')
+    if not isinstance(rec, dict):
+        return 'no seed'
+    try:
+        seed, n, i = (int(rec[k]) for k in ('seed', 'episodes', 'index'))
+    except (KeyError, TypeError, ValueError, OverflowError):
+        return 'bad seed'
+    key = (seed, n, json.dumps(truth.get('scenario'), sort_keys=True))
+    block = None if blocks is None else blocks.get(key)
+    if block is None:
+        if not (seed >= 0 and 0 <= i < n):
+            return 'bad seed'
+        try:
+            block = eval_users(scn, n, seed)
+        except (ScenarioError, ValueError, MemoryError):
+            return 'bad seed'
+        if blocks is not None:
+            blocks.clear()
+            blocks[key] = block
+    if not 0 <= i < block.powers.shape[0]:
+        return 'bad seed'
+    one = block.select(slice(i, i + 1))
+    start = truth.get('start', scn.start)
+    if not (np.array_equal(one.tracks[0], truth['users'])
+            and np.array_equal(one.powers[0], truth['powers'])
+            and np.array_equal(one.start_points(scn)[0], np.asarray(start, float))):
+        return 'bad seed'
+    return one
+
+
+def episode_optimum(ep, scn, tracks, powers, blocks: dict | None = None):
+    """(J optimal, trajectory, yardstick, channel draw) of a recorded episode.
+
+    The yardstick is `uav-rl eval`'s (`evaluate.optimal_episode`): the SCA optimum where
+    the large-scale channel is the paper's path loss ('sca'); otherwise the better of the
+    SCA trajectory and the best hover point, scored on the episode's true channel
+    ('true_channel'), the shadowing / LoS draw rebuilt from the truth's ``draw`` record.
+    Without a usable record that channel is unknown and the yardstick is the SCA on path
+    loss alone ('no seed' or 'bad seed'); the draw is then None.
+    """
+    from ..evaluate import optimal_episode, optimal_returns
+
+    ch = scn.channel
+    if ch.is_paper_large_scale or not ch.needs_episode_draw:
+        j, q = optimal_episode(scn, tracks, powers)   # nothing drawn: eval passes no draw
+        return j, q, 'sca' if ch.is_paper_large_scale else 'true_channel', None
+    one = episode_draw(ep.truth, scn, blocks)
+    if isinstance(one, str):
+        plain = replace(scn, channel=replace(ch, shadowing_std_db=0.0, los_model='none'))
+        j, q = optimal_episode(plain, tracks, powers)
+        return j, q, one, None
+    js, qs = optimal_returns(scn, one)
+    return float(js[0]), qs[0], 'true_channel', one.channel
 
 
 # ------------------------------------------------------------------------ the report
 
+def _noisy_readings(ep) -> bool:
+    """Tell whether the episode's /uav/reward readings carry fading or noise (not J's rate)."""
+    try:
+        scn = truth_scenario({'scenario': json.loads((ep.truth_record or {})['scenario'])})
+    except (KeyError, TypeError, ValueError):
+        return False
+    return scn is not None and not scn.channel.is_deterministic
+
+
 def _episode_return(ep):
+    """J: the recorded rewards summed, or the end event's return where they are noisy.
+
+    Where the readings carry fading or noise, their sum is not J: the end event's return
+    is the large-scale J the sim counted (`sim.BatchedSim.true_rate`), as `uav-rl eval`.
+    """
+    if _noisy_readings(ep):
+        return ep.ret
     if len(ep.reward) and np.isfinite(ep.reward).all():
         return float(ep.reward.sum())
     return ep.ret
 
 
-def analyse(episodes, *, optimum: bool = True, bar=None) -> list[dict]:
-    """One row per episode: slots, J, end-event return, J optimal and ratio (None if unknown)."""
-    from ..evaluate import optimal_episode
+def _flown_return(ep, scn, tracks, powers, draw):
+    """J of the recorded path on the episode's true large-scale channel, None if unknown."""
+    from ..channel import large_scale_return
 
-    rows = []
+    if not (np.isfinite(ep.pose).all() or np.isfinite(ep.moves).all()):
+        return None
+    if scn.channel.needs_episode_draw and draw is None:
+        return None
+    traj = recorded_trajectory(ep, scn)
+    return large_scale_return(traj, tracks, powers, scn.channel, draw)
+
+
+def analyse(episodes, *, optimum: bool = True, bar=None) -> list[dict]:
+    """One row per episode: slots, J, end-event return, J optimal and ratio (None if unknown).
+
+    J optimal is `uav-rl eval`'s yardstick (`episode_optimum`; ``yardstick`` names it);
+    ``flown_return`` is the recorded path's J on the episode's true channel, a check of J.
+    """
+    rows, blocks = [], {}
     for ep in episodes:
         row = {'episode': ep.episode, 'slots': max(len(ep.slot) - 1, 0),
                'horizon': ep.horizon, 'num_users': ep.num_users, 'complete': bool(ep.complete),
                'return': _episode_return(ep), 'end_return': ep.ret,
-               'optimal_return': None, 'ratio': None, 'truth': ep.truth_record is not None}
+               'optimal_return': None, 'ratio': None, 'truth': ep.truth_record is not None,
+               'yardstick': None, 'flown_return': None}
         got = _truth_arrays(ep) if ep.complete and optimum else None
         if got is not None:
             scn, tracks, powers = got
-            j_opt, _ = optimal_episode(scn, tracks, powers)
+            j_opt, _, row['yardstick'], draw = episode_optimum(ep, scn, tracks, powers, blocks)
             row['optimal_return'] = float(j_opt)
             if row['return'] is not None and j_opt > 0:
                 row['ratio'] = row['return'] / float(j_opt)
+            row['flown_return'] = _flown_return(ep, scn, tracks, powers, draw)
         if bar is not None:
             bar(1)
         rows.append(row)
     return rows
+
+
+def _disagrees(row) -> bool:
+    j, flown = row['return'], row['flown_return']
+    if j is None or flown is None:
+        return False
+    return not math.isclose(j, flown, rel_tol=1e-9, abs_tol=1e-9)
+
+
+def _notes(rows) -> list[str]:
+    """List the caveats of a report, each once: optima on path loss only, J off its path."""
+    notes = []
+    for reason, text in (('no seed', NO_SEED), ('bad seed', BAD_SEED)):
+        n = sum(r['yardstick'] == reason for r in rows)
+        if n:
+            notes.append(text.format(n=n))
+    bad = [r['episode'] for r in rows if _disagrees(r)]
+    if bad:
+        notes.append(f'J of episode(s) {", ".join(map(str, bad[:5]))}'
+                     f'{" ..." if len(bad) > 5 else ""} is not the J of the recorded path '
+                     'on the true channel (lost or reordered messages?)')
+    return notes
 
 
 def _fmt(x, spec):
@@ -171,7 +321,6 @@ def _foreign(bag, path, as_json: bool, reason: str) -> int:
 
 
 def _plot(path, episodes, rows, index, bag_path) -> Path:
-    from ..evaluate import optimal_episode
     from ..plots import trajectory_figure
 
     if not episodes:
@@ -189,7 +338,7 @@ def _plot(path, episodes, rows, index, bag_path) -> Path:
     trajectories = {'recorded': recorded_trajectory(ep, scn)}
     returns = {'recorded': row['return'] if row['return'] is not None else float('nan')}
     if ep.complete:
-        j_opt, q_opt = optimal_episode(scn, tracks, powers)
+        j_opt, q_opt, _, _ = episode_optimum(ep, scn, tracks, powers)
         trajectories['optimal'] = np.asarray(q_opt)
         returns['optimal'] = float(j_opt)
     switch = scn.mobility.switch_slot if scn.mobility.model == 'two_stage' else None
@@ -259,6 +408,7 @@ def _run(args: argparse.Namespace) -> int:
     }
     if not math.isfinite(summary['mean_return']):
         summary['mean_return'] = None
+    summary['notes'] = _notes(rows)
     if args.json:
         print(json.dumps(summary))
         return 0
@@ -276,10 +426,14 @@ def _run(args: argparse.Namespace) -> int:
         note = '' if r['complete'] else '  partial'
         if r['complete'] and not r['truth'] and not args.no_optimal:
             note = '  no truth recorded'
+        elif _disagrees(r):
+            note = f'  J is not the flown path\'s J {r["flown_return"]:.5f} on the true channel'
         print(f'{r["episode"]:>8} {r["slots"]:>6} {_fmt(r["return"], ".5f"):>10} '
               f'{_fmt(r["optimal_return"], ".5f"):>10} {_fmt(r["ratio"], ".4f"):>7}{note}')
     if ratios:
         print(f'mean ratio J / J optimal {summary["mean_ratio"]:.4f} over {len(ratios)} episodes')
+    for line in summary['notes']:
+        print(f'note: {line}')
     if plotted:
         print(f'plot: {plotted}')
     return 0
@@ -289,12 +443,13 @@ COMMAND = Subcommand(
     'replay',
     help='summarise a recorded tracking run (MCAP bag): J per episode vs the optimum',
     description='Read a tracking run recorded by recorder_node (a .mcap file or a rosbag2\n'
-                'bag directory) and print, per episode, the slots flown, the return J, the SCA\n'
-                'optimum recomputed from the recorded hidden truth and the ratio J / J optimal,\n'
-                'then the mean ratio. A file cut short by a crash is read up to the cut and\n'
-                'reported as truncated. A bag that is not a tracking run gets a summary of its\n'
-                'topics and exit code 2; a file that is not a readable bag gets one error line\n'
-                'and exit code 2.',
+                'bag directory) and print, per episode, the slots flown, the return J, the\n'
+                'optimum recomputed from the recorded hidden truth (the yardstick of uav-rl\n'
+                'eval: on a shadowed or LoS channel, scored on the episode\'s own channel) and\n'
+                'the ratio J / J optimal, then the mean ratio. A file cut short by a crash is\n'
+                'read up to the cut and reported as truncated. A bag that is not a tracking run\n'
+                'gets a summary of its topics and exit code 2; a file that is not a readable\n'
+                'bag gets one error line and exit code 2.',
     example='uav-rl replay tracking_2025-01-01_12-00-00.mcap\n'
             'uav-rl replay runs/flight1 --json\n'
             'uav-rl replay run.mcap --plot run.png --episode 2',

@@ -20,7 +20,10 @@ seeds its simulator, so a lockstep run of ``episodes = N, seed = S`` flies the e
 of ``uav-rl eval --episodes N --seed S`` and, given the same moves, earns the same J.
 With ``episodes = 0`` (run forever) the users come in blocks of :data:`BLOCK` episodes;
 block 0 is ``eval_users(scenario, BLOCK, seed)`` and block b > 0 uses
-:func:`block_seed` ``(seed, b)``.
+:func:`block_seed` ``(seed, b)``. Where the channel is drawn per episode (correlated
+shadowing, realised LoS) each truth names that draw (``draw``: seed, episodes, index), so
+a replay can rebuild the episode's large-scale channel, which the users' draw holds and
+the truth's arrays do not.
 
 A deterministic channel (the paper's) is simulated with one environment. A random one
 (shadowing, fading, RSS noise) is simulated with the whole block in the batch, the
@@ -155,6 +158,9 @@ class SimCore:
         given = self._given
         self._users = given if given is not None else eval_users(self.scenario, n, s)
         self._block_channel_seed = channel_seed(s)
+        # Only a channel drawn per episode needs it: the paper's truth stays as it was.
+        named = given is None and self.scenario.channel.needs_episode_draw
+        self._block_draw = {'seed': s, 'episodes': n} if named else None
         self._block = block
 
     def begin_episode(self) -> list:
@@ -184,14 +190,21 @@ class SimCore:
         start = {'event': 'start', 'episode': e, 'slot': 0, 'horizon': scn.horizon,
                  'num_users': k, 'max_step': scn.max_step, 'start': q0}
         row = self._row
-        truth = self._truth_json(e, self._users.tracks[i], self._users.powers[i], q0)
+        draw = None if self._block_draw is None else {**self._block_draw, 'index': i}
+        truth = self._truth_json(e, self._users.tracks[i], self._users.powers[i], q0, draw)
         events = [Event('episode', start), Event('truth', truth),
                   Event('markers', self.user_positions().copy())]
         events.append(Event('slot', self._slot(obs.rss_dbw[row], obs.reward[row])))
         return events
 
-    def _truth_json(self, episode: int, tracks: np.ndarray, powers: np.ndarray, start) -> str:
+    def _truth_json(self, episode: int, tracks: np.ndarray, powers: np.ndarray, start,
+                    draw: dict | None = None) -> str:
         """Encode the /sim/truth JSON of an episode: users (T+1, K, 2), powers, scenario.
+
+        ``draw`` {seed, episodes, index}: the episode is episode ``index`` of
+        ``eval_users(scenario, episodes, seed)``, which also holds its large-scale channel
+        (shadowing fields, LoS draws), so a replay can rebuild that channel exactly. None
+        (not written) for users handed to the core and for a channel with nothing drawn.
 
         Exactly ``json.dumps`` of the dict, but each distinct slot of the track is encoded
         once: static users repeat one slot T+1 times, and at K = 500 encoding every slot
@@ -200,6 +213,8 @@ class SimCore:
         scn = self.scenario
         head = {'episode': episode, 'scenario': scn.to_dict(),
                 'channel': scn.to_dict()['channel'], 'start': list(start)}
+        if draw is not None:
+            head['draw'] = draw
         encoded, parts = {}, []
         for slot in tracks:
             key = slot.tobytes()
