@@ -209,3 +209,21 @@ def test_paper_channel_replay_is_unchanged(run_cli, tmp_path):
             optimal_episode(scn, users.tracks[i], users.powers[i])[0], rel=1e-9)
         assert row["return"] == pytest.approx(rewards[i].sum(), rel=1e-12)
         assert row["flown_return"] == pytest.approx(returns[i], rel=1e-9)
+
+
+def test_simulated_logs_name_the_draw_as_sim_node_does(run_cli, tmp_path):
+    # `uav-rl logs` / simulate_to_bag writes the truth itself: a shadowed run from it is
+    # scored on its own channel too, not on path loss with a note.
+    from uav_rl_ros.baselines import make_baseline
+    from uav_rl_ros.learner.logs import simulate_to_bag
+
+    scn = _scenario(SHADOWED)
+    path = tmp_path / "sim.mcap"
+    simulate_to_bag(path, scn, EPISODES, make_baseline("es_filtered", scn), seed=SEED)
+    eval_opt, _ = optimal_returns(scn, eval_users(scn, EPISODES, SEED))
+    out = _replay(run_cli, path)
+    assert out["notes"] == []
+    for i, row in enumerate(out["per_episode"]):
+        assert row["yardstick"] == "true_channel"
+        assert row["optimal_return"] == pytest.approx(eval_opt[i], abs=1e-6)
+        assert row["flown_return"] == pytest.approx(row["return"], rel=1e-9)

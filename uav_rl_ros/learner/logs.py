@@ -276,7 +276,10 @@ def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, blo
                         "channel": json.dumps(scn_dict["channel"]),
                         "start": json.dumps(start),
                         "users": json.dumps(users.tracks[i].tolist()),
-                        "powers": json.dumps(users.powers[i].tolist())})
+                        "powers": json.dumps(users.powers[i].tolist()),
+                        # as sim_node names it: the draw that holds this episode's channel
+                        **({"draw": json.dumps({"seed": s, "episodes": n, "index": i})}
+                           if scn.channel.needs_episode_draw else {})})
                 for t in range(T + 1):
                     base = t_ns + t * period
                     w.write("/uav/reward", encode_float64(rew[i, t - 1] if t else rew0[i]),
