@@ -24,6 +24,7 @@ The loads of issue 7 are the defaults: 50 Hz with K = 15 users and 10 Hz with K 
     .venv/bin/python bench/bench_soak.py                    # 2 x 10 minutes
     .venv/bin/python bench/bench_soak.py --minutes 0.5      # a quick check
     .venv/bin/python bench/bench_soak.py --loads 50:15 --minutes 30 --json soak.json
+    .venv/bin/python bench/bench_soak.py --transport rclpy  # nodes on rclpy (Jazzy sourced)
 """
 from __future__ import annotations
 
@@ -97,8 +98,12 @@ def slope_mb_per_min(samples) -> float:
     return float(np.polyfit(t / 60.0, m, 1)[0])
 
 
-def soak(rate: float, k: int, seconds: float, sample_s: float, folder: Path) -> dict:
+def soak(rate: float, k: int, seconds: float, sample_s: float, folder: Path,
+         transport: str = "dds") -> dict:
     env = node_env()
+    env["UAV_RL_TRANSPORT"] = transport
+    if transport == "rclpy":
+        env["RMW_IMPLEMENTATION"] = "rmw_cyclonedds_cpp"   # the wire this process reads
     os.environ["CYCLONEDDS_URI"] = LOOPBACK_CYCLONEDDS_URI
     wire = Wire(int(env["ROS_DOMAIN_ID"]))
     rss_reader = wire.reader("rt/uav/rss", "F64Array", depth=100000)
@@ -140,7 +145,7 @@ def soak(rate: float, k: int, seconds: float, sample_s: float, folder: Path) -> 
                 except AssertionError:
                     p.kill()
         wire.close()
-    return summarise(rate, k, rss_rows, cmd_ts, memory, seconds)
+    return {"transport": transport, **summarise(rate, k, rss_rows, cmd_ts, memory, seconds)}
 
 
 def summarise(rate, k, rss_rows, cmd_ts, memory, seconds) -> dict:
@@ -190,7 +195,8 @@ def summarise(rate, k, rss_rows, cmd_ts, memory, seconds) -> dict:
 
 
 def print_result(r: dict):
-    print(f"\n== realtime {r['rate_hz']:g} Hz, K = {r['users']} users, {r['span_s']:.1f} s ==")
+    print(f"\n== realtime {r['rate_hz']:g} Hz, K = {r['users']} users, {r['span_s']:.1f} s, "
+          f"{r.get('transport', 'dds')} transport ==")
     print(f"slots   {r['ticks']} ticks of {r['ticks_expected']} expected, missed "
           f"{r['missed_ticks']} ({r['rss_published']} /uav/rss with the episodes' slot 0); "
           f"{r['episodes_completed']} episodes of T = {HORIZON}")
@@ -198,11 +204,12 @@ def print_result(r: dict):
           f"ms; {r['late_ticks']} later than 1.5 periods")
     share = r["answered_in_time"] / max(1, r["to_answer"])
     print(f"answers {r['answered_in_time']} of {r['to_answer']} slots before the next tick "
-          f"({100 * share:.2f} %); latency p50 {r['answer_ms_p50']} ms, p99 {r['answer_ms_p99']} ms")
+          f"({100 * share:.2f} %); latency p50 {r['answer_ms_p50']} ms, "
+          f"p99 {r['answer_ms_p99']} ms")
     for name, m in r["memory_mb"].items():
         print(f"memory  {name:12s} start {m['start']} MB, end {m['end']} MB, max {m['max']} MB, "
-              f"trend {m['growth_per_min']:+.3f} MB/min, second half {m['growth_per_min_2nd_half']:+.3f} "
-              f"MB/min ({m['samples']} samples)")
+              f"trend {m['growth_per_min']:+.3f} MB/min, "
+              f"second half {m['growth_per_min_2nd_half']:+.3f} MB/min ({m['samples']} samples)")
 
 
 def main(argv=None) -> int:
@@ -213,6 +220,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sample-s", type=float, default=10.0,
                     help="memory sampling period in seconds (default 10)")
     ap.add_argument("--json", help="also write the results to this file")
+    ap.add_argument("--transport", choices=("dds", "rclpy"), default="dds",
+                    help="the nodes' backend (rclpy needs a sourced Jazzy; default dds)")
     args = ap.parse_args(argv)
     if args.minutes <= 0:
         ap.error(f"--minutes {args.minutes}: must be > 0")
@@ -227,7 +236,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for rate, k in loads:
             r = soak(rate, k, args.minutes * 60.0, min(args.sample_s, args.minutes * 6.0),
-                     Path(tmp))
+                     Path(tmp), args.transport)
             print_result(r)
             results.append(r)
     if args.json:

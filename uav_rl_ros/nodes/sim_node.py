@@ -35,6 +35,7 @@ the other nodes may run with ``use_sim_time:=true``; on sim_node itself that is 
     sim_node --ros-args -p scenario:=two-stage -p episodes:=5 -p slot_rate:=0
 """
 
+import ctypes
 import json
 import math
 import sys
@@ -68,6 +69,10 @@ LIVE = ('frame_id', 'retransmit_s', 'exit_when_done')
 """Parameters ``ros2 param set`` changes while sim_node runs; the rest are read-only."""
 CLOCK_SOURCE = ('sim_node is the simulation clock (it publishes /clock); set use_sim_time '
                 'on the other nodes')
+M_MMAP_THRESHOLD = -3
+"""glibc's mallopt parameter number (malloc.h)."""
+MMAP_THRESHOLD = 128 * 1024
+"""glibc's default mmap threshold, pinned (see :func:`pin_mmap_threshold`)."""
 
 
 def check_parameters(v: dict):
@@ -333,7 +338,25 @@ def _exit():
     raise SystemExit(0)
 
 
+def pin_mmap_threshold() -> bool:
+    """Keep glibc's mmap threshold at its default; True where it was set.
+
+    SimCore draws its users a block of episodes at a time (1.8 MB at K = 15, T = 75) and
+    frees the previous block. glibc raises its threshold to the size of the first mmapped
+    chunk freed, so from the third block on the arrays go to the main heap, where the
+    small long-lived allocations made in between pin them: the heap grows by a few blocks'
+    size and never shrinks (the +1.6 MB step of the 10-minute soak). A pinned threshold
+    keeps them mmapped, returned to the system when freed.
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):   # not glibc: nothing to pin
+        return False
+    return mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD) == 1
+
+
 def main(args=None):
+    pin_mmap_threshold()
     return transport.run_node(SimNode, args)
 
 

@@ -12,8 +12,9 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Transport backend on the ``cyclonedds`` PyPI binding, speaking ROS 2 Jazzy's wire
-conventions (rmw_cyclonedds): topics ``rt/<name>``, DDS type names
+"""Transport backend on the ``cyclonedds`` PyPI binding, speaking ROS 2 Jazzy's wire.
+
+It follows rmw_cyclonedds' conventions: topics ``rt/<name>``, DDS type names
 ``pkg::msg::dds_::Name_``, XCDR1 payloads, ``typehash=RIHS01_...;`` in endpoint
 USER_DATA, ``enclave=/;`` in participant USER_DATA and a ``ros_discovery_info`` sample
 listing this process's nodes with their reader and writer GIDs, so ROS 2 tools on the
@@ -62,9 +63,13 @@ _TAKE_BATCH = 64
 _MAX_WAIT_NS = 50_000_000      # wake at least this often so signals are noticed
 _MAX_BLOCKING_NS = 1_000_000_000  # reliable write blocking bound (rmw uses infinity)
 EXIT_EXCEPTIONS = (KeyboardInterrupt,)
-# rcl's QoS for /rosout (rcl_qos_profile_rosout_default, less its 10 s lifespan) and
-# for /parameter_events and services (rmw_qos_profile_parameter_events / services).
+# rcl's QoS for /rosout (rcl_qos_profile_rosout_default) and for /parameter_events and
+# services (rmw_qos_profile_parameter_events / services).
 ROSOUT_QOS = QoS(depth=1000, reliable=True, transient_local=True)
+ROSOUT_LIFESPAN_NS = 10 * 10**9
+"""rcl's 10 s /rosout lifespan. Without it the transient-local history keeps the last
+1000 lines for late joiners: a node logging a line per episode grows by that history
+for half an hour (sim_node at 50 Hz: +0.1 MB/min in the 10-minute soak)."""
 PARAMETER_EVENTS_QOS = QoS(depth=1000, reliable=True, transient_local=False)
 SERVICE_QOS = QoS(depth=10, reliable=True, transient_local=False)
 _REPLY_WAIT_NS = 2_000_000_000   # how long a reply waits for the client's reader to match
@@ -114,9 +119,13 @@ def _domain_id() -> int:
     return value
 
 
-def _endpoint_qos(qos: QoS, ros_type: str, user_data: str = '') -> Qos:
-    """rmw_cyclonedds' create_readwrite_qos for the knobs QoS carries; ``user_data``
-    goes before the type hash (``serviceid=...;`` for service endpoints)."""
+def _endpoint_qos(qos: QoS, ros_type: str, user_data: str = '',
+                  lifespan_ns: int | None = None) -> Qos:
+    """Build rmw_cyclonedds' create_readwrite_qos for the knobs QoS carries.
+
+    ``user_data`` goes before the type hash (``serviceid=...;`` for service endpoints);
+    ``lifespan_ns`` None is rmw's infinite lifespan.
+    """
     policies = [
         Policy.History.KeepLast(qos.depth),
         (Policy.Reliability.Reliable(max_blocking_time=_MAX_BLOCKING_NS) if qos.reliable
@@ -131,6 +140,8 @@ def _endpoint_qos(qos: QoS, ros_type: str, user_data: str = '') -> Qos:
             cleanup_delay=0, history=Policy.History.KeepLast(qos.depth),
             max_samples=-1, max_instances=-1, max_samples_per_instance=-1))
     type_hash = msgs.TYPE_HASHES.get(ros_type)
+    if lifespan_ns is not None:
+        policies.append(Policy.Lifespan(lifespan_ns))
     if type_hash:
         user_data += f'typehash={type_hash};'
     if user_data:
@@ -243,14 +254,16 @@ def _write(writer_ref: int, data: bytes):
 class DdsPublisher:
     """Writer for one topic; ``publish(msg)`` or ``publish_raw(cdr_bytes)``."""
 
-    def __init__(self, node: 'DdsNode', ros_type: str, topic: str, qos: QoS):
+    def __init__(self, node: 'DdsNode', ros_type: str, topic: str, qos: QoS,
+                 lifespan_ns: int | None = None):
         self.ros_type = msgs.normalize_type_name(ros_type)
         self.msg_type = message_class(self.ros_type)
         self.topic_name = node.resolve_topic(topic)
         self.qos = qos
         part = node._part
         dds_topic = part.topic('rt' + self.topic_name, self.msg_type)
-        self._writer = DataWriter(part.dp, dds_topic, qos=_endpoint_qos(qos, self.ros_type))
+        self._writer = DataWriter(part.dp, dds_topic, qos=_endpoint_qos(
+            qos, self.ros_type, lifespan_ns=lifespan_ns))
         self._ref = self._writer._ref
         self.gid = self._writer.guid.bytes
 
@@ -345,7 +358,7 @@ class DdsTimer:
 
 
 def _user_data(endpoint, key: str):
-    """The ``key=value;`` entry of a discovered endpoint's USER_DATA, or None."""
+    """Return the ``key=value;`` entry of a discovered endpoint's USER_DATA, or None."""
     for policy in endpoint.qos if endpoint is not None else ():
         if isinstance(policy, Policy.Userdata):
             for entry in bytes(policy.data).decode('utf-8', 'replace').split(';'):
@@ -356,10 +369,13 @@ def _user_data(endpoint, key: str):
 
 
 class DdsService:
-    """A service server in rmw_cyclonedds' format: requests on ``rq<name>Request``,
-    replies on ``rr<name>Reply``, each sample the request header (client id, sequence
-    number) followed by the request or reply fields. ``handler(request)`` returns the
-    reply (header fields are copied from the request)."""
+    """A service server in rmw_cyclonedds' format.
+
+    Requests come on ``rq<name>Request``, replies go on ``rr<name>Reply``, each sample
+    the request header (client id, sequence number) followed by the request or reply
+    fields. ``handler(request)`` returns the reply (header fields are copied from the
+    request).
+    """
 
     def __init__(self, node: 'DdsNode', srv_type: str, name: str, handler):
         self.srv_type = srv_type
@@ -443,8 +459,11 @@ class DdsService:
 
 
 class DdsLogger(StderrLogger):
-    """rcutils' console format on stderr, and every line that passes the level on
-    /rosout as rcl_interfaces/msg/Log (with the caller's file, function and line)."""
+    """Logger: rcutils' console format on stderr, and /rosout.
+
+    Every line that passes the level also goes to /rosout as rcl_interfaces/msg/Log
+    (with the caller's file, function and line).
+    """
 
     def __init__(self, name: str, level, publish):
         super().__init__(name, level)
@@ -472,7 +491,7 @@ def _reply(service: str) -> type:
 
 
 def _to_value(value) -> 'msgs.ParameterValue':
-    """A plain parameter value as rcl_interfaces/msg/ParameterValue."""
+    """Wrap a plain parameter value as rcl_interfaces/msg/ParameterValue."""
     kind = parameter_type(value)
     field_name = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value',
                   6: 'bool_array_value', 7: 'integer_array_value',
@@ -521,7 +540,8 @@ class DdsNode:
         self._waitset.attach(self._wake)
         self._part.nodes.append(self)
         # What every rclpy node has: /rosout, /parameter_events, the parameter services.
-        self._rosout = self._add_publisher('rcl_interfaces/msg/Log', '/rosout', ROSOUT_QOS)
+        self._rosout = self._add_publisher('rcl_interfaces/msg/Log', '/rosout', ROSOUT_QOS,
+                                           ROSOUT_LIFESPAN_NS)
         self._parameter_events = self._add_publisher(
             'rcl_interfaces/msg/ParameterEvent', '/parameter_events', PARAMETER_EVENTS_QOS)
         self.logger = DdsLogger(logger_name, level, self._publish_log)
@@ -544,9 +564,11 @@ class DdsNode:
 
     def declare_parameters(self, defaults: dict, validate=None, live=(), on_change=None,
                            descriptions=None) -> dict:
-        """Declare, type and validate ``defaults`` (name -> default); names in ``live``
-        may be set while running (``on_change(changed)`` applies them), the others are
-        read-only. Returns the values in force."""
+        """Declare, type and validate ``defaults`` (name -> default).
+
+        Names in ``live`` may be set while running (``on_change(changed)`` applies
+        them), the others are read-only. Returns the values in force.
+        """
         return self._declare(defaults, validate, live, on_change, descriptions)
 
     def _declare(self, defaults, validate, live, on_change, descriptions):
@@ -562,7 +584,7 @@ class DdsNode:
         return dict(values)
 
     def refuse_sim_time(self, reason: str):
-        """This node owns time: ``use_sim_time`` true is refused (now and when set)."""
+        """Refuse ``use_sim_time`` true (now and when set): this node owns time."""
         self._sim_time_reason = reason
 
     def _check_sim_time(self, values):
@@ -658,8 +680,9 @@ class DdsNode:
         self._part.announce()
         return pub
 
-    def _add_publisher(self, ros_type: str, topic: str, qos: QoS) -> DdsPublisher:
-        pub = DdsPublisher(self, ros_type, topic, qos)
+    def _add_publisher(self, ros_type: str, topic: str, qos: QoS,
+                       lifespan_ns: int | None = None) -> DdsPublisher:
+        pub = DdsPublisher(self, ros_type, topic, qos, lifespan_ns)
         self._pubs.append(pub)
         return pub
 
@@ -698,8 +721,10 @@ class DdsNode:
             self._run_once(_MAX_WAIT_NS)
 
     def spin_once(self, timeout_s: float | None = None):
-        """Wait up to ``timeout_s`` (None: until there is work) and run everything
-        that is ready: all taken samples and due timers."""
+        """Wait up to ``timeout_s`` (None: until there is work), run what is ready.
+
+        That is all taken samples and due timers.
+        """
         deadline = None if timeout_s is None else time.monotonic_ns() + int(timeout_s * 1e9)
         while self._alive and not _shutdown.is_set():
             remaining = _MAX_WAIT_NS if deadline is None else deadline - time.monotonic_ns()
