@@ -39,13 +39,6 @@ PEP257_IGNORE = ("D100", "D101", "D102", "D103", "D104", "D105", "D106", "D107",
                  "D203", "D213", "D404")
 
 DEBT: dict[str, dict[str, int]] = {
-    "bench/bench_soak.py": {"E501": 2},
-    "uav_rl_ros/transport/__init__.py": {"D205": 3, "D209": 3, "D400": 3, "D401": 2, "D415": 3},
-    "uav_rl_ros/transport/common.py": {"D204": 1, "D205": 8, "D209": 8, "D400": 8, "D401": 3, "D415": 8},
-    "uav_rl_ros/transport/dds_backend.py": {"D205": 6, "D209": 5, "D400": 6, "D401": 3, "D415": 6},
-    "uav_rl_ros/transport/rclpy_backend.py": {"D205": 3, "D209": 2, "D400": 3, "D401": 3, "D403": 1, "D415": 3},
-    "uav_rl_ros/transport/ros_args.py": {"D204": 2, "D205": 4, "D209": 4, "D400": 4, "D415": 4},
-    "uav_rl_ros/transport/testing.py": {"D401": 2},
 }
 
 

@@ -109,22 +109,29 @@ def backend_name() -> str:
 
 def create_node(name: str, args: list[str] | None = None, *, transport: str | None = None,
                 namespace: str = ''):
-    """A node named ``name`` (before ``__node`` remaps) configured from ``args``
-    (``sys.argv`` when None). ``transport``: 'auto' | 'rclpy' | 'dds'."""
+    """Create a node named ``name`` (before ``__node`` remaps) on the chosen backend.
+
+    It is configured from ``args`` (``sys.argv`` when None); ``transport``: 'auto' |
+    'rclpy' | 'dds'.
+    """
     backend = _select(transport)
     cls = backend.RclpyNode if hasattr(backend, 'RclpyNode') else backend.DdsNode
     return cls(name, args, namespace)
 
 
 def msg(ros_type: str) -> type:
-    """The message class for ``ros_type`` ('geometry_msgs/msg/Twist' or
-    'geometry_msgs/Twist') on the active backend."""
+    """Return the active backend's message class for ``ros_type``.
+
+    Both 'geometry_msgs/msg/Twist' and 'geometry_msgs/Twist' are accepted.
+    """
     return _current().message_class(ros_type)
 
 
 def serialize(message) -> bytes:
-    """CDR bytes (with the 4-byte encapsulation header) of a message of the active
-    backend."""
+    """Serialise a message of the active backend to CDR bytes.
+
+    The bytes start with the 4-byte encapsulation header.
+    """
     return _current().serialize(message)
 
 

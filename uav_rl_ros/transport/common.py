@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Pieces both transport backends share: QoS presets, user-error types, the logger
-front end and parameter typing. Nothing here touches a middleware."""
+"""Pieces both transport backends share.
+
+QoS presets, user-error types, the logger front end and parameter typing. Nothing here
+touches a middleware.
+"""
 
 import signal
 import sys
@@ -35,8 +38,10 @@ shutdown_event = threading.Event()
 
 
 def install_signal_handlers():
-    """Make SIGINT/SIGTERM request a clean shutdown instead of raising; returns a
-    function restoring the previous handlers. (rclpy.init installs its own.)"""
+    """Make SIGINT/SIGTERM request a clean shutdown instead of raising.
+
+    Returns a function restoring the previous handlers. (rclpy.init installs its own.)
+    """
     previous = {}
 
     def handler(signum, frame):
@@ -65,6 +70,7 @@ class TransportError(RuntimeError):
 @dataclass(frozen=True)
 class QoS:
     """The QoS knobs this suite uses. ``depth`` is the keep-last history depth."""
+
     depth: int = 10
     reliable: bool = True
     transient_local: bool = False
@@ -74,7 +80,7 @@ class QoS:
             raise ValueError(f'QoS depth must be a positive int, got {self.depth!r}')
 
     def best_effort(self) -> 'QoS':
-        """The same profile with best-effort reliability."""
+        """Return the same profile with best-effort reliability."""
         return replace(self, reliable=False)
 
     def with_depth(self, depth: int) -> 'QoS':
@@ -95,8 +101,10 @@ SEVERITY_LEVELS = _SEVERITY
 
 
 class LoggerBase:
-    """info/warning/error/debug/fatal plus ``warn_throttled``; backends implement
-    ``_emit(severity, msg)``."""
+    """Logger front end: info/warning/error/debug/fatal plus ``warn_throttled``.
+
+    Backends implement ``_emit(severity, msg)``.
+    """
 
     def __init__(self):
         self._throttle: dict[str, float] = {}
@@ -119,8 +127,10 @@ class LoggerBase:
         self._emit('fatal', msg)
 
     def warn_throttled(self, key: str, period_s: float, msg: str) -> bool:
-        """Log ``msg`` as a warning at most once per ``period_s`` for each ``key``;
-        returns whether it was logged."""
+        """Log ``msg`` as a warning at most once per ``period_s`` for each ``key``.
+
+        Returns whether it was logged.
+        """
         now = time.monotonic()
         last = self._throttle.get(key)
         if last is not None and now - last < period_s:
@@ -180,8 +190,11 @@ def check_parameter_defaults(defaults: dict):
 
 
 def coerce_parameter(name: str, default, value):
-    """``value`` typed like ``default``: ints are promoted where a float is declared
-    (also inside lists); anything else that differs raises ParameterError."""
+    """Return ``value`` typed like ``default``.
+
+    Ints are promoted where a float is declared (also inside lists); anything else that
+    differs raises ParameterError.
+    """
     if isinstance(value, tuple) or type(value).__name__ == 'array':
         value = list(value)
 
@@ -223,7 +236,7 @@ def coerce_parameter(name: str, default, value):
 
 
 def resolve_parameters(defaults: dict, overrides: dict, validate=None) -> dict:
-    """Declared defaults with overrides applied, typed and validated."""
+    """Apply overrides to declared defaults, typed and validated."""
     defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}
     check_parameter_defaults(defaults)
     values = {name: coerce_parameter(name, default, overrides.get(name, default))
@@ -236,8 +249,10 @@ def resolve_parameters(defaults: dict, overrides: dict, validate=None) -> dict:
 
 
 def parameter_type(default) -> int:
-    """The rcl_interfaces ParameterType of a declared default (3 = double, 9 =
-    string array, ...)."""
+    """Return the rcl_interfaces ParameterType of a declared default.
+
+    3 = double, 9 = string array, ...
+    """
     scalar = {'bool': 1, 'int': 2, 'float': 3, 'string': 4}
     if isinstance(default, list):
         return scalar[_kind_name(default[0]) if default else 'string'] + 5
@@ -263,8 +278,10 @@ class ParameterStore:
 
     def declare(self, defaults: dict, overrides: dict, validate=None, live=(),
                 on_change=None, descriptions=None, validate_now: bool = True) -> dict:
-        """Declare ``defaults`` with ``overrides`` applied; ``validate`` runs now (unless
-        ``validate_now`` is false) and on every set."""
+        """Declare ``defaults`` with ``overrides`` applied.
+
+        ``validate`` runs now (unless ``validate_now`` is false) and on every set.
+        """
         defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}
         already = [n for n in defaults if n in self.defaults]
         if already:
@@ -284,8 +301,10 @@ class ParameterStore:
         return name in self.defaults and name not in self.live
 
     def check(self, changes: dict):
-        """None if ``changes`` (name -> value) can be applied, else the reason; the
-        values are typed in place (int -> float where a float is declared)."""
+        """Return None if ``changes`` (name -> value) can be applied, else the reason.
+
+        The values are typed in place (int -> float where a float is declared).
+        """
         pending = dict(self.values)
         for name, value in list(changes.items()):
             if name not in self.defaults:

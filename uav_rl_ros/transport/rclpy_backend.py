@@ -12,9 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Transport backend on rclpy (ROS 2 Jazzy): a thin wrapper over ``rclpy.node.Node``
-with the same surface as the DDS backend. ``transport/__init__`` imports it only when
-rclpy is importable; nothing else in the package touches rclpy.
+"""Transport backend on rclpy (ROS 2 Jazzy).
+
+A thin wrapper over ``rclpy.node.Node`` with the same surface as the DDS backend.
+``transport/__init__`` imports it only when rclpy is importable; nothing else in the
+package touches rclpy.
 
 Parameters are declared statically typed, with a ``ParameterDescriptor`` that says
 whether they are read-only: overrides (``-p``, params files) are read from the node's
@@ -79,8 +81,10 @@ def try_shutdown():
 
 
 def shutting_down() -> bool:
-    """True once SIGINT/SIGTERM or an external shutdown invalidated the context; what
-    a node does then (publish, create_publisher) may raise, and means nothing."""
+    """Tell whether SIGINT/SIGTERM or an external shutdown invalidated the context.
+
+    What a node does then (publish, create_publisher) may raise, and means nothing.
+    """
     return shutdown_event.is_set() or not rclpy.ok()
 
 
@@ -103,7 +107,7 @@ def _profile(qos: QoS) -> QoSProfile:
 
 
 def _plain(value):
-    """rclpy parameter values as plain Python (arrays -> lists)."""
+    """Return rclpy parameter values as plain Python (arrays -> lists)."""
     if isinstance(value, (list, tuple)) or type(value).__name__ in ('array', 'ndarray'):
         return [v.item() if hasattr(v, 'item') else v for v in value]
     return value
@@ -220,9 +224,11 @@ class RclpyNode:
 
     def declare_parameters(self, defaults: dict, validate=None, live=(), on_change=None,
                            descriptions=None) -> dict:
-        """Declare, type and validate ``defaults`` (name -> default); names in ``live``
-        may be set while running (``on_change(changed)`` applies them), the others are
-        read-only. Returns the values in force."""
+        """Declare, type and validate ``defaults`` (name -> default).
+
+        Names in ``live`` may be set while running (``on_change(changed)`` applies
+        them), the others are read-only. Returns the values in force.
+        """
         defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}
         check_parameter_defaults(defaults)
         overrides = getattr(self._node, '_parameter_overrides', {})
@@ -246,13 +252,13 @@ class RclpyNode:
         self._node.declare_parameter(name, value, descriptor, ignore_override=True)
 
     def refuse_sim_time(self, reason: str):
-        """This node owns time: ``use_sim_time`` true is refused (now and when set)."""
+        """Refuse ``use_sim_time`` true (now and when set): this node owns time."""
         self._sim_time_refusal = reason
         if self._node.get_parameter('use_sim_time').value:
             raise ParameterError(f"parameter 'use_sim_time' = True: {reason}")
 
     def _promote_ints(self, params):
-        """An int set on a float parameter becomes that float (as at start)."""
+        """Turn an int set on a float parameter into that float (as at start)."""
         out = []
         for p in params:
             default = self._params.defaults.get(p.name)

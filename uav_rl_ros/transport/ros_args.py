@@ -61,8 +61,12 @@ class RosArgsError(ValueError):
 
 @dataclass(frozen=True)
 class RemapRule:
-    """``[node:]match:=replacement``; kind is 'topic', 'ns' (``__ns``), 'node'
-    (``__node``) or 'service' (``rosservice://`` rules, kept but unused here)."""
+    """One remap rule, ``[node:]match:=replacement``.
+
+    ``kind`` is 'topic', 'ns' (``__ns``), 'node' (``__node``) or 'service'
+    (``rosservice://`` rules, kept but unused here).
+    """
+
     kind: str
     match: str
     replacement: str
@@ -72,6 +76,7 @@ class RemapRule:
 @dataclass
 class RosArgs:
     """Parsed command line: ROS parts plus the untouched non-ROS arguments."""
+
     remaps: list[RemapRule] = field(default_factory=list)
     # node name ('/**' or a fully qualified '/ns/node') -> {param: value}
     param_table: dict[str, dict[str, object]] = field(default_factory=dict)
@@ -89,8 +94,11 @@ class RosArgs:
         return name
 
     def node_namespace(self, name: str, namespace: str = '/') -> str:
-        """Namespace after the first applicable ``__ns`` rule (rules match the node's
-        original name); a relative default namespace is made absolute."""
+        """Return the namespace after the first applicable ``__ns`` rule.
+
+        Rules match the node's original name; a relative default namespace is made
+        absolute.
+        """
         for rule in self.remaps:
             if rule.kind == 'ns' and rule.node in (None, name):
                 return rule.replacement
@@ -111,9 +119,11 @@ class RosArgs:
         return expanded
 
     def parameter_overrides(self, node_fqn: str) -> dict[str, object]:
-        """Parameter values for the node ``node_fqn`` (e.g. '/uav2/sim_node'): the
-        ``/**`` entries, then the node's own entries on top (rclpy's precedence; other
-        wildcard patterns are not matched by rclpy either)."""
+        """Return the parameter values for the node ``node_fqn`` (e.g. '/uav2/sim_node').
+
+        The ``/**`` entries, then the node's own entries on top (rclpy's precedence;
+        other wildcard patterns are not matched by rclpy either).
+        """
         values = dict(self.param_table.get('/**', {}))
         values.update(self.param_table.get(node_fqn, {}))
         return values
@@ -144,8 +154,11 @@ def validate_namespace(ns: str) -> str:
 
 
 def expand_topic_name(name: str, node_name: str, namespace: str) -> str:
-    """rcl_expand_topic_name: ``{node}``/``{ns}`` substitutions, ``~`` (the node's
-    private namespace) and the node namespace for relative names; then validate."""
+    """Expand a topic name as rcl_expand_topic_name does, then validate it.
+
+    ``{node}``/``{ns}`` substitutions, ``~`` (the node's private namespace) and the node
+    namespace for relative names.
+    """
     original = name
     if not name:
         raise RosArgsError('invalid topic name: empty')

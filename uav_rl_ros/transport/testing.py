@@ -39,7 +39,7 @@ _counter = [0]
 
 
 def claim_domain_id(low: int = 1, high: int = 200) -> int:
-    """A domain id in [low, high] not claimed by any other live process here."""
+    """Claim a domain id in [low, high] that no other live process here holds."""
     span = high - low + 1
     start = (os.getpid() * 7 + _counter[0] * 13) % span
     _counter[0] += 1
@@ -61,7 +61,7 @@ def claim_domain_id(low: int = 1, high: int = 200) -> int:
 
 
 def loopback_env(domain_id: int | None = None, base: dict | None = None) -> dict:
-    """``base`` (default os.environ) plus loopback Cyclone settings and a domain id."""
+    """Return ``base`` (default os.environ) plus loopback Cyclone settings and a domain id."""
     env = dict(os.environ if base is None else base)
     env['CYCLONEDDS_URI'] = LOOPBACK_CYCLONEDDS_URI
     env['ROS_DOMAIN_ID'] = str(claim_domain_id() if domain_id is None else domain_id)
