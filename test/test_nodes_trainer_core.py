@@ -222,10 +222,39 @@ def test_missing_move_nonfinite_and_duplicates(tmp_path):
     assert np.linalg.norm(a) == pytest.approx(DISC_FULL * 0.5, rel=1e-6)
 
 
+@pytest.mark.parametrize("robust", [False, True], ids=["pooled_best", "robust"])
+def test_a_start_event_heard_after_the_first_slots_still_starts_the_episode(tmp_path, robust):
+    """The latched start event of a late-matched /uav/episode reader can arrive after
+    slot 0's rss, its move and reward (another topic): the same transitions as in order."""
+    scn = load_scenario("heterogeneous")
+    kw = ROBUST if robust else {}
+    moves = _moves(12)
+    ref = TrainerCore(_cfg(**kw), tmp_path / "ref", resume=False)
+    _fly(SimCore(scn, 0, 1), ref, moves)
+    log = Log()
+    core = TrainerCore(_cfg(**kw), tmp_path / "late", resume=False, warn=log.warn)
+    sim = SimCore(scn, 0, 1)
+    events = sim.begin_episode()
+    start = [e for e in events if e.kind == "episode"]
+    _stream(sim, core, [e for e in events if e.kind != "episode"])
+    core.on_move(*moves[0])
+    _stream(sim, core, sim.step(*moves[0]))               # slot 1 heard too
+    _stream(sim, core, start)                              # and now the start
+    for z, th in moves[1:]:
+        core.on_move(z, th)
+        _stream(sim, core, sim.step(z, th))
+    assert log.keys() == [] and core.transitions == ref.transitions == len(moves)
+    for a, b in zip(_buffer(core.buffer), _buffer(ref.buffer)):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_nonfinite_or_resized_rss_and_missing_horizon(tmp_path):
     log = Log()
     core = TrainerCore(_cfg(), tmp_path, resume=False, warn=log.warn)
-    core.on_rss(rss_data(0, 0, [-80.0] * 15))             # no start event yet
+    core.on_rss(rss_data(0, 0, [-80.0] * 15))             # no start event yet: waits
+    assert log.keys() == []
+    for slot in (1, 2, 3):                                 # ... but not forever
+        core.on_rss(rss_data(0, slot, [-80.0] * 15))
     assert log.keys() == ["no_horizon"]
     core.on_episode({"event": "start", "episode": 0, "horizon": 5, "max_step": 2.0})
     core.on_rss(rss_data(0, 0, [float("nan")] + [-80.0] * 14))

@@ -88,6 +88,10 @@ class TrainerCore:
         self._heard = 0             # rewards heard so far
         self._waiting = None    # (rss, rewards heard) of slot t+1, before slot t's move
         self._deferred = deque()    # later (rss, rewards heard), while one is waiting
+        # Slot 0's rss (and what followed it) heard before the episode's start event: the
+        # two come on different topics, and a late-matched latched start arrives second.
+        self._before_start = None   # [(rss, rewards heard), ...] or None
+        self._before_start_move = None
         self._return = 0.0
         self._copies = {}           # (episode, slot) -> copies heard, of the last few rss
         self.late = LateCopies()
@@ -126,6 +130,14 @@ class TrainerCore:
             self.horizon = parsed.horizon
         if parsed.max_step is not None:
             self.max_step = parsed.max_step
+        if self._before_start is not None and self.horizon is not None:
+            heard, move = self._before_start, self._before_start_move
+            self._before_start = self._before_start_move = None
+            self._arrive(*heard[0])
+            if move is not None:
+                self._move(*move)
+            for item in heard[1:]:
+                self._arrive(*item)
 
     def on_rss(self, data, data_offset: int = 2):
         try:
@@ -136,6 +148,20 @@ class TrainerCore:
         self._copies[s.key] = self._copies.get(s.key, 0) + 1
         while len(self._copies) > 4:                # oldest first: dicts keep order
             del self._copies[next(iter(self._copies))]
+        if self._before_start is not None:
+            if s.key == self._before_start[0][0].key:
+                return                              # a retransmission
+            if len(self._before_start) <= MAX_DEFERRED:
+                self._before_start.append((s, self._heard))
+                return
+            first = self._before_start[0][0]
+            self._before_start = self._before_start_move = None
+            self.warn('no_horizon', 'no /uav/episode start event heard (T unknown): '
+                      f'episode {first.episode} skipped')
+        self._arrive(s, self._heard)
+
+    def _arrive(self, s: RssSample, heard: int):
+        """Consume a parsed /uav/rss heard after ``heard`` rewards, in arrival order."""
         if self._waiting is not None:
             if s.key == self._waiting[0].key:
                 return                              # a retransmission
@@ -145,7 +171,7 @@ class TrainerCore:
             episode, slot = self._cur[:2]
             what = 'reward' if self._need_reward else 'cmd_move'
             self._drop(f'no /uav/{what} heard for slot {slot} of episode {episode}')
-        self._take(s, self._heard)
+        self._take(s, heard)
 
     def _take(self, s: RssSample, heard: int):
         """Consume one /uav/rss; ``heard``: how many rewards had come before it did."""
@@ -172,6 +198,13 @@ class TrainerCore:
         """Take the /uav/cmd_move answering the last /uav/rss (the first one counts)."""
         if self.late.is_late_copy(step, heading):
             return                                  # answers a copy of an earlier rss
+        if self._before_start is not None:
+            if self._before_start_move is None and len(self._before_start) == 1:
+                self._before_start_move = (step, heading)   # answers slot 0: kept for it
+            return
+        self._move(step, heading)
+
+    def _move(self, step: float, heading: float):
         if self._cur is None or self._action is not None or self._cur[1] >= self.horizon:
             return
         self.late.taken(step, heading, self._copies.get(self._cur[:2], 1))
@@ -252,8 +285,8 @@ class TrainerCore:
             self.warn('rss_nonfinite', f'/uav/rss {s.key} holds NaN or inf: episode skipped')
             return
         if self.horizon is None:
-            self.warn('no_horizon', 'no /uav/episode start event heard yet (T unknown): '
-                      f'episode {s.episode} skipped')
+            # Wait for it (on_episode takes this rss again), up to MAX_DEFERRED more rss.
+            self._before_start = [(s, heard)]
             return
         self.window.reset(s.rss_dbw[None, :])
         state, frame = (None, None) if self._rate_state else self._state()
