@@ -18,13 +18,10 @@ ament_flake8's line length (99) and ament_pep257's default ignore list, with one
 ament ignores D212 and so asks for D213 (the summary on the line after the quotes); this
 package writes the summary on the first line throughout, so D212 is checked and D213
 ignored. test_nodes_lint.py runs ament's own tools with the same list where they exist.
-
-DEBT holds what was not yet fixed when the check came in, as counts per file and code: a
-file may not get worse; lower (or delete) its entry when you fix lines there.
+Every finding fails: the package is clean and stays so.
 """
 from __future__ import annotations
 
-import collections
 import subprocess
 import sys
 from pathlib import Path
@@ -37,9 +34,6 @@ MAX_LINE_LENGTH = 99
 # ament_pep257's _ament_ignore, D212 -> D213 (see above).
 PEP257_IGNORE = ("D100", "D101", "D102", "D103", "D104", "D105", "D106", "D107",
                  "D203", "D213", "D404")
-
-DEBT: dict[str, dict[str, int]] = {
-}
 
 
 def python_files() -> list[str]:
@@ -79,22 +73,13 @@ def pep257_errors() -> list[tuple[str, str, str]]:
     return out
 
 
-def over_debt(errors: list[tuple[str, str, str]]) -> list[str]:
-    """The findings of every (file, code) whose count exceeds its DEBT entry."""
-    by_key = collections.defaultdict(list)
-    for path, code, text in errors:
-        by_key[path, code].append(text)
-    return [text for (path, code), texts in sorted(by_key.items())
-            if len(texts) > DEBT.get(path, {}).get(code, 0) for text in texts]
-
-
 @pytest.mark.linter
 def test_flake8():
-    bad = over_debt(flake8_errors())
-    assert not bad, f"{len(bad)} flake8 findings beyond test_lint.DEBT:\n" + "\n".join(bad)
+    bad = [text for _, _, text in flake8_errors()]
+    assert not bad, f"{len(bad)} flake8 findings:\n" + "\n".join(bad)
 
 
 @pytest.mark.linter
 def test_pep257():
-    bad = over_debt(pep257_errors())
-    assert not bad, f"{len(bad)} pep257 findings beyond test_lint.DEBT:\n" + "\n".join(bad)
+    bad = [text for _, _, text in pep257_errors()]
+    assert not bad, f"{len(bad)} pep257 findings:\n" + "\n".join(bad)
