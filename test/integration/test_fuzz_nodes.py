@@ -317,7 +317,10 @@ def test_sim_node_callbacks_publish_only_finite_slots(private_domain, tmp_path, 
     try:
         wait_for(lambda: node.pub_rss.get_subscription_count() > 0, what="the raw reader")
         if clock == "lockstep":
-            node.on_service()           # starts the first episode now that rss has a reader
+            # A move writer stands in for policy_node: lockstep starts once one is matched.
+            cmd = wire.writer("rt/uav/cmd_move", "Twist")
+            wait_for(lambda: node.on_service() or node._started, what="slot 0")
+            del cmd
         else:
             node.on_tick()
 

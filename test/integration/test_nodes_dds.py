@@ -316,23 +316,27 @@ def test_hot_reload_switches_the_policy(wire, tmp_path):
     assert policy.stop() == 0 and "Traceback" not in policy.stderr
 
 
-def test_a_late_policy_node_gets_the_waiting_slot_again(wire):
-    """Something else reads /uav/rss first, so sim_node starts before policy_node is up;
-    the retransmission lets the late policy_node fly the episode all the same."""
+def test_a_late_policy_node_is_waited_for_and_hears_r0(wire):
+    """Something else reads /uav/rss first: lockstep sim_node publishes nothing until a
+    /uav/cmd_move writer (the policy) is matched, so a policy_node that comes up late
+    still hears slot 0 with its R_0 and flies the episode as the in-process rollout."""
     w, env, procs = wire
     early = w.reader("rt/uav/rss", "F64Array")
     episodes = w.reader("rt/uav/episode", "String", latched=True)
     sim = NodeProc("sim_node", ["--ros-args", "-p", "episodes:=1", "-p", "retransmit_s:=0.3"]
                    + FAST, env)
     procs.append(sim)
-    wait_for(lambda: take(early, 10), what="slot 0 before any policy")
-    procs.append(NodeProc("policy_node", ["--ros-args", "-p", "policy:=es"], env))
+    sim.wait_line("waiting for a subscriber on /uav/rss and a publisher on /uav/cmd_move")
+    time.sleep(1.0)
+    assert not take(early, 10), "slot 0 went out before any policy"
+    policy = NodeProc("policy_node", ["--ros-args", "-p", "policy:=es_filtered"], env)
+    procs.append(policy)
     got = _run_until_sim_exits(w, sim, {"episode": episodes, "rss": early})
     assert sim.wait() == 0, sim.stderr
     scn = load_scenario("heterogeneous")
-    ref = rollout(make_policy("es", scn, 0), scn, eval_users(scn, 1, 0), 0).returns
+    ref = rollout(make_policy("es_filtered", scn, 0), scn, eval_users(scn, 1, 0), 0).returns
     np.testing.assert_allclose([e["return"] for e in _ends(got["episode"])], ref, rtol=1e-6)
-    assert "re-published" in sim.stderr
+    assert "R_0" not in policy.stderr, policy.stderr
 
 
 def test_params_file_sets_the_run(wire, tmp_path):

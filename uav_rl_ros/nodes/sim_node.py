@@ -20,11 +20,12 @@ that order; rss last, it triggers policy_node), the episode events on /uav/episo
 users as /users/markers for RViz and the whole truth of an episode on /sim/truth for
 recorders and analysis (no agent subscribes to those two).
 
-Clocks: ``lockstep`` advances a slot when its move arrives (deterministic: the run
+Clocks: ``lockstep`` starts once a policy is matched (a /uav/rss reader and a
+/uav/cmd_move writer), advances a slot when its move arrives (deterministic: the run
 reproduces ``uav-rl eval``), at most ``slot_rate`` slots per second (0 = no cap), and
 re-publishes the waiting /uav/rss after ``retransmit_s`` without a move, so a
-policy_node that starts late or restarts, or a lost move, does not leave it stuck (the
-answers to copies it no longer needs are dropped, see ``common.LateCopies``). ``realtime`` ticks at
+policy_node that restarts, or a lost move, does not leave it stuck (the answers to
+copies it no longer needs are dropped, see ``common.LateCopies``). ``realtime`` ticks at
 ``slot_rate`` Hz and flies the newest move heard since the last tick, else hovers.
 
 sim_node owns time, as a simulator does: it publishes /clock (each slot's stamp), so
@@ -62,6 +63,10 @@ CLOCKS = ('lockstep', 'realtime')
 NOMINAL_SLOT_S = 0.1
 """Stamp spacing of lockstep slots when slot_rate is 0 (no real duration exists)."""
 SERVICE_S = 0.05
+# Lockstep: from the policy's match (a /uav/rss reader and a /uav/cmd_move writer) to slot 0.
+# A node's endpoints match one by one, and slot 0's /uav/reward (R_0, published once) is lost
+# to a policy whose reward reader is not matched yet.
+SETTLE_S = 0.2
 """Period of the lockstep housekeeping timer (start gate, retransmissions)."""
 EXIT_DELAY_S = 0.5
 """exit_when_done waits this long so the last samples reach their readers."""
@@ -150,13 +155,14 @@ class SimNode:
         # Simulated time: every slot's stamp, for nodes running with use_sim_time.
         self.pub_clock = n.create_publisher('rosgraph_msgs/msg/Clock', '/clock',
                                             transport.RELIABLE.with_depth(1))
-        n.create_subscription('geometry_msgs/msg/Twist', 'uav/cmd_move', self.on_move,
-                              transport.RELIABLE)
+        self.sub_move = n.create_subscription('geometry_msgs/msg/Twist', 'uav/cmd_move',
+                                              self.on_move, transport.RELIABLE)
         self._poses = []
         self._latest = None          # realtime: newest move since the last tick
         self._pending = None         # lockstep with a rate cap: the move for the next tick
         self._started = False
         self._waiting_logged = False
+        self._matched_at = None      # when /uav/rss first had a reader (lockstep start)
         self._last_publish = time.monotonic()
         self.retransmits = 0
         self._copies = 0             # how often the waiting /uav/rss went out
@@ -232,13 +238,22 @@ class SimNode:
         self._advance(z, th)
 
     def on_service(self):
-        """Lockstep housekeeping: start once /uav/rss has a reader; retransmit when stuck."""
+        """Lockstep housekeeping: start once the policy is matched; retransmit when stuck."""
         if not self._started:
-            if self.pub_rss.get_subscription_count() < 1:
+            # Lockstep flies nothing without moves: slot 0 waits for the one who sends them
+            # (a recorder or `ros2 topic echo` on /uav/rss alone would take R_0 from it).
+            if (self.pub_rss.get_subscription_count() < 1
+                    or self.sub_move.get_publisher_count() < 1):
                 if not self._waiting_logged:
                     self._waiting_logged = True
                     self.logger.info(f'waiting for a subscriber on '
-                                     f'{self.node.resolve_topic("uav/rss")}')
+                                     f'{self.node.resolve_topic("uav/rss")} and a publisher '
+                                     f'on {self.node.resolve_topic("uav/cmd_move")}')
+                self._matched_at = None
+                return
+            if self._matched_at is None:
+                self._matched_at = time.monotonic()
+            if time.monotonic() - self._matched_at < SETTLE_S:
                 return
             self._started = True
             self._publish(self.core.begin_episode())
