@@ -153,9 +153,12 @@ class DifferenceWindow:
         # (SHIFT_NOISE_K times a median-based sigma: averaged fading has heavy tails), so the
         # long fit still averages it. Realised LoS urban 0.937 -> 0.958, dense urban
         # 0.903 -> 0.960 (es_filtered, 100 episodes); fading within 0.005.
-        limit = np.where(self.rate_count >= 5,    # rate_noise needs five points
-                         np.maximum(SHIFT_FLOOR, SHIFT_NOISE_K * self.rate_noise()), JUMP_LOG)
-        jumped = had & (np.abs(step) > np.minimum(limit, JUMP_LOG))
+        jumped = had & (np.abs(step) > SHIFT_FLOOR)
+        if jumped.any():       # (most slots: no change that large, no noise estimate needed)
+            limit = np.where(self.rate_count >= 5,    # rate_noise needs five points
+                             np.maximum(SHIFT_FLOOR, SHIFT_NOISE_K * self.rate_noise()),
+                             JUMP_LOG)
+            jumped &= np.abs(step) > np.minimum(limit, JUMP_LOG)
         # A users-moved jump says nothing about either fit; a smaller level change still counts
         # against both, which favours the short fit on maps with edges (high-rise 0.83 -> 0.85).
         small = had & (np.abs(step) <= JUMP_LOG)
