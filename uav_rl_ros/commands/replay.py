@@ -116,9 +116,9 @@ def recorded_trajectory(ep, scn) -> np.ndarray:
     if np.isfinite(pose).all():
         return pose
     start = np.asarray(scn.start if scn is not None else (0.0, 0.0), float)
-    z, th = np.nan_to_num(ep.moves).T
-    if scn is not None:
-        z, th = sanitize_move(z, th, scn.max_step)
+    # The sim hovers on a non-finite move (an inf step too): sanitize the raw moves.
+    z, th = (sanitize_move(*np.asarray(ep.moves, float).T, scn.max_step) if scn is not None
+             else np.nan_to_num(ep.moves).T)
     steps = polar_to_xy(z, th)
     if scn is not None and scn.bounds:
         (x0, x1), (y0, y1) = scn.area

@@ -63,11 +63,11 @@ CLOCKS = ('lockstep', 'realtime')
 NOMINAL_SLOT_S = 0.1
 """Stamp spacing of lockstep slots when slot_rate is 0 (no real duration exists)."""
 SERVICE_S = 0.05
-# Lockstep: from the policy's match (a /uav/rss reader and a /uav/cmd_move writer) to slot 0.
-# A node's endpoints match one by one, and slot 0's /uav/reward (R_0, published once) is lost
-# to a policy whose reward reader is not matched yet.
-SETTLE_S = 0.2
 """Period of the lockstep housekeeping timer (start gate, retransmissions)."""
+SETTLE_S = 0.2
+"""Lockstep: from the policy's match (a /uav/rss reader and a /uav/cmd_move writer) to slot 0.
+A node's endpoints match one by one, and slot 0's /uav/reward (R_0, published once) is lost
+to a policy whose reward reader is not matched yet (not every policy has one to wait for)."""
 EXIT_DELAY_S = 0.5
 """exit_when_done waits this long so the last samples reach their readers."""
 LIVE = ('frame_id', 'retransmit_s', 'exit_when_done')
@@ -162,7 +162,7 @@ class SimNode:
         self._pending = None         # lockstep with a rate cap: the move for the next tick
         self._started = False
         self._waiting_logged = False
-        self._matched_at = None      # when /uav/rss first had a reader (lockstep start)
+        self._matched_at = None      # when a policy was first matched (lockstep start)
         self._last_publish = time.monotonic()
         self.retransmits = 0
         self._copies = 0             # how often the waiting /uav/rss went out

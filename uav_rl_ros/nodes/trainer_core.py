@@ -166,7 +166,7 @@ class TrainerCore:
             if s.key == self._waiting[0].key:
                 return                              # a retransmission
             if len(self._deferred) < MAX_DEFERRED:
-                self._deferred.append((s, self._heard))
+                self._deferred.append((s, heard))
                 return
             episode, slot = self._cur[:2]
             what = 'reward' if self._need_reward else 'cmd_move'
