@@ -94,6 +94,7 @@ def test_slot_order_and_episode_boundaries():
     for _ in range(4):
         events = core.step(0.0, 0.0)
     assert core.finished and not core.in_episode and len(core.returns) == 2
+    assert core.completed == 2 and core.return_sum == pytest.approx(sum(core.returns), rel=1e-12)
     assert [e.kind for e in events] == ["slot", "episode"]       # no third episode
     assert core.begin_episode() == []
     with pytest.raises(RuntimeError):
@@ -196,3 +197,19 @@ def test_late_copies_are_told_from_the_next_move():
     assert late.dropped == 2
     late.taken(1.0, 0.5, copies=50)                 # a long outage: bounded by the QoS depth
     assert sum(late.is_late_copy(1.0, 0.5) for _ in range(50)) == LateCopies.MAX_LATE
+
+
+def test_an_endless_run_remembers_a_bounded_number_of_returns(monkeypatch):
+    import uav_rl_ros.nodes.sim_core as sim_core
+
+    monkeypatch.setattr(sim_core, "RETURNS_KEPT", 3)
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=2)
+    core = SimCore(scn, 0, 0)           # no episode limit
+    ends = []
+    core.begin_episode()
+    for _ in range(5 * 2):
+        ends += [e.payload["return"] for e in core.step(1.0, 0.0)
+                 if e.kind == "episode" and e.payload["event"] == "end"]
+    assert len(ends) == 5 and core.completed == 5 and not core.finished
+    assert list(core.returns) == ends[-3:]
+    assert core.return_sum == pytest.approx(sum(ends), rel=1e-12)

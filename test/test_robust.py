@@ -122,6 +122,22 @@ def test_the_untrained_residual_actor_flies_es_filtered():
         np.testing.assert_allclose(a.returns, b.returns, rtol=1e-9)
 
 
+def test_without_residual_dither_the_actor_changes_the_step_only():
+    import torch
+    from uav_rl_ros.learner.networks import Actor
+
+    f = torch.tensor([[0.0, 0.3, 0.1], [1.0, -0.2, 0.05]], dtype=torch.float64)
+    g = torch.tensor([[0.5, 0.9], [-0.5, -0.7]], dtype=torch.float64)
+    es_angle = torch.atan2(f[:, -1], f[:, -2])
+    for dither, angle in ((True, es_angle * (1.0 + g[:, 1])), (False, es_angle)):
+        u = Actor(3, [4], "disc", residual_scale=1.0, residual_dither=dither).double().from_gains(f, g)
+        torch.testing.assert_close(torch.atan2(u[:, 1], u[:, 0]), angle)
+        # the step is scaled by 2^g0 either way
+        torch.testing.assert_close(u.norm(dim=-1), f[:, -2:].norm(dim=-1) * 2.0 ** g[:, 0])
+    with pytest.raises(ConfigError, match="'residual_dither'"):
+        _robust_config(residual_dither="no")
+
+
 def test_actor_base_es_needs_the_robust_state_and_the_disc_action():
     with pytest.raises(ConfigError, match="actor_base"):
         TrainConfig.from_dict(dict(state="pooled_best", actor_base="es"))

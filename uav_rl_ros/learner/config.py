@@ -106,6 +106,9 @@ class TrainConfig:
     residual_scale: float = 1.0
     """actor_base 'es': log2 of the largest factor the actor may scale es's step by (1: 0.5x to
     2x)."""
+    residual_dither: bool = True
+    """actor_base 'es': the actor also scales es's dither (False: the step only, es's dither as
+    it is)."""
     residual_penalty: float = 0.0
     """actor_base 'es': weight of |gains|^2 in the actor loss (a trust region around
     es_filtered)."""
@@ -185,6 +188,9 @@ class TrainConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 bad(name, "must be an integer >= 1")
+        for name in ("random_warmup", "residual_dither", "twin_critic"):
+            if not isinstance(getattr(self, name), bool):
+                bad(name, "must be true or false")
         if not isinstance(self.episodes, int) or self.episodes < 0:
             bad("episodes", "must be an integer >= 0")
         for name, allowed in (("state", STATES), ("rss_unit", ("linear", "db")),

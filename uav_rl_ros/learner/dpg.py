@@ -57,7 +57,8 @@ class DPGAgent(nn.Module):
         self.feature = FeatureNet(cfg.feature, state_dim, cfg.window, cfg.feature_dim)
         f = self.feature.out_dim
         self.actor = Actor(f, cfg.hidden, cfg.action,
-                           cfg.residual_scale if cfg.actor_base == "es" else 0.0)
+                           cfg.residual_scale if cfg.actor_base == "es" else 0.0,
+                           cfg.residual_dither)
         self.critics = nn.ModuleList([Critic(f, cfg.hidden)
                                       for _ in range(2 if cfg.twin_critic else 1)])
         self.feature_targ = copy.deepcopy(self.feature)

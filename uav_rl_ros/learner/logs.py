@@ -194,10 +194,10 @@ def fill_buffer_from_logs(trainer, path) -> int:
 
 def _block_users(scenario, n: int, seed: int, block: int):
     from ..evaluate import eval_users
+    from ..nodes.sim_core import block_seed
 
-    # Block 0 is exactly `uav-rl eval --seed seed`'s users; later blocks get their own seeds.
-    s = (seed if block == 0
-         else int(np.random.SeedSequence([seed, 3, block]).generate_state(1)[0]))
+    # Block 0 is exactly `uav-rl eval --seed seed`'s users; later blocks get sim_node's seeds.
+    s = block_seed(seed, block)
     return eval_users(scenario, n, s), s
 
 
@@ -221,6 +221,7 @@ def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, blo
     from ..bag.cdr import (encode_float64, encode_point_stamped, encode_rss, encode_string,
                            encode_twist)
     from ..bag.writer import BagWriter
+    from ..nodes.sim_core import channel_seed
     from ..sim import BatchedSim, sanitize_move
 
     scn = scenario
@@ -242,8 +243,7 @@ def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, blo
         while done < episodes:
             n = min(block, episodes - done)
             users, s = _block_users(scn, n, seed, b)
-            sim = BatchedSim(scn, n, seed=np.random.SeedSequence([s, 1]).generate_state(1)[0],
-                             users=users)
+            sim = BatchedSim(scn, n, seed=channel_seed(s), users=users)
             obs = sim.reset()
             policy.reset(n)
             rew0 = obs.reward.copy()

@@ -67,16 +67,18 @@ class Actor(nn.Module):
     extremum-seeking move u_es in 'disc' units (a step r_es = |u_es| and a dither angle
     a_es off the ascent direction). The network's two outputs g in (-1, 1) scale them: the
     step by 2^(residual_scale g_0) (capped at a full step), the dither by 1 + g_1 (none to
-    twice). The last layer starts at zero, so the untrained policy flies exactly
-    es_filtered, and DPG can only make it bolder, more careful, straighter or wider --
-    never a move es would not consider, which keeps a correction learned on one map from
-    doing harm on another.
+    twice; with `residual_dither` False the dither stays es's). The last layer starts at
+    zero, so the untrained policy flies exactly es_filtered, and DPG can only make it bolder,
+    more careful, straighter or wider -- never a move es would not consider, which keeps a
+    correction learned on one map from doing harm on another.
     """
 
-    def __init__(self, in_dim: int, hidden: list[int], action: str, residual_scale: float = 0.0):
+    def __init__(self, in_dim: int, hidden: list[int], action: str, residual_scale: float = 0.0,
+                 residual_dither: bool = True):
         super().__init__()
         self.action = action
         self.residual_scale = float(residual_scale)
+        self.residual_dither = bool(residual_dither)
         self.net = mlp([in_dim, *hidden, 2],
                        nn.Sigmoid() if action == "polar_sigmoid" else nn.Tanh())
         if self.residual_scale > 0:
@@ -94,7 +96,9 @@ class Actor(nn.Module):
         ux, uy = f[..., -2], f[..., -1]
         r = torch.sqrt(ux * ux + uy * uy) * torch.exp2(self.residual_scale * g[..., 0])
         r = torch.clamp(r, max=DISC_FULL)
-        a = torch.atan2(uy, ux) * (1.0 + g[..., 1])
+        a = torch.atan2(uy, ux)
+        if self.residual_dither:
+            a = a * (1.0 + g[..., 1])
         return torch.stack([r * torch.cos(a), r * torch.sin(a)], -1)
 
 

@@ -34,6 +34,7 @@ The core answers each call with a list of :class:`Event` in publish order; sim_n
 turns each into messages.
 """
 
+from collections import deque
 from dataclasses import dataclass, field
 import json
 import math
@@ -48,6 +49,8 @@ __all__ = ['BLOCK', 'Event', 'Slot', 'SimCore', 'block_seed', 'channel_seed']
 
 BLOCK = 100
 """Episodes drawn at once when a run has no episode limit."""
+RETURNS_KEPT = 10_000
+"""Episode returns SimCore remembers: all of a run up to this many, else the latest."""
 
 
 def block_seed(seed: int, block: int) -> int:
@@ -103,7 +106,10 @@ class SimCore:
         self._given = users
         self.episode = -1
         """Id of the current (or last) episode; -1 before the first."""
-        self.returns: list[float] = []
+        self.returns: deque[float] = deque(maxlen=RETURNS_KEPT)
+        """J of the latest episodes (an endless run keeps the last RETURNS_KEPT)."""
+        self.completed = 0
+        self.return_sum = 0.0
         self.in_episode = False
         self._index = 0
         self._block = -1
@@ -118,7 +124,7 @@ class SimCore:
     @property
     def finished(self) -> bool:
         """Tell whether ``episodes`` episodes are done (never for an endless run)."""
-        return self.episodes > 0 and len(self.returns) >= self.episodes
+        return self.episodes > 0 and self.completed >= self.episodes
 
     @property
     def slot(self) -> int:
@@ -259,6 +265,8 @@ class SimCore:
         if sim.done:
             self.in_episode = False
             self.returns.append(self._return)
+            self.completed += 1
+            self.return_sum += self._return
             events.append(Event('episode', {'event': 'end', 'episode': self.episode,
                                             'slot': sim.t, 'horizon': sim.horizon,
                                             'return': self._return}))

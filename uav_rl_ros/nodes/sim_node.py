@@ -343,7 +343,7 @@ class SimNode:
             resent = (f'; {self.retransmits} rss re-published, {self.late.dropped} late '
                       'answers to them dropped' if self.retransmits else '')
             self.logger.info(f'all {self.core.episodes} episodes done (mean J = '
-                             f'{sum(self.core.returns) / len(self.core.returns):.6f}, '
+                             f'{self.core.return_sum / self.core.completed:.6f}, '
                              f'scenario {scn.name}{resent})')
             if self.exit_when_done:
                 self.node.create_timer(EXIT_DELAY_S, _exit)
