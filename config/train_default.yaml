@@ -15,6 +15,7 @@ window: 4
 action: disc
 actor_base: es                       # action = filtered es move + learned correction
 residual_scale: 1.0                  # es step x 0.5 .. x 2
+residual_dither: false               # the step only: a learned dither shrink was myopic (README "Departures")
 residual_penalty: 0.5                # stay near es where it does not pay to leave it
 random_warmup: false
 actor_init: random                   # (the residual's last layer starts at zero: it flies es_filtered)
