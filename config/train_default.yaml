@@ -1,4 +1,4 @@
-# Our default: the robust residual DPG (README "Departures"), trained on a class, not a list.
+# Our default: the robust residual DPG (docs/departures.md), trained on a class, not a list.
 name: default
 scenario_family: robust              # every batch draws its own scenario (learner/family.py)
 train_scenarios: [anywhere]          # ignored with a scenario family (kept for the record)
@@ -15,7 +15,7 @@ window: 4
 action: disc
 actor_base: es                       # action = filtered es move + learned correction
 residual_scale: 1.0                  # es step x 0.5 .. x 2
-residual_dither: false               # the step only: a learned dither shrink was myopic (README "Departures")
+residual_dither: false               # the step only: a learned dither shrink was myopic (docs/departures.md)
 residual_penalty: 0.5                # stay near es where it does not pay to leave it
 random_warmup: false
 actor_init: random                   # (the residual's last layer starts at zero: it flies es_filtered)

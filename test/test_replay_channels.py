@@ -93,13 +93,13 @@ def _record(path, scn, seed=SEED, episodes=EPISODES, strip=(), edit=None, count=
                     rewards.append(s.reward)
 
     put(core.begin_episode())
-    while len(core.returns) < count:
+    while core.completed < count:
         z, th = MOVES[core.slot % len(MOVES)]
-        last = core.slot == scn.horizon - 1 and len(core.returns) + 1 == count
+        last = core.slot == scn.horizon - 1 and core.completed + 1 == count
         rec.message("/uav/cmd_move", cdr.encode_twist(z, th))
         put(core.step(z, th, next_episode=not last))
     rec.close()
-    return np.array(core.returns), np.array(rewards).reshape(len(core.returns), -1)
+    return np.array(core.returns), np.array(rewards).reshape(core.completed, -1)
 
 
 def _replay(run_cli, path, *args):

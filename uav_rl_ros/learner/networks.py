@@ -68,9 +68,9 @@ class Actor(nn.Module):
     a_es off the ascent direction). The network's two outputs g in (-1, 1) scale them: the
     step by 2^(residual_scale g_0) (capped at a full step), the dither by 1 + g_1 (none to
     twice; with `residual_dither` False the dither stays es's). The last layer starts at
-    zero, so the untrained policy flies exactly es_filtered, and DPG can only make it bolder,
-    more careful, straighter or wider -- never a move es would not consider, which keeps a
-    correction learned on one map from doing harm on another.
+    zero, so the untrained policy flies exactly es_filtered, and DPG can only make it bolder
+    or more careful (and, with the dither gain, straighter or wider) -- never a move es would
+    not consider, which keeps a correction learned on one map from doing harm on another.
     """
 
     def __init__(self, in_dim: int, hidden: list[int], action: str, residual_scale: float = 0.0,
