@@ -1,6 +1,7 @@
 # policy_node parameters (ros__parameters format; msg_docs/nodes.md explains each one).
 # Use: policy_node --ros-args --params-file config/policy_node.yaml
-/policy_node:
+# /**/policy_node: policy_node in any namespace (-r __ns:=/uav2 reads this file too)
+/**/policy_node:
   ros__parameters:
     policy: dpg               # dpg (learned), es (extremum seeking), hover or random
     checkpoint: ''            # dpg checkpoint file; '' = the policy shipped with the package

@@ -1,6 +1,7 @@
 # sim_node parameters (ros__parameters format; msg_docs/nodes.md explains each one).
 # Use: sim_node --ros-args --params-file config/sim_node.yaml
-/sim_node:
+# /**/sim_node: sim_node in any namespace (-r __ns:=/uav2 reads this file too)
+/**/sim_node:
   ros__parameters:
     scenario: heterogeneous   # built-in name or a scenario YAML/JSON file
     seed: 0                   # seed of the user draws (as uav-rl eval --seed)

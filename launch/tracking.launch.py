@@ -21,8 +21,10 @@ The ROS-free equivalent is ``uav-rl launch``.
     ros2 launch uav_rl_ros tracking.launch.py sim_node_params:=my_sim.yaml
 
 Each node gets the ``ros__parameters`` of its params file (by default the package's
-``config/<node>.yaml``). They are read here and handed to the node as a dictionary, which
-launch_ros writes out under the ``/**`` key, so they apply under any ``namespace`` too.
+``config/<node>.yaml``) whose keys match its full name or its bare ``/<node>``, merged
+in file order as rclpy merges them. They are read here and handed to the node as a
+dictionary, which launch_ros writes out under the ``/**`` key, so they apply under any
+``namespace``.
 When sim_node exits the launch shuts down: with code 0 after ``exit_when_done``, and
 with an error (``ros2 launch`` exits non-zero) when sim_node failed, e.g. exit 2 on a
 bad parameter.
@@ -37,17 +39,19 @@ from launch.actions import (
 from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from uav_rl_ros.transport.ros_args import params_for_node
 import yaml
 
 NODES = ('sim_node', 'policy_node', 'trainer_node')
 
 
-def _parameters(name, context):
+def _parameters(name, namespace, context):
     path = LaunchConfiguration(f'{name}_params').perform(context)
     with open(path) as f:
         data = yaml.safe_load(f) or {}
-    block = data.get(f'/{name}', data.get(name)) or {}
-    return [dict(block.get('ros__parameters') or {})]
+    fqn = f'/{namespace.strip("/")}/{name}' if namespace.strip('/') else f'/{name}'
+    # its full name and its bare name: a /sim_node: file still applies under namespace:=/uav2
+    return [params_for_node(data if isinstance(data, dict) else {}, fqn, f'/{name}')]
 
 
 def _nodes(context):
@@ -57,7 +61,7 @@ def _nodes(context):
     actions = []
     for name in names:
         node = Node(package='uav_rl_ros', executable=name, name=name, namespace=namespace,
-                    parameters=_parameters(name, context), output='screen',
+                    parameters=_parameters(name, namespace, context), output='screen',
                     emulate_tty=True)
         actions.append(node)
         if name == 'sim_node':

@@ -52,8 +52,10 @@ def test_params_file_wildcard_node_and_nested_namespace(tmp_path):
     a = parse_ros_args(['--ros-args', '--params-file', str(f)])
     assert a.parameter_overrides('/sim_node') == {'a': 2, 'shared': 'x', 'group.k': 2.0}
     assert a.parameter_overrides('/uav2/sim_node')['a'] == 3
-    # rclpy matches only '/**' and the exact name; other wildcards are ignored
-    assert 'b' not in a.parameter_overrides('/uav2/policy_node')
+    # '/**' is any number of name tokens, so '/**/policy_node' is policy_node anywhere
+    assert a.parameter_overrides('/uav2/policy_node')['b'] == [1.0, 2.0]
+    assert a.parameter_overrides('/policy_node')['b'] == [1.0, 2.0]
+    assert 'b' not in a.parameter_overrides('/uav2/sim_node')
     assert a.params_files == [str(f)]
 
 
@@ -66,15 +68,62 @@ def test_later_sources_override_earlier_ones_for_the_same_node_key(tmp_path):
     assert after.parameter_overrides('/n')['rate'] == 5.0
 
 
-def test_node_specific_values_beat_wildcard_ones_in_any_order(tmp_path):
-    a = parse_ros_args(['--ros-args', '-p', 'sim_node:rate:=3', '-p', 'rate:=1'])
-    assert a.parameter_overrides('/sim_node')['rate'] == 3
-    assert a.parameter_overrides('/policy_node')['rate'] == 1
-    f = tmp_path / 'p.yaml'
-    f.write_text('/sim_node:\n  ros__parameters:\n    rate: 7\n'
-                 '/**:\n  ros__parameters:\n    rate: 2\n')
-    b = parse_ros_args(['--ros-args', '--params-file', str(f)])
-    assert b.parameter_overrides('/sim_node')['rate'] == 7
+# (argument list, node) -> what rclpy 7.1.3 (Jazzy) gives the node, measured with a
+# source-built Jazzy: the last matching key wins, a node-specific key does not outrank '/**'.
+PRECEDENCE = [
+    (['-p', 'sim_node:rate:=3', '-p', 'rate:=1'], '/sim_node', {'rate': 1}),
+    (['-p', 'rate:=1', '-p', 'sim_node:rate:=3'], '/sim_node', {'rate': 3}),
+    (['-p', 'sim_node:rate:=3', '-p', 'rate:=1'], '/policy_node', {'rate': 1}),
+    (['--params-file', '{exact_then_all}'], '/sim_node', {'rate': 2}),
+    (['--params-file', '{exact_then_all}'], '/uav2/sim_node', {'rate': 2}),
+    (['--params-file', '{wild_then_exact}'], '/sim_node', {'rate': 7, 'b': 'wild'}),
+    (['--params-file', '{wild_then_exact}'], '/a/b/sim_node', {'rate': 5, 'b': 'wild'}),
+    (['--params-file', '{one_token}'], '/uav2/other', {'x': 1}),
+    (['--params-file', '{one_token}'], '/other', {}),
+    (['--params-file', '{one_token}'], '/a/b/other', {}),
+]
+FILES = {
+    'exact_then_all': '/sim_node:\n  ros__parameters:\n    rate: 7\n'
+                      '/**:\n  ros__parameters:\n    rate: 2\n',
+    'wild_then_exact': '/**/sim_node:\n  ros__parameters:\n    rate: 5\n    b: wild\n'
+                       '/sim_node:\n  ros__parameters:\n    rate: 7\n',
+    'one_token': '/*/other:\n  ros__parameters:\n    x: 1\n',
+}
+
+
+def _precedence_args(args, tmp_path):
+    out = []
+    for arg in args:
+        if arg.startswith('{'):
+            f = tmp_path / f'{arg[1:-1]}.yaml'
+            f.write_text(FILES[arg[1:-1]])
+            arg = str(f)
+        out.append(arg)
+    return out
+
+
+@pytest.mark.parametrize('args, node, want', PRECEDENCE)
+def test_parameter_precedence_is_rclpys(args, node, want, tmp_path):
+    a = parse_ros_args(['--ros-args'] + _precedence_args(args, tmp_path))
+    assert a.parameter_overrides(node) == want
+
+
+def test_parameter_precedence_matches_a_sourced_rclpy(tmp_path):
+    """The table above, checked against rclpy itself where a Jazzy is sourced."""
+    rclpy = pytest.importorskip('rclpy', reason='needs a sourced ROS 2 (rclpy)')
+    from rclpy.node import Node
+
+    for args, node, want in PRECEDENCE:
+        ns, name = node.rsplit('/', 1)
+        ctx = rclpy.Context()
+        rclpy.init(args=['--ros-args'] + _precedence_args(args, tmp_path), context=ctx)
+        try:
+            n = Node(name, namespace=ns or '/', context=ctx)
+            got = {k: v.value for k, v in n._parameter_overrides.items()}
+            n.destroy_node()
+        finally:
+            rclpy.shutdown(context=ctx)
+        assert got == want, (args, node)
 
 
 def test_namespace_and_node_remaps():
@@ -175,3 +224,36 @@ def test_parameter_typing_and_validation():
     with pytest.raises(ParameterError, match="'rate' = -1.0: must be > 0"):
         resolve_parameters({'rate': 1.0}, {'rate': -1}, positive)
     assert resolve_parameters({'rate': 1.0}, {}, positive) == {'rate': 1.0}
+
+
+@pytest.mark.parametrize('node', ['sim_node', 'policy_node', 'trainer_node'])
+def test_the_shipped_params_files_apply_to_their_node_in_any_namespace(node, tmp_path):
+    import yaml
+
+    from uav_rl_ros.launch_local import node_commands
+    from uav_rl_ros.scenarios import config_dir
+
+    path = config_dir() / f'{node}.yaml'
+    want = next(iter(yaml.safe_load(path.read_text()).values()))['ros__parameters']
+    a = parse_ros_args(['--ros-args', '--params-file', str(path)])
+    for fqn in (f'/{node}', f'/uav2/{node}', f'/a/b/{node}'):
+        assert a.parameter_overrides(fqn) == want
+    assert a.parameter_overrides('/uav2/replay_node') == {}
+    # uav-rl launch --namespace /uav3 hands each node the same values under its own name
+    argv = node_commands([node], [], '/uav3', None, tmp_path)[node]
+    written = yaml.safe_load(open(argv[argv.index('--params-file') + 1]))
+    assert written == {f'/uav3/{node}': {'ros__parameters': want}}
+
+
+def test_a_launchers_params_file_keyed_by_the_bare_node_name_applies_under_a_namespace(tmp_path):
+    from uav_rl_ros.launch_local import node_commands
+
+    import yaml
+
+    (tmp_path / 'sim_node.yaml').write_text('/sim_node:\n  ros__parameters:\n    seed: 4\n'
+                                            '/**:\n  ros__parameters:\n    episodes: 2\n'
+                                            '/other_node:\n  ros__parameters:\n    seed: 9\n')
+    argv = node_commands(['sim_node'], [('sim_node', 'seed:=5')], '/uav3', tmp_path,
+                         tmp_path)['sim_node']
+    written = yaml.safe_load(open(argv[argv.index('--params-file') + 1]))
+    assert written == {'/uav3/sim_node': {'ros__parameters': {'seed': 5, 'episodes': 2}}}

@@ -88,11 +88,22 @@ def eval_users(scenario: Scenario, episodes: int, seed: int) -> UserDraw:
     return draw_users(scenario, episodes, np.random.default_rng(seed))
 
 
+def channel_seed(seed: int) -> int:
+    """Return the channel generator's seed for the users of ``seed`` (rollout's, sim_node's)."""
+    return int(np.random.SeedSequence([int(seed), 1]).generate_state(1)[0])
+
+
+def block_seed(seed: int, block: int) -> int:
+    """Seed of the users of block ``block`` of an endless run (block 0: ``seed`` itself)."""
+    if block == 0:
+        return int(seed)
+    return int(np.random.SeedSequence([int(seed), 3, int(block)]).generate_state(1)[0])
+
+
 def rollout(policy: Policy, scenario: Scenario, users: UserDraw, seed: int = 0) -> Rollout:
     """Fly `policy` through every episode of `users` at once."""
     n = users.powers.shape[0]
-    sim = BatchedSim(scenario, n, seed=np.random.SeedSequence([seed, 1]).generate_state(1)[0],
-                     users=users)
+    sim = BatchedSim(scenario, n, seed=channel_seed(seed), users=users)
     obs = sim.reset()
     policy.reset(n)
     traj = [sim.q.copy()]

@@ -37,6 +37,7 @@ import yaml
 from .commands.common import CliError, Subcommand
 from .policy_registry import file_problem
 from .scenarios import config_dir
+from .transport.ros_args import params_for_node
 
 NODES = ('sim_node', 'policy_node', 'trainer_node')
 STOP_TIMEOUT_S = 10.0
@@ -57,9 +58,10 @@ def parse_override(text: str, nodes) -> tuple:
 def _params_file(node: str, namespace: str, overrides, params_dir: Path, tmp: Path) -> str:
     """Write the node's params file: its package file plus the overrides, under its full name.
 
-    One file per node, written here, because a node-specific params-file entry would win
-    over a plain ``-p name:=value`` (rcl's precedence), and under a namespace the package
-    file's ``/sim_node:`` key would not match ``/ns/sim_node`` at all.
+    One file per node, written here, so an override wins whatever keys the package file
+    uses (rcl gives a later-matching key precedence, so a ``-p name:=value`` could lose to
+    a ``/**/sim_node:`` key); the file's keys are matched against the node's full name and
+    its bare ``/<node>`` (the package file is for this node, whatever the namespace).
     """
     path = params_dir / f'{node}.yaml'
     why = file_problem(str(path))
@@ -70,8 +72,8 @@ def _params_file(node: str, namespace: str, overrides, params_dir: Path, tmp: Pa
     except yaml.YAMLError as exc:
         raise CliError(f'params file {str(path)!r}: cannot be parsed: '
                        f"{' '.join(str(exc).split())}") from None
-    block = data.get(f'/{node}', data.get(node)) or {}
-    params = dict(block.get('ros__parameters') or {})
+    fqn = f'{namespace.rstrip("/")}/{node}'
+    params = params_for_node(data if isinstance(data, dict) else {}, fqn, f'/{node}')
     for target, assignment in overrides:
         if target == node:
             name, _, text = assignment.partition(':=')
@@ -80,7 +82,6 @@ def _params_file(node: str, namespace: str, overrides, params_dir: Path, tmp: Pa
             except yaml.YAMLError:
                 value = text
             params[name] = '' if value is None else value
-    fqn = f'{namespace.rstrip("/")}/{node}'
     out = tmp / f'{node}.yaml'
     out.write_text(yaml.safe_dump({fqn: {'ros__parameters': params}}))
     return str(out)

@@ -193,8 +193,7 @@ def fill_buffer_from_logs(trainer, path) -> int:
 # ---------------------------------------------------------------------------- simulated logs
 
 def _block_users(scenario, n: int, seed: int, block: int):
-    from ..evaluate import eval_users
-    from ..nodes.sim_core import block_seed
+    from ..evaluate import block_seed, eval_users
 
     # Block 0 is exactly `uav-rl eval --seed seed`'s users; later blocks get sim_node's seeds.
     s = block_seed(seed, block)
@@ -221,7 +220,7 @@ def simulate_to_bag(path, scenario, episodes: int, policy, seed: int = 0, *, blo
     from ..bag.cdr import (encode_float64, encode_point_stamped, encode_rss, encode_string,
                            encode_twist)
     from ..bag.writer import BagWriter
-    from ..nodes.sim_core import channel_seed
+    from ..evaluate import channel_seed
     from ..sim import BatchedSim, sanitize_move
 
     scn = scenario

@@ -41,7 +41,7 @@ import math
 
 import numpy as np
 
-from ..evaluate import eval_users
+from ..evaluate import block_seed, channel_seed, eval_users
 from ..scenarios import Scenario, UserDraw
 from ..sim import BatchedSim, sanitize_move
 
@@ -51,18 +51,6 @@ BLOCK = 100
 """Episodes drawn at once when a run has no episode limit."""
 RETURNS_KEPT = 10_000
 """Episode returns SimCore remembers: all of a run up to this many, else the latest."""
-
-
-def block_seed(seed: int, block: int) -> int:
-    """Seed of the user draw of block ``block`` of an endless run."""
-    if block == 0:
-        return int(seed)
-    return int(np.random.SeedSequence([int(seed), 3, int(block)]).generate_state(1)[0])
-
-
-def channel_seed(seed: int) -> int:
-    """Return the channel generator's seed for the users of ``seed`` (as rollout does)."""
-    return int(np.random.SeedSequence([int(seed), 1]).generate_state(1)[0])
 
 
 @dataclass(frozen=True)

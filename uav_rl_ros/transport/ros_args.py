@@ -21,9 +21,11 @@ typed like rcl's YAML parser: unquoted ``true``/``yes``/``on`` are bools, intege
 int64, anything ``strtod`` reads is a double, quoted scalars are strings.
 
 Parameter precedence follows rcl + rclpy: all sources land in one table keyed by node
-name (``-p name:=v`` goes to ``/**``, ``-p node:name:=v`` to ``/node``); within a key a
-later source replaces an earlier one; a node gets the ``/**`` values with its own fully
-qualified name's values on top.
+name (``-p name:=v`` goes to ``/**``, ``-p node:name:=v`` to ``/node``), in the order the
+keys first appear; within a key a later source replaces an earlier one. A node gets, key
+by key in that order, the values of every key that matches its fully qualified name
+(``/*`` one name token, ``/**`` any number), a later key's value replacing an earlier one:
+so ``-p sim_node:rate:=3 -p rate:=1`` gives sim_node rate 1, as rclpy does.
 
 Errors in user input raise :class:`RosArgsError` with one line naming the bad value.
 """
@@ -37,6 +39,7 @@ import yaml
 
 __all__ = [
     'RosArgsError', 'RosArgs', 'RemapRule', 'parse_ros_args', 'expand_topic_name',
+    'node_pattern_matches', 'params_for_node',
     'validate_node_name', 'validate_namespace', 'LOG_LEVELS',
 ]
 
@@ -121,11 +124,13 @@ class RosArgs:
     def parameter_overrides(self, node_fqn: str) -> dict[str, object]:
         """Return the parameter values for the node ``node_fqn`` (e.g. '/uav2/sim_node').
 
-        The ``/**`` entries, then the node's own entries on top (rclpy's precedence;
-        other wildcard patterns are not matched by rclpy either).
+        Every node key that matches, in table order, later ones replacing earlier values
+        (rclpy's _populate_node_parameters_from_rcl_params).
         """
-        values = dict(self.param_table.get('/**', {}))
-        values.update(self.param_table.get(node_fqn, {}))
+        values: dict[str, object] = {}
+        for pattern, params in self.param_table.items():
+            if node_pattern_matches(pattern, node_fqn):
+                values.update(params)
         return values
 
     def node_log_level(self, node_name: str) -> str | None:
@@ -133,6 +138,41 @@ class RosArgs:
 
 
 # --- names ---------------------------------------------------------------------------
+
+def node_pattern_matches(pattern: str, node_fqn: str) -> bool:
+    """Tell whether a params-file node key matches a fully qualified node name.
+
+    As rclpy does it: each ``/*`` becomes one ``/name`` token, so ``/**`` is any number of
+    them (``/**/sim_node`` matches ``/sim_node`` and ``/a/b/sim_node``); the rest is literal.
+    """
+    if not pattern.startswith('/'):
+        pattern = '/' + pattern
+    parts = pattern.split('/*')
+    regex = [re.escape(parts[0])]
+    for part in parts[1:]:
+        regex.append(r'(/\w+)')
+        if part.startswith('*'):
+            regex.append('*')
+            part = part[1:]
+        regex.append(re.escape(part))
+    return re.fullmatch(''.join(regex), node_fqn) is not None
+
+
+def params_for_node(data: dict, *node_fqns: str) -> dict:
+    """Return the ``ros__parameters`` a loaded params file holds for a node.
+
+    Top-level keys only (``/**``, ``/**/sim_node``, ``/uav2/sim_node``, ``sim_node``) that
+    match any of ``node_fqns``, merged in file order as rclpy merges them; a key without a
+    leading slash is taken from the root. The launchers pass the node's full name and its
+    bare ``/<node>``: a file handed to one node keeps applying under a launch namespace.
+    """
+    values: dict = {}
+    for key, block in (data or {}).items():
+        if (isinstance(key, str) and isinstance(block, dict)
+                and any(node_pattern_matches(key, fqn) for fqn in node_fqns)):
+            values.update(block.get('ros__parameters') or {})
+    return values
+
 
 def validate_node_name(name: str) -> str:
     if not _NODE_NAME_RE.match(name or ''):
