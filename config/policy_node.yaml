@@ -3,7 +3,7 @@
 # /**/policy_node: policy_node in any namespace (-r __ns:=/uav2 reads this file too)
 /**/policy_node:
   ros__parameters:
-    policy: dpg               # dpg (learned), es (extremum seeking), hover or random
+    policy: dpg               # dpg (learned), es or es_filtered (extremum seeking), hover, random
     checkpoint: ''            # dpg checkpoint file; '' = the policy shipped with the package
     exploration_noise: 0.0    # Gaussian std in the normalised action space (data collection)
     seed: 0                   # seed of the policy's own randomness (noise, random moves)

@@ -86,6 +86,9 @@ CASES = [
      ["uav-rl launch: error:", "a_dir/sim_node.yaml", "is a directory"]),
     ("node-checkpoint-a-directory", POLICY_NODE + ["-p", "checkpoint:=DIR"], ["checkpoint", "a_dir", "is a directory"]),
     ("figures-negative-seed", CLI + ["figures", "--seed", "-1"], ["uav-rl figures: error:", "--seed", "'-1'"]),
+    # checked before the figures are drawn: no folder is made (test below)
+    ("figures-run-without-a-curve", CLI + ["figures", "--out", "DIR/figs", "--run", "DIR"],
+     ["uav-rl figures: error:", "a_dir", "no curve.json"]),
     ("train-negative-seed", CLI + ["train", "--config", "CONFIG", "--out", "DIR", "--seed", "-1"],
      ["uav-rl train: error:", "--seed", "'-1'"]),
     ("demo-broken-checkpoint", CLI + ["demo", "--policy", "dpg:BROKEN", "--out", "DIR"],
@@ -110,6 +113,12 @@ def test_bad_input_is_one_line_and_exit_2(files, argv, needles, tmp_path):
     assert len(lines) == 1, r.stderr
     for needle in needles:
         assert needle in lines[0], lines[0]
+
+
+def test_figures_checks_its_runs_before_drawing(files, tmp_path):
+    r = subprocess.run(CLI + ["figures", "--out", str(tmp_path / "figs"), "--run", str(files["DIR"])],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 2 and not (tmp_path / "figs").exists(), r.stderr
 
 
 def _fill(arg, files):

@@ -315,8 +315,13 @@ def test_train_cli_smoke_resume_and_eval(tmp_path):
     # Re-running with a larger budget resumes instead of starting over.
     r = subprocess.run(cmd + ["--episodes", "64"], capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert "resumed from" in r.stderr
-    assert json.loads((out / "curve.json").read_text())["curve"][-1]["episodes"] == 64
+    assert "resumed from" in r.stderr and "s this run)" in r.stdout
+    curve = json.loads((out / "curve.json").read_text())["curve"]
+    assert curve[-1]["episodes"] == 64
+    # the earlier rows come back whole and typed: counts stay integers in both files
+    assert all(isinstance(row["episodes"], int) and isinstance(row["updates"], int) for row in curve)
+    assert all(".0," not in line.split(",", 3)[1] + "," for line in
+               (out / "curve.csv").read_text().splitlines()[1:])
     r = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "eval", "--policy", f"dpg:{out / 'policy.safetensors'}",
                         "--scenario", "heterogeneous", "--episodes", "2", "--seed", "1", "--json"],
                        capture_output=True, text=True, env=env, timeout=300)
@@ -344,3 +349,29 @@ def test_batched_eval_equals_one_episode_at_a_time():
         one = UserDraw(users.tracks[i:i + 1], users.powers[i:i + 1])
         j = rollout(load_dpg_policy(None, scn), scn, one, 1).returns[0]
         assert j == pytest.approx(batched[i], rel=1e-6)
+
+
+def test_a_kill_between_validations_loses_at_most_checkpoint_every_s(tmp_path, monkeypatch):
+    """Between validations the resumable checkpoint is rewritten every checkpoint_every_s;
+    what a kill -9 finds on disk is the last batch's, and a new run resumes from it."""
+    from uav_rl_ros.learner.checkpoint import read_checkpoint
+
+    cfg = replace(TrainConfig(), **{**TINY, "episodes": 64, "val_every_episodes": 1000,
+                                    "checkpoint_every_s": 1e-9})
+    t = Trainer(cfg, tmp_path, log=lambda m: None, show_progress=False)
+    seen = []
+    real = t.save_between
+
+    def spy():
+        real()
+        progress = json.loads(read_checkpoint(tmp_path / "checkpoint.safetensors")[1]["progress"])
+        seen.append((progress["episodes"], t.episodes, progress["best_val_mean_ratio"]))
+
+    monkeypatch.setattr(t, "save_between", spy)
+    t.train()
+    # validated after the first batch (16 episodes) and at the end only; every batch between
+    # was saved as it finished
+    assert [e for e, _, _ in seen] == [32, 48, 64] and all(e == now for e, now, _ in seen)
+    assert math.isfinite(seen[0][2])
+    again = Trainer(cfg, tmp_path, log=lambda m: None, show_progress=False)
+    assert again.try_resume() and again.episodes == 64

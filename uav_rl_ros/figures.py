@@ -64,13 +64,20 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help="learned policy: dpg (the shipped ones: per scenario where there is one, "
                         "else the default), dpg:PATH or dpg:NAME")
     p.add_argument("--run", action="append", default=[], metavar="DIR",
-                   help="training run folder(s) with curve.csv for the learning-curve figure "
-                        "(repeatable)")
+                   help="training run folder(s) (uav-rl train --out DIR: curve.json, curve.csv) "
+                        "for the learning-curve figure (repeatable)")
 
 
 def _run(args) -> int:
     from .plots import learning_curve_figure, margin_curve_figure
 
+    runs = []
+    for run in args.run:        # checked before any work, so a typo costs nothing
+        p = Path(run) / "curve.json"
+        if not p.is_file():
+            raise CliError(f"--run {run!r}: no curve.json there (a training run folder has "
+                           "curve.json and curve.csv; train one with uav-rl train --out DIR)")
+        runs.append((run, p))
     out = Path(args.out or f"figures-{datetime.now():%Y%m%d-%H%M%S}")
     out.mkdir(parents=True, exist_ok=True)
     summary = {}
@@ -89,10 +96,7 @@ def _run(args) -> int:
     from .channel_map import rss_map_figure
     rss_map_figure(out / "rss_map_correlated_shadowing.png", "heterogeneous", args.seed)
     curves, margins = {}, {}
-    for run in args.run:
-        p = Path(run) / "curve.json"
-        if not p.is_file():
-            raise CliError(f"--run {run!r}: no curve.json there (is it a training run folder?)")
+    for run, p in runs:
         try:
             data = json.loads(p.read_text())
             cfg = data.get("config", {})

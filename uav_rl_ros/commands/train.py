@@ -31,7 +31,8 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help="run directory: checkpoint, policy, learning curve; re-run to resume")
     p.add_argument("--episodes", type=positive_int, help="override the config's episode budget")
     p.add_argument("--time-budget", type=positive_float, metavar="MINUTES",
-                   help="stop after this many minutes of training")
+                   help="stop after this many minutes of training in this run (a resumed "
+                        "run gets them on top of what it had)")
     p.add_argument("--seed", type=seed_int, help="override the config's seed")
     p.add_argument("--from-logs", metavar="DIR",
                    help="pre-fill the replay buffer from MCAP tracking runs in DIR")
@@ -64,7 +65,10 @@ def _run(args: argparse.Namespace) -> int:
     except (ConfigError, CheckpointError) as e:
         raise CliError(str(e)) from None
     out = Path(args.out)
-    print(f"trained {row['episodes']} episodes, {row['updates']} updates, {row['wall_s']:.0f} s; "
+    this_run = row['wall_s'] - trainer.start_wall_s
+    resumed = f" ({this_run:.0f} s this run)" if trainer.start_wall_s > 0 else ""
+    print(f"trained {row['episodes']} episodes, {row['updates']} updates, "
+          f"{row['wall_s']:.0f} s of training in all{resumed}; "
           f"validation ratio {row['val_mean_ratio']:.4f} (p05 {row['val_p05_ratio']:.4f})")
     print(f"policy: {out / 'policy.safetensors'}   curve: {out / 'curve.csv'}")
     return 0

@@ -71,6 +71,9 @@ class TrainConfig:
     so the same seed selects the same best policy on any machine."""
     val_every_s: float = 0.0
     """Also validate after this many seconds of training since the last validation (0 = off)."""
+    checkpoint_every_s: float = 15.0
+    """Between validations, write the resumable checkpoint this often (wall seconds; 0 = at
+    validations only), so a kill -9 loses at most this much training."""
     # -- state and action
     state: str = "pooled"
     """'paper' (per-user RSS differences over L slots only), 'pooled', or 'pooled_best' ('pooled'
@@ -234,7 +237,7 @@ class TrainConfig:
                      "time_budget_min", "learning_starts", "updates_per_step", "val_every_s",
                      "val_every_episodes", "input_scale", "exploration_noise_final",
                      "noise_decay_episodes", "critic_warmup", "disc_penalty", "residual_scale",
-                     "residual_penalty"):
+                     "residual_penalty", "checkpoint_every_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(name, "must be a finite number >= 0")

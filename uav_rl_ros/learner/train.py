@@ -49,7 +49,7 @@ VAL_SEED = 900_001
 CURVE_FIELDS = ["wall_s", "episodes", "updates", "train_return", "val_mean_ratio", "val_p05_ratio"]
 # Fields that may differ between a checkpoint and the command that resumes it.
 BUDGET_FIELDS = {"episodes", "time_budget_min", "val_every_s", "val_every_episodes",
-                 "torch_threads"}
+                 "torch_threads", "checkpoint_every_s"}
 
 
 def _relocate(users: UserDraw, scn: Scenario, rng: np.random.Generator) -> UserDraw:
@@ -93,6 +93,8 @@ class Trainer:
                               for i in range(cfg.val_family)]
         self._val = None            # [(users, optimal returns, es ratio)] per validation scenario
         self.val_score = float("nan")   # what model selection compares (see val_select)
+        self.start_wall_s = 0.0         # training time of earlier runs of this --out
+        self._last_progress: dict = {}  # the last validation's figures, for save_between
 
     # ------------------------------------------------------------------ resume
 
@@ -110,7 +112,7 @@ class Trainer:
                                   f"{k}={theirs.get(k, sdim)!r}, this run asks for "
                                   f"{mine.get(k, self.state_dim)!r}; use another --out")
         load_into(self.agent, tensors, path, full=True)
-        self.progress = progress
+        self.progress = self._last_progress = progress
         self.agent.updates = int(progress.get("updates", 0))
         self.episodes = int(progress.get("episodes", 0))
         self.wall_s = float(progress.get("wall_s", 0.0))
@@ -122,11 +124,21 @@ class Trainer:
         return True
 
     def _read_curve(self) -> list[dict]:
+        # curve.json keeps every field with its type (val_score, integer counts); curve.csv,
+        # the summary for spreadsheets, is the fallback for runs written before it existed.
+        pj = self.out / "curve.json"
+        try:
+            rows = json.loads(pj.read_text())["curve"]
+            if isinstance(rows, list) and all(isinstance(r, dict) for r in rows):
+                return rows
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
         p = self.out / "curve.csv"
         if not p.exists():
             return []
         with open(p) as f:
-            return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+            return [{k: (int(float(v)) if k in ("episodes", "updates") else float(v))
+                     for k, v in row.items()} for row in csv.DictReader(f)]
 
     # ------------------------------------------------------------------ rollouts
 
@@ -272,9 +284,17 @@ class Trainer:
             self.best_val = score
             save_checkpoint(self.out / POLICY, self.agent, progress, full=False)
         progress["best_val_mean_ratio"] = self.best_val
+        self._last_progress = progress
         save_checkpoint(self.out / CHECKPOINT, self.agent, progress, full=True)
         self._write_curve()
         return row
+
+    def save_between(self) -> None:
+        """Write the resumable checkpoint between validations (the last validation's figures)."""
+        progress = dict(self._last_progress, episodes=self.episodes,
+                        updates=self.agent.updates, wall_s=self.wall_s, batches=self.batches,
+                        best_val_mean_ratio=self.best_val)
+        save_checkpoint(self.out / CHECKPOINT, self.agent, progress, full=True)
 
     def _write_curve(self) -> None:
         lines = [",".join(CURVE_FIELDS)] + [",".join(str(r[k]) for k in CURVE_FIELDS)
@@ -296,7 +316,9 @@ class Trainer:
         (self.out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
         budget_s = cfg.time_budget_min * 60.0 if cfg.time_budget_min > 0 else float("inf")
         start_wall = self.wall_s
+        self.start_wall_s = start_wall
         last_val, last_val_ep = -float("inf"), -float("inf")
+        last_save = time.monotonic()
         ret = float("nan")
         bar = progress(cfg.episodes, desc="train", enabled=self.show_progress, unit="ep")
         bar(min(self.episodes, cfg.episodes))
@@ -313,9 +335,14 @@ class Trainer:
             if due_ep or due_s or row is None:
                 row = self.checkpoint(ret)
                 last_val, last_val_ep = self.wall_s, self.episodes
+                last_save = time.monotonic()
                 self.log(f"episode {self.episodes:6d}  updates {self.agent.updates:7d}  "
                          f"return {ret:.4f}  val ratio {row['val_mean_ratio']:.4f} "
                          f"(p05 {row['val_p05_ratio']:.4f})  {self.wall_s:.0f} s")
+            elif (cfg.checkpoint_every_s > 0
+                  and time.monotonic() - last_save >= cfg.checkpoint_every_s):
+                self.save_between()
+                last_save = time.monotonic()
         bar.close()
         if row is None or row["episodes"] != self.episodes:
             row = self.checkpoint(ret)
