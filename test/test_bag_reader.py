@@ -183,10 +183,10 @@ def test_bad_inputs_raise_one_line_bag_errors(tmp_path):
     good = _mcap_bytes(tmp_path, messages=3).read_bytes()
     header_only = tmp_path / 'header_only.mcap'
     header_only.write_bytes(good[:40])
-    assert 'truncated before any message' in _one_line_error(header_only)
+    assert 'truncated before any readable message' in _one_line_error(header_only)
     magic_only = tmp_path / 'magic.mcap'
     magic_only.write_bytes(good[:5])
-    assert 'truncated before any message' in _one_line_error(magic_only)
+    assert 'truncated before any readable message' in _one_line_error(magic_only)
     assert 'no such' in _one_line_error(tmp_path / 'missing.mcap')
     (tmp_path / 'emptydir').mkdir()
     assert 'neither metadata.yaml' in _one_line_error(tmp_path / 'emptydir')

@@ -257,7 +257,7 @@ def test_chunks_are_flushed_by_time_at_low_rates(tmp_path):
                     assert bag.truncated
                     values = [cdr.decode_float64(raw) for _, _, raw in bag.messages()]
             except BagError as err:
-                assert 'truncated before any message' in str(err)
+                assert 'truncated before any readable message' in str(err)
                 time.sleep(0.05)
         assert values == [1.0, 2.0]
     finally:

@@ -232,7 +232,7 @@ def _bad_file(kind, tmp_path, run_bag):
     ("not-mcap", "not an MCAP file"),
     ("sqlite", "SQLite"),
     ("truncated-header", "truncated"),
-    ("truncated-before-messages", "truncated before any message"),
+    ("truncated-before-messages", "truncated before any readable message"),
     ("wrong-profile", "profile 'ros1'"),
     ("unknown-schema", "unknown schema encoding 'protobuf'"),
     ("missing", "no such file"),
@@ -256,3 +256,21 @@ def test_truth_scenario_reads_file_and_dataclass_forms():
         assert got.channel == scn.channel and got.mobility == scn.mobility
     assert truth_scenario({"scenario": "not a dict"}) is None
     assert truth_scenario({}) is None
+
+
+def test_a_folder_of_separate_recordings_is_read_as_one_bag_with_a_note(run_cli, run_bag, tmp_path):
+    import shutil
+
+    path, scn, _ = run_bag
+    folder = tmp_path / "two_runs"
+    folder.mkdir()
+    shutil.copy(path, folder / "a.mcap")
+    shutil.copy(path, folder / "b.mcap")
+    out = json.loads(run_cli("replay", str(folder), "--no-optimal", "--json").stdout)
+    assert any("2 .mcap files" in n and "give one file" in n for n in out["notes"])
+    # one recording in a folder (its own metadata lists it): no such note
+    single = tmp_path / "one_run"
+    single.mkdir()
+    shutil.copy(path, single / "run.mcap")
+    out = json.loads(run_cli("replay", str(single), "--no-optimal", "--json").stdout)
+    assert not any(".mcap files" in n for n in out["notes"])

@@ -171,17 +171,17 @@ class _McapFile:
         head = buf[:16]
         if head[:8] != MAGIC:
             if size < 8 and MAGIC.startswith(head):
-                self._fail('truncated before any message (cut inside the MCAP magic)')
+                self._fail('truncated before any readable message (cut inside the MCAP magic)')
             if head == _SQLITE:
                 self._fail('not an MCAP file (an SQLite database, perhaps a .db3 bag)')
             self._fail('not an MCAP file (no MCAP magic at the start)')
         if size < 17:
-            self._fail('truncated before any message (cut inside the header)')
+            self._fail('truncated before any readable message (cut inside the header)')
         if buf[8] != OP_HEADER:
             self._fail('corrupt MCAP file (no header record after the magic)')
         length = U64.unpack_from(buf, 9)[0]
         if 17 + length > size:
-            self._fail('truncated before any message (cut inside the header)')
+            self._fail('truncated before any readable message (cut inside the header)')
         cur = Cursor(buf, 17, 17 + length)
         self.profile = cur.string()
         self.library = cur.string()
@@ -210,7 +210,11 @@ class _McapFile:
                 self._fail(f'unknown schema encoding {schema.encoding!r} of {schema.name} '
                            f'(expected ros2msg or ros2idl)')
         if self.truncated and self.message_count == 0:
-            self._fail(f'truncated before any message (cut at byte {self.cut_at} of {size})')
+            # Messages sit in chunks: one cut short yields none of its messages, even those
+            # that lie before the cut.
+            self._fail(f'truncated before any readable message (cut at byte {self.cut_at} '
+                       f'of {size}, before the end of the first chunk of messages: the '
+                       'recording was stopped without closing the file)')
 
     def _read_summary(self, start, stop):
         """Read the summary section; False when it lacks what the topics need."""

@@ -380,6 +380,11 @@ def _run(args: argparse.Namespace) -> int:
         raise CliError(str(err)) from None
     with bag:
         truncated = bag.truncated
+        # A folder of separate recordings (uav-rl demo's) reads as one split bag: say so when
+        # its files are not the ones the bag's metadata lists.
+        listed = set((bag.bag_metadata or {}).get('relative_file_paths') or [])
+        unsplit = (len(bag.files) if path.is_dir() and len(bag.files) > 1
+                   and not {Path(f).name for f in bag.files} <= listed else 0)
         try:
             episodes = read_tracking_run(path, namespace=args.namespace)
         except NotATrackingRun as err:
@@ -409,6 +414,10 @@ def _run(args: argparse.Namespace) -> int:
     if not math.isfinite(summary['mean_return']):
         summary['mean_return'] = None
     summary['notes'] = _notes(rows)
+    if unsplit:
+        summary['notes'].append(
+            f'{path} holds {unsplit} .mcap files its metadata does not list as one bag: they '
+            'were read as one, in file order; give one file to replay one run')
     if args.json:
         print(json.dumps(summary))
         return 0
