@@ -33,8 +33,8 @@ MODULES = {"sim_node": sim_node, "policy_node": policy_node, "trainer_node": tra
 @pytest.mark.parametrize("node", sorted(MODULES))
 def test_params_file_mirrors_the_declared_defaults(node):
     data = yaml.safe_load((config_dir() / f"{node}.yaml").read_text())
-    assert list(data) == [f"/{node}"]
-    params = data[f"/{node}"]["ros__parameters"]
+    assert list(data) == [f"/**/{node}"]          # the node in any namespace
+    params = data[f"/**/{node}"]["ros__parameters"]
     assert params == MODULES[node].DEFAULTS
     assert MODULES[node].check_parameters(dict(MODULES[node].DEFAULTS)) is None
 
@@ -65,6 +65,18 @@ def test_bad_parameter_exits_2_with_one_line(node, args, fragments):
     assert lines[0].startswith(f"{node}.py: error: parameter ")
     for fragment in fragments:
         assert fragment in lines[0], lines[0]
+
+
+def test_a_parameter_the_node_does_not_have_is_named_in_a_warning():
+    # realtime at 500 Hz with no policy: one 75-slot episode of hovering, then exit
+    args = ["-p", "clock:=realtime", "-p", "slot_rate:=500.0", "-p", "episodes:=1",
+            "-p", "exit_when_done:=true", "-p", "frobnicate:=1", "-p", "sim_node:seeed:=3"]
+    proc = subprocess.run([sys.executable, "-m", "uav_rl_ros.nodes.sim_node", "--ros-args"] + args,
+                          capture_output=True, text=True, env=node_env(), cwd=REPO, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    warned = [ln for ln in proc.stderr.splitlines() if "ignored parameter(s)" in ln]
+    assert len(warned) == 1 and "'frobnicate', 'seeed'" in warned[0], proc.stderr
+    assert "use_sim_time" not in warned[0]
 
 
 def test_a_trainer_config_that_does_not_fit_the_checkpoint_is_refused(tmp_path):

@@ -190,6 +190,7 @@ def run_node(main_fn, args: list[str] | None = None) -> int:
         if node is None or not hasattr(node, 'spin'):
             raise TypeError('run_node: main_fn must return the node or an object with .node')
         exit_exceptions = _current().EXIT_EXCEPTIONS
+        _warn_unknown_overrides(node)
         if not shutdown_event.is_set():
             node.spin()
     except USER_ERRORS as exc:
@@ -208,6 +209,15 @@ def run_node(main_fn, args: list[str] | None = None) -> int:
         finally:
             restore()
     return 0
+
+
+def _warn_unknown_overrides(node) -> None:
+    """Say which given parameters the node does not have (rclpy drops them silently)."""
+    unknown = getattr(node, 'unknown_overrides', lambda: [])()
+    if unknown:
+        node.logger.warning(f'ignored parameter(s) {", ".join(map(repr, unknown))}: this '
+                            'node does not declare them (msg_docs/nodes.md lists its '
+                            'parameters)')
 
 
 def _shutting_down() -> bool:

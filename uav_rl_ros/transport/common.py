@@ -235,6 +235,16 @@ def coerce_parameter(name: str, default, value):
     raise ValueError(f'unsupported default for parameter {name!r}: {default!r}')
 
 
+# Set by ROS itself on any node (rclpy declares them; -p qos_overrides.* is rclcpp's).
+ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
+
+def unknown_overrides(given, declared) -> list[str]:
+    """Names in ``given`` (overrides) that are not in ``declared``, nor ROS's own, sorted."""
+    return sorted(n for n in given if n not in declared and n not in ROS_PARAMETERS
+                  and not n.startswith('qos_overrides.'))
+
+
 def resolve_parameters(defaults: dict, overrides: dict, validate=None) -> dict:
     """Apply overrides to declared defaults, typed and validated."""
     defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in defaults.items()}

@@ -51,7 +51,7 @@ from cyclonedds._clayer import ddspy_take, ddspy_write
 from ..wire import cdr, msgs
 from .common import (
     ParameterError, ParameterStore, QoS, SEVERITY_LEVELS, StderrLogger, TransportError,
-    check_parameter_defaults, parameter_type)
+    check_parameter_defaults, parameter_type, unknown_overrides)
 from .common import shutdown_event as _shutdown
 from .ros_args import parse_ros_args, validate_node_name
 
@@ -586,6 +586,11 @@ class DdsNode:
     def refuse_sim_time(self, reason: str):
         """Refuse ``use_sim_time`` true (now and when set): this node owns time."""
         self._sim_time_reason = reason
+
+    def unknown_overrides(self) -> list[str]:
+        """Parameters given on the command line or in a params file that were never declared."""
+        given = self.ros_args.parameter_overrides(self.fully_qualified_name)
+        return unknown_overrides(given, self._params.defaults)
 
     def _check_sim_time(self, values):
         if values['use_sim_time']:

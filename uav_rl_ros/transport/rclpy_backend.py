@@ -48,7 +48,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from .common import (
     LoggerBase, ParameterError, ParameterStore, QoS, TransportError,
-    check_parameter_defaults, normalize_type_name, shutdown_event)
+    check_parameter_defaults, normalize_type_name, shutdown_event, unknown_overrides)
 from .ros_args import parse_ros_args, validate_node_name
 
 __all__ = ['RclpyNode', 'message_class', 'serialize', 'deserialize', 'try_shutdown',
@@ -250,6 +250,11 @@ class RclpyNode:
         if isinstance(value, list) and not value:
             descriptor.dynamic_typing = True   # an empty list has no element type
         self._node.declare_parameter(name, value, descriptor, ignore_override=True)
+
+    def unknown_overrides(self) -> list[str]:
+        """Parameters given on the command line or in a params file that were never declared."""
+        given = getattr(self._node, '_parameter_overrides', {})
+        return unknown_overrides(given, {n for n in given if self._node.has_parameter(n)})
 
     def refuse_sim_time(self, reason: str):
         """Refuse ``use_sim_time`` true (now and when set): this node owns time."""
