@@ -39,7 +39,7 @@ from launch.actions import (
 from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-from uav_rl_ros.transport.ros_args import params_for_node
+from uav_rl_ros.param_files import params_for_node
 import yaml
 
 NODES = ('sim_node', 'policy_node', 'trainer_node')

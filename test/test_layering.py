@@ -27,7 +27,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "uav_rl_ros"
 LAYERS = [
     # the model: physics, users, the simulator, the baselines and the optimum, plots
     ("core", ["channel", "channel_map", "loaders", "scenarios", "sim", "symmetry", "features", "baselines",
-              "optimal", "evaluate", "plots", "progress"]),
+              "optimal", "evaluate", "plots", "progress", "param_files"]),
     # storage (rosbag2 MCAP) and the middleware, neither knowing of the other or of learning
     # ROS 2 message types, their type hashes and the CDR codec, below storage and middleware
     ("wire", ["wire"]),

@@ -37,7 +37,7 @@ import yaml
 from .commands.common import CliError, Subcommand
 from .policy_registry import file_problem
 from .scenarios import config_dir
-from .transport.ros_args import params_for_node
+from .param_files import params_for_node
 
 NODES = ('sim_node', 'policy_node', 'trainer_node')
 STOP_TIMEOUT_S = 10.0

@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 
 import yaml
 
+from ..param_files import node_pattern_matches, params_for_node  # noqa: F401 -- re-exported
+
 __all__ = [
     'RosArgsError', 'RosArgs', 'RemapRule', 'parse_ros_args', 'expand_topic_name',
     'node_pattern_matches', 'params_for_node',
@@ -138,41 +140,6 @@ class RosArgs:
 
 
 # --- names ---------------------------------------------------------------------------
-
-def node_pattern_matches(pattern: str, node_fqn: str) -> bool:
-    """Tell whether a params-file node key matches a fully qualified node name.
-
-    As rclpy does it: each ``/*`` becomes one ``/name`` token, so ``/**`` is any number of
-    them (``/**/sim_node`` matches ``/sim_node`` and ``/a/b/sim_node``); the rest is literal.
-    """
-    if not pattern.startswith('/'):
-        pattern = '/' + pattern
-    parts = pattern.split('/*')
-    regex = [re.escape(parts[0])]
-    for part in parts[1:]:
-        regex.append(r'(/\w+)')
-        if part.startswith('*'):
-            regex.append('*')
-            part = part[1:]
-        regex.append(re.escape(part))
-    return re.fullmatch(''.join(regex), node_fqn) is not None
-
-
-def params_for_node(data: dict, *node_fqns: str) -> dict:
-    """Return the ``ros__parameters`` a loaded params file holds for a node.
-
-    Top-level keys only (``/**``, ``/**/sim_node``, ``/uav2/sim_node``, ``sim_node``) that
-    match any of ``node_fqns``, merged in file order as rclpy merges them; a key without a
-    leading slash is taken from the root. The launchers pass the node's full name and its
-    bare ``/<node>``: a file handed to one node keeps applying under a launch namespace.
-    """
-    values: dict = {}
-    for key, block in (data or {}).items():
-        if (isinstance(key, str) and isinstance(block, dict)
-                and any(node_pattern_matches(key, fqn) for fqn in node_fqns)):
-            values.update(block.get('ros__parameters') or {})
-    return values
-
 
 def validate_node_name(name: str) -> str:
     if not _NODE_NAME_RE.match(name or ''):
