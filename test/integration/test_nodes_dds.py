@@ -346,7 +346,7 @@ def test_params_file_sets_the_run(wire, tmp_path):
     from uav_rl_ros.scenarios import config_dir
 
     data = yaml.safe_load((config_dir() / "sim_node.yaml").read_text())
-    data["/sim_node"]["ros__parameters"].update(
+    data["/**/sim_node"]["ros__parameters"].update(
         scenario="two-stage", seed=2, episodes=1, slot_rate=0.0, exit_when_done=True)
     params = tmp_path / "sim.yaml"
     params.write_text(yaml.safe_dump(data))
