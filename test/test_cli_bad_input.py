@@ -115,10 +115,17 @@ def test_bad_input_is_one_line_and_exit_2(files, argv, needles, tmp_path):
         assert needle in lines[0], lines[0]
 
 
-def test_figures_checks_its_runs_before_drawing(files, tmp_path):
-    r = subprocess.run(CLI + ["figures", "--out", str(tmp_path / "figs"), "--run", str(files["DIR"])],
+@pytest.mark.parametrize("curve", [None, "{not json", '{"config": [], "curve": []}',
+                                   '{"config": {}, "curve": [{"episodes": 1}]}'])
+def test_figures_checks_its_runs_before_drawing(files, tmp_path, curve):
+    run = tmp_path / "run"
+    run.mkdir()
+    if curve is not None:
+        (run / "curve.json").write_text(curve)
+    r = subprocess.run(CLI + ["figures", "--out", str(tmp_path / "figs"), "--run", str(run)],
                        capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert r.returncode == 2 and not (tmp_path / "figs").exists(), r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
 
 
 def _fill(arg, files):

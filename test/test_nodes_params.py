@@ -95,3 +95,18 @@ def test_a_trainer_config_that_does_not_fit_the_checkpoint_is_refused(tmp_path):
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and "[INFO]" not in ln]
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr
     assert "'out_dir'" in lines[0] and "hidden" in lines[0]
+
+
+def test_a_shared_files_wildcard_entries_are_not_warned_about(tmp_path):
+    shared = tmp_path / "fleet.yaml"
+    shared.write_text("/**:\n  ros__parameters:\n    robot_id: 7\n"
+                      "/**/sim_node:\n  ros__parameters:\n    episodes: 1\n    exit_when_done: true\n"
+                      "    clock: realtime\n    slot_rate: 500.0\n"
+                      "/sim_node:\n  ros__parameters:\n    typo_here: 1\n")
+    proc = subprocess.run([sys.executable, "-m", "uav_rl_ros.nodes.sim_node", "--ros-args",
+                           "--params-file", str(shared)],
+                          capture_output=True, text=True, env=node_env(), cwd=REPO, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    warned = [ln for ln in proc.stderr.splitlines() if "ignored parameter(s)" in ln]
+    # robot_id is for the fleet (a /** key), typo_here was addressed to sim_node by name
+    assert len(warned) == 1 and "'typo_here'" in warned[0] and "robot_id" not in warned[0]

@@ -274,3 +274,10 @@ def test_a_folder_of_separate_recordings_is_read_as_one_bag_with_a_note(run_cli,
     shutil.copy(path, single / "run.mcap")
     out = json.loads(run_cli("replay", str(single), "--no-optimal", "--json").stdout)
     assert not any(".mcap files" in n for n in out["notes"])
+    # rosbag2's own split naming, without metadata.yaml (ros2 bag record killed): no note
+    split = tmp_path / "killed"
+    split.mkdir()
+    for i in range(2):
+        shutil.copy(path, split / f"killed_{i}.mcap")
+    out = json.loads(run_cli("replay", str(split), "--no-optimal", "--json").stdout)
+    assert not any(".mcap files" in n for n in out["notes"])

@@ -81,6 +81,10 @@ PRECEDENCE = [
     (['--params-file', '{one_token}'], '/uav2/other', {'x': 1}),
     (['--params-file', '{one_token}'], '/other', {}),
     (['--params-file', '{one_token}'], '/a/b/other', {}),
+    # keys are kept as written: 'sim_node' (from -p or a file) and '/sim_node' are two keys
+    (['--params-file', '{exact_then_all_5_7}', '-p', 'sim_node:rate:=3'], '/sim_node', {'rate': 3}),
+    (['--params-file', '{bare_all_slash}'], '/sim_node', {'rate': 9}),
+    (['--params-file', '{nested_all_slash}'], '/uav2/sim_node', {'rate': 9}),
 ]
 FILES = {
     'exact_then_all': '/sim_node:\n  ros__parameters:\n    rate: 7\n'
@@ -88,7 +92,37 @@ FILES = {
     'wild_then_exact': '/**/sim_node:\n  ros__parameters:\n    rate: 5\n    b: wild\n'
                        '/sim_node:\n  ros__parameters:\n    rate: 7\n',
     'one_token': '/*/other:\n  ros__parameters:\n    x: 1\n',
+    'exact_then_all_5_7': '/sim_node:\n  ros__parameters:\n    rate: 5\n'
+                          '/**:\n  ros__parameters:\n    rate: 7\n',
+    'bare_all_slash': 'sim_node:\n  ros__parameters:\n    rate: 5\n'
+                      '/**:\n  ros__parameters:\n    rate: 7\n'
+                      '/sim_node:\n  ros__parameters:\n    rate: 9\n',
+    'nested_all_slash': 'uav2:\n  sim_node:\n    ros__parameters:\n      rate: 5\n'
+                        '/**:\n  ros__parameters:\n    rate: 7\n'
+                        '/uav2/sim_node:\n  ros__parameters:\n    rate: 9\n',
 }
+BAD_KEYS = ['/sim-node:\n  ros__parameters:\n    rate: 1\n',
+            '/ns_*/sim_node:\n  ros__parameters:\n    rate: 1\n',
+            '/uav2:\n  /sim_node:\n    ros__parameters:\n      rate: 1\n']
+
+
+@pytest.mark.parametrize('text', BAD_KEYS)
+def test_a_node_key_rcl_refuses_is_one_line(text, tmp_path):
+    f = tmp_path / 'p.yaml'
+    f.write_text(text)
+    with pytest.raises(RosArgsError, match='is not valid') as err:
+        parse_ros_args(['--ros-args', '--params-file', str(f)])
+    assert '\n' not in str(err.value)
+
+
+def test_node_keys_rcl_refuses_are_refused_by_a_sourced_rclpy_too(tmp_path):
+    rclpy = pytest.importorskip('rclpy', reason='needs a sourced ROS 2 (rclpy)')
+    for i, text in enumerate(BAD_KEYS):
+        f = tmp_path / f'bad{i}.yaml'
+        f.write_text(text)
+        ctx = rclpy.Context()
+        with pytest.raises(Exception, match='(?i)parse'):
+            rclpy.init(args=['--ros-args', '--params-file', str(f)], context=ctx)
 
 
 def _precedence_args(args, tmp_path):
@@ -257,3 +291,18 @@ def test_a_launchers_params_file_keyed_by_the_bare_node_name_applies_under_a_nam
                          tmp_path)['sim_node']
     written = yaml.safe_load(open(argv[argv.index('--params-file') + 1]))
     assert written == {'/uav3/sim_node': {'ros__parameters': {'seed': 5, 'episodes': 2}}}
+
+
+def test_the_launcher_reads_nested_node_names_and_refuses_bad_ones(tmp_path):
+    from uav_rl_ros.commands.common import CliError
+    from uav_rl_ros.launch_local import node_commands
+
+    import yaml
+
+    (tmp_path / 'sim_node.yaml').write_text('uav3:\n  sim_node:\n    ros__parameters:\n      seed: 4\n')
+    argv = node_commands(['sim_node'], [], '/uav3', tmp_path, tmp_path)['sim_node']
+    written = yaml.safe_load(open(argv[argv.index('--params-file') + 1]))
+    assert written == {'/uav3/sim_node': {'ros__parameters': {'seed': 4}}}
+    (tmp_path / 'sim_node.yaml').write_text('/sim-node:\n  ros__parameters:\n    seed: 4\n')
+    with pytest.raises(CliError, match="'/sim-node' is not valid"):
+        node_commands(['sim_node'], [], '', tmp_path, tmp_path)

@@ -68,16 +68,34 @@ def _add(p: argparse.ArgumentParser) -> None:
                         "for the learning-curve figure (repeatable)")
 
 
+CURVE_KEYS = ("episodes", "wall_s", "val_mean_ratio")
+"""What the learning-curve figure reads from every row of a run's curve.json."""
+
+
+def _read_run(run: str, path: Path) -> tuple[dict, list]:
+    """Return (config, curve rows) of a training run's curve.json; CliError if unusable."""
+    try:
+        data = json.loads(path.read_text())
+        cfg, rows = data.get("config", {}), data["curve"]
+        if not isinstance(cfg, dict) or not isinstance(rows, list) or not all(
+                isinstance(r, dict) and all(isinstance(r.get(k), (int, float)) for k in CURVE_KEYS)
+                for r in rows):
+            raise ValueError(f"'curve' must be a list of rows with {', '.join(CURVE_KEYS)}")
+    except (OSError, ValueError, KeyError, AttributeError, RecursionError) as e:
+        raise CliError(f"--run {run!r}: unreadable curve.json ({e})") from None
+    return cfg, rows
+
+
 def _run(args) -> int:
     from .plots import learning_curve_figure, margin_curve_figure
 
     runs = []
-    for run in args.run:        # checked before any work, so a typo costs nothing
+    for run in args.run:        # read and checked before any work, so a typo costs nothing
         p = Path(run) / "curve.json"
         if not p.is_file():
             raise CliError(f"--run {run!r}: no curve.json there (a training run folder has "
                            "curve.json and curve.csv; train one with uav-rl train --out DIR)")
-        runs.append((run, p))
+        runs.append((run, _read_run(run, p)))
     out = Path(args.out or f"figures-{datetime.now():%Y%m%d-%H%M%S}")
     out.mkdir(parents=True, exist_ok=True)
     summary = {}
@@ -96,18 +114,12 @@ def _run(args) -> int:
     from .channel_map import rss_map_figure
     rss_map_figure(out / "rss_map_correlated_shadowing.png", "heterogeneous", args.seed)
     curves, margins = {}, {}
-    for run, p in runs:
-        try:
-            data = json.loads(p.read_text())
-            cfg = data.get("config", {})
-            val = cfg.get("val_scenario", "?")
-            val = "+".join(val) if isinstance(val, list) else val
-            curves[f'{cfg.get("name", Path(run).name)} ({val})'] = data["curve"]
-            if (cfg.get("val_select") == "margin_es"
-                    and all("val_score" in r for r in data["curve"])):
-                margins[cfg.get("name", Path(run).name)] = data["curve"]
-        except (ValueError, KeyError) as e:
-            raise CliError(f"--run {run!r}: unreadable curve.json ({e})") from None
+    for run, (cfg, rows) in runs:
+        val = cfg.get("val_scenario", "?")
+        val = "+".join(map(str, val)) if isinstance(val, list) else val
+        curves[f'{cfg.get("name", Path(run).name)} ({val})'] = rows
+        if cfg.get("val_select") == "margin_es" and all("val_score" in r for r in rows):
+            margins[cfg.get("name", Path(run).name)] = rows
     if curves:
         learning_curve_figure(out / "learning_curve.png", curves)
     for label, rows in margins.items():     # runs selected by their margin over a baseline

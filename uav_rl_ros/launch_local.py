@@ -73,7 +73,10 @@ def _params_file(node: str, namespace: str, overrides, params_dir: Path, tmp: Pa
         raise CliError(f'params file {str(path)!r}: cannot be parsed: '
                        f"{' '.join(str(exc).split())}") from None
     fqn = f'{namespace.rstrip("/")}/{node}'
-    params = params_for_node(data if isinstance(data, dict) else {}, fqn, f'/{node}')
+    try:
+        params = params_for_node(data if isinstance(data, dict) else {}, fqn, f'/{node}')
+    except ValueError as exc:         # a node key rcl would refuse
+        raise CliError(f'params file {str(path)!r}: {exc}') from None
     for target, assignment in overrides:
         if target == node:
             name, _, text = assignment.partition(':=')

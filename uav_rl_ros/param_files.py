@@ -20,7 +20,46 @@ interpreter, which need not have the package's dependencies.
 
 import re
 
-__all__ = ['node_pattern_matches', 'params_for_node']
+__all__ = ['join_node_key', 'node_entries', 'node_key_problem', 'node_pattern_matches',
+           'params_for_node']
+
+_NAME = re.compile(r'^[A-Za-z_][A-Za-z0-9_]*$')
+
+
+def join_node_key(prefix: str, name: str) -> str:
+    """Join nested params-file node names as rcl does (``uav2``, ``sim_node``: ``uav2/sim_node``).
+
+    No separator is added after a prefix that ends with one; none is removed either, so
+    ``/uav2`` + ``/sim_node`` is ``/uav2//sim_node``, which `node_key_problem` refuses.
+    """
+    if not prefix:
+        return name
+    return prefix + ('' if prefix.endswith('/') else '/') + name
+
+
+def node_key_problem(key: str) -> str | None:
+    """Why rcl refuses a params-file node key (rcl_yaml_param_parser's _validate_name), or None.
+
+    Namespace tokens and the node name are names (letters, digits, '_', not starting with
+    a digit) or the wildcards ``*`` / ``**``; an empty token is a repeated slash.
+    """
+    if key in ('/**', '/*'):
+        return None
+    cut = key.rfind('/') + 1
+    namespace, node = key[:cut], key[cut:]
+    if namespace:
+        if not namespace.startswith('/'):
+            namespace = '/' + namespace
+        for token in namespace[1:-1].split('/') if len(namespace) > 1 else []:
+            if not token:
+                return f'{namespace} contains a repeated forward slash'
+            if token not in ('*', '**') and not _NAME.match(token):
+                return (f'namespace token {token!r}: use letters, digits and _, not '
+                        'starting with a digit, or a wildcard * / **')
+    if node not in ('*', '**') and not _NAME.match(node):
+        return (f'node name {node!r}: use letters, digits and _, not starting with a digit, '
+                'or a wildcard * / **')
+    return None
 
 
 def node_pattern_matches(pattern: str, node_fqn: str) -> bool:
@@ -42,17 +81,40 @@ def node_pattern_matches(pattern: str, node_fqn: str) -> bool:
     return re.fullmatch(''.join(regex), node_fqn) is not None
 
 
+def node_entries(data: dict, prefix: str = '') -> list:
+    """Return the ``(node key, ros__parameters)`` pairs of a loaded params file, in file order.
+
+    Nested node names are joined as rcl joins them; a key that rcl would refuse raises
+    ValueError naming it.
+    """
+    out = []
+    for key, block in (data or {}).items():
+        if not isinstance(block, dict):
+            continue
+        if key == 'ros__parameters':
+            if prefix:
+                out.append((prefix, block))
+            continue
+        name = join_node_key(prefix, str(key))
+        if 'ros__parameters' in block:
+            problem = node_key_problem(name)
+            if problem:
+                raise ValueError(f'node name {name!r} is not valid: {problem}')
+        out.extend(node_entries(block, name))
+    return out
+
+
 def params_for_node(data: dict, *node_fqns: str) -> dict:
     """Return the ``ros__parameters`` a loaded params file holds for a node.
 
-    Top-level keys only (``/**``, ``/**/sim_node``, ``/uav2/sim_node``, ``sim_node``) that
-    match any of ``node_fqns``, merged in file order as rclpy merges them; a key without a
-    leading slash is taken from the root. The launchers pass the node's full name and its
-    bare ``/<node>``: a file handed to one node keeps applying under a launch namespace.
+    The node keys (``/**``, ``/**/sim_node``, ``/uav2/sim_node``, ``sim_node``, nested ones)
+    that match any of ``node_fqns``, merged in file order as rclpy merges them; a key
+    without a leading slash is taken from the root. The launchers pass the node's full
+    name and its bare ``/<node>``: a file handed to one node keeps applying under a launch
+    namespace.
     """
     values: dict = {}
-    for key, block in (data or {}).items():
-        if (isinstance(key, str) and isinstance(block, dict)
-                and any(node_pattern_matches(key, fqn) for fqn in node_fqns)):
-            values.update(block.get('ros__parameters') or {})
+    for key, block in node_entries(data):
+        if any(node_pattern_matches(key, fqn) for fqn in node_fqns):
+            values.update(block)
     return values

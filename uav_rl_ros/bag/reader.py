@@ -31,6 +31,7 @@ The CDR decoders of the tracking types are re-exported here from ``cdr``.
 from collections import namedtuple
 import logging
 import mmap
+import re
 from pathlib import Path
 import struct
 import zlib
@@ -553,11 +554,18 @@ def _gather_u64(arr, starts):
     return _gather(arr, starts, 8).view('<u8')[:, 0].astype(np.int64)
 
 
+def _split_order(f: Path):
+    """Sort key of a bag file: its name with the trailing split number read as a number."""
+    m = re.match(r'^(.*?)(\d+)$', f.stem)
+    return (m.group(1), int(m.group(2)), f.name) if m else (f.stem, -1, f.name)
+
+
 def _resolve_dir(path: Path):
     """Return the .mcap files of a bag directory and its metadata.yaml content (or None)."""
     meta_path = path / 'metadata.yaml'
     if not meta_path.exists():
-        files = sorted(path.glob('*.mcap'))
+        # rosbag2 names a split run <dir>_0.mcap, <dir>_1.mcap, ...: _10 comes after _9
+        files = sorted(path.glob('*.mcap'), key=_split_order)
         if not files:
             raise BagError(f'{path}: bag directory has neither metadata.yaml nor a .mcap file')
         return files, None

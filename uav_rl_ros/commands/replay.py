@@ -381,10 +381,14 @@ def _run(args: argparse.Namespace) -> int:
     with bag:
         truncated = bag.truncated
         # A folder of separate recordings (uav-rl demo's) reads as one split bag: say so when
-        # its files are not the ones the bag's metadata lists.
+        # its files are neither the ones the bag's metadata lists nor named as rosbag2 names
+        # a split run (<dir>_0.mcap, <dir>_1.mcap, ...; a killed ros2 bag leaves no
+        # metadata.yaml, and each file's own record lists only the files before it).
         listed = set((bag.bag_metadata or {}).get('relative_file_paths') or [])
-        unsplit = (len(bag.files) if path.is_dir() and len(bag.files) > 1
-                   and not {Path(f).name for f in bag.files} <= listed else 0)
+        names = [Path(f).name for f in bag.files]
+        split = names == [f'{path.name}_{i}.mcap' for i in range(len(names))]
+        unsplit = (len(names) if path.is_dir() and len(names) > 1 and not split
+                   and not set(names) <= listed else 0)
         try:
             episodes = read_tracking_run(path, namespace=args.namespace)
         except NotATrackingRun as err:

@@ -129,7 +129,8 @@ class Trainer:
         pj = self.out / "curve.json"
         try:
             rows = json.loads(pj.read_text())["curve"]
-            if isinstance(rows, list) and all(isinstance(r, dict) for r in rows):
+            whole = [isinstance(r, dict) and all(k in r for k in CURVE_FIELDS) for r in rows]
+            if isinstance(rows, list) and all(whole):
                 return rows
         except (OSError, ValueError, KeyError, TypeError):
             pass

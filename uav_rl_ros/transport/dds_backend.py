@@ -589,7 +589,7 @@ class DdsNode:
 
     def unknown_overrides(self) -> list[str]:
         """Parameters given on the command line or in a params file that were never declared."""
-        given = self.ros_args.parameter_overrides(self.fully_qualified_name)
+        given = self.ros_args.addressed_names(self.fully_qualified_name)
         return unknown_overrides(given, self._params.defaults)
 
     def _check_sim_time(self, values):

@@ -253,7 +253,9 @@ class RclpyNode:
 
     def unknown_overrides(self) -> list[str]:
         """Parameters given on the command line or in a params file that were never declared."""
-        given = getattr(self._node, '_parameter_overrides', {})
+        # rclpy's own overrides, less what only a shared file's wildcard keys gave
+        given = set(getattr(self._node, '_parameter_overrides', {}))
+        given &= self.ros_args.addressed_names(self.fully_qualified_name)
         return unknown_overrides(given, {n for n in given if self._node.has_parameter(n)})
 
     def refuse_sim_time(self, reason: str):

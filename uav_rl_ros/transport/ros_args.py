@@ -21,8 +21,9 @@ typed like rcl's YAML parser: unquoted ``true``/``yes``/``on`` are bools, intege
 int64, anything ``strtod`` reads is a double, quoted scalars are strings.
 
 Parameter precedence follows rcl + rclpy: all sources land in one table keyed by node
-name (``-p name:=v`` goes to ``/**``, ``-p node:name:=v`` to ``/node``), in the order the
-keys first appear; within a key a later source replaces an earlier one. A node gets, key
+name as written (``-p name:=v`` goes to ``/**``, ``-p node:name:=v`` to ``node``; nested
+file names are joined as rcl joins them, and a name rcl refuses is refused), in the order
+the keys first appear; within a key a later source replaces an earlier one. A node gets, key
 by key in that order, the values of every key that matches its fully qualified name
 (``/*`` one name token, ``/**`` any number), a later key's value replacing an earlier one:
 so ``-p sim_node:rate:=3 -p rate:=1`` gives sim_node rate 1, as rclpy does.
@@ -37,7 +38,8 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from ..param_files import node_pattern_matches, params_for_node  # noqa: F401 -- re-exported
+from ..param_files import (  # noqa: F401 -- node_pattern_matches, params_for_node re-exported
+    join_node_key, node_key_problem, node_pattern_matches, params_for_node)
 
 __all__ = [
     'RosArgsError', 'RosArgs', 'RemapRule', 'parse_ros_args', 'expand_topic_name',
@@ -85,6 +87,8 @@ class RosArgs:
     remaps: list[RemapRule] = field(default_factory=list)
     # node name ('/**' or a fully qualified '/ns/node') -> {param: value}
     param_table: dict[str, dict[str, object]] = field(default_factory=dict)
+    # (node key, parameter) -> 'cli' (-p) or 'file', whichever set it last
+    param_origin: dict[tuple[str, str], str] = field(default_factory=dict)
     params_files: list[str] = field(default_factory=list)
     log_level: str | None = None
     logger_levels: dict[str, str] = field(default_factory=dict)
@@ -134,6 +138,16 @@ class RosArgs:
             if node_pattern_matches(pattern, node_fqn):
                 values.update(params)
         return values
+
+    def addressed_names(self, node_fqn: str) -> set[str]:
+        """Names given to this node on purpose: by ``-p``, or by a file key without wildcards.
+
+        A shared params file's ``/**:`` entries are for many nodes; a node that lacks one of
+        them is not told off for it.
+        """
+        return {name for pattern, params in self.param_table.items()
+                if node_pattern_matches(pattern, node_fqn) for name in params
+                if self.param_origin.get((pattern, name)) == 'cli' or '*' not in pattern}
 
     def node_log_level(self, node_name: str) -> str | None:
         return self.logger_levels.get(node_name, self.log_level)
@@ -295,7 +309,7 @@ def _yaml_problem(exc) -> str:
 
 # --- params files --------------------------------------------------------------------
 
-def _load_params_file(path: str, table: dict):
+def _load_params_file(path: str, table: dict, origin: dict):
     if not os.path.isfile(path):
         raise RosArgsError(f'params file not found: {path}')
     try:
@@ -310,12 +324,12 @@ def _load_params_file(path: str, table: dict):
     if not isinstance(root, yaml.MappingNode):
         raise RosArgsError(f'params file {path}: top level must map node names to '
                            'ros__parameters')
-    found = _walk_nodes(root, [], path, table)
+    found = _walk_nodes(root, [], path, table, origin)
     if not found:
         raise RosArgsError(f'params file {path}: no ros__parameters section')
 
 
-def _walk_nodes(node, names, path, table) -> bool:
+def _walk_nodes(node, names, path, table, origin) -> bool:
     found = False
     for key_node, value_node in node.value:
         key = key_node.value
@@ -323,21 +337,40 @@ def _walk_nodes(node, names, path, table) -> bool:
             if not names:
                 raise RosArgsError(f'params file {path}: ros__parameters needs a node name '
                                    'above it (e.g. /**: or /sim_node:)')
-            pattern = '/'.join(n.strip('/') for n in names)
-            pattern = '/' + pattern.lstrip('/')
+            # Kept as written (rcl stores the joined name as is; rclpy adds the leading '/'
+            # only to match), so 'sim_node' and '/sim_node' stay two keys in their order.
+            pattern = ''
+            for name in names:
+                pattern = join_node_key(pattern, name)
+            problem = node_key_problem(pattern)
+            if problem:
+                raise RosArgsError(f'params file {path}: node name {pattern!r} is not valid '
+                                   f'({problem})')
             params = table.setdefault(pattern, {})
             if isinstance(value_node, yaml.MappingNode):
                 _flatten_params(value_node, '', path, params)
+                for name in _mapping_names(value_node, ''):
+                    origin[(pattern, name)] = 'file'
             elif not (isinstance(value_node, yaml.ScalarNode) and value_node.value == ''):
                 raise RosArgsError(f'params file {path}: ros__parameters of {pattern} must '
                                    'be a mapping')
             found = True
         elif isinstance(value_node, yaml.MappingNode):
-            found = _walk_nodes(value_node, names + [key], path, table) or found
+            found = _walk_nodes(value_node, names + [key], path, table, origin) or found
         else:
             raise RosArgsError(f'params file {path}: {key!r} is neither a node name nor '
                                'ros__parameters')
     return found
+
+
+def _mapping_names(node, prefix) -> list:
+    """List the flattened parameter names of a ros__parameters mapping, as _flatten_params."""
+    names = []
+    for key_node, value_node in node.value:
+        name = f'{prefix}{key_node.value}'
+        nested = isinstance(value_node, yaml.MappingNode)
+        names += _mapping_names(value_node, name + '.') if nested else [name]
+    return names
 
 
 def _flatten_params(node, prefix, path, params):
@@ -386,7 +419,7 @@ def _parse_remap(rule: str) -> RemapRule:
     return RemapRule('topic', lhs, rhs, node)
 
 
-def _parse_param_rule(rule: str, table: dict):
+def _parse_param_rule(rule: str, table: dict, origin: dict):
     where = f'bad parameter -p {rule!r}'
     if ':=' not in rule:
         raise RosArgsError(f'{where}: expected name:=value')
@@ -394,10 +427,11 @@ def _parse_param_rule(rule: str, table: dict):
     pattern = '/**'
     m = _NODE_PREFIX_RE.match(lhs)
     if m and _PARAM_NAME_RE.match(m.group(2)):
-        pattern, lhs = '/' + m.group(1), m.group(2)
+        pattern, lhs = m.group(1), m.group(2)       # as rcl stores it: no leading '/'
     if not _PARAM_NAME_RE.match(lhs):
         raise RosArgsError(f'{where}: invalid parameter name {lhs!r}')
     table.setdefault(pattern, {})[lhs] = parse_param_value(text, where)
+    origin[(pattern, lhs)] = 'cli'
 
 
 def _parse_log_level(arg: str, args: RosArgs):
@@ -448,9 +482,9 @@ def parse_ros_args(argv: list[str] | None) -> RosArgs:
         if arg in ('-r', '--remap'):
             out.remaps.append(_parse_remap(value))
         elif arg in ('-p', '--param'):
-            _parse_param_rule(value, out.param_table)
+            _parse_param_rule(value, out.param_table, out.param_origin)
         elif arg == '--params-file':
-            _load_params_file(value, out.param_table)
+            _load_params_file(value, out.param_table, out.param_origin)
             out.params_files.append(value)
         elif arg == '--log-level':
             _parse_log_level(value, out)
