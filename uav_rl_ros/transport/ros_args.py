@@ -38,12 +38,10 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from ..param_files import (  # noqa: F401 -- node_pattern_matches, params_for_node re-exported
-    join_node_key, node_key_problem, node_pattern_matches, params_for_node)
+from ..param_files import join_node_key, node_key_problem, node_pattern_matches
 
 __all__ = [
     'RosArgsError', 'RosArgs', 'RemapRule', 'parse_ros_args', 'expand_topic_name',
-    'node_pattern_matches', 'params_for_node',
     'validate_node_name', 'validate_namespace', 'LOG_LEVELS',
 ]
 
