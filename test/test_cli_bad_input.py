@@ -116,7 +116,9 @@ def test_bad_input_is_one_line_and_exit_2(files, argv, needles, tmp_path):
 
 
 @pytest.mark.parametrize("curve", [None, "{not json", '{"config": [], "curve": []}',
-                                   '{"config": {}, "curve": [{"episodes": 1}]}'])
+                                   '{"config": {}, "curve": [{"episodes": 1}]}',
+                                   '{"config": {"val_select": "margin_es"}, "curve": [{"episodes": 1, '
+                                   '"wall_s": 1, "val_mean_ratio": 0.5, "val_score": [1]}]}'])
 def test_figures_checks_its_runs_before_drawing(files, tmp_path, curve):
     run = tmp_path / "run"
     run.mkdir()

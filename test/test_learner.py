@@ -375,3 +375,14 @@ def test_a_kill_between_validations_loses_at_most_checkpoint_every_s(tmp_path, m
     assert math.isfinite(seen[0][2])
     again = Trainer(cfg, tmp_path, log=lambda m: None, show_progress=False)
     assert again.try_resume() and again.episodes == 64
+
+
+def test_a_damaged_curve_does_not_stop_a_resume(tmp_path):
+    cfg = replace(TrainConfig(), **TINY)
+    t = Trainer(cfg, tmp_path, log=lambda m: None, show_progress=False)
+    (tmp_path / "curve.csv").write_text("wall_s,episodes\n1.0,x\n")
+    said = []
+    t.log = said.append
+    assert t._read_curve() == [] and "unreadable learning curve" in said[0]
+    (tmp_path / "curve.json").write_text(json.dumps({"curve": [{"episodes": 1}]}))   # rows lack fields
+    assert t._read_curve() == []

@@ -281,3 +281,10 @@ def test_a_folder_of_separate_recordings_is_read_as_one_bag_with_a_note(run_cli,
         shutil.copy(path, split / f"killed_{i}.mcap")
     out = json.loads(run_cli("replay", str(split), "--no-optimal", "--json").stdout)
     assert not any(".mcap files" in n for n in out["notes"])
+    # ... also when replayed from inside it as '.'
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "replay", ".", "--no-optimal", "--json"],
+                       capture_output=True, text=True, cwd=split, timeout=240)
+    assert r.returncode == 0, r.stderr
+    assert not any(".mcap files" in n for n in json.loads(r.stdout)["notes"])

@@ -221,6 +221,9 @@ def test_bad_input_raises_one_line_naming_the_value(argv, fragment):
     ('/**:\n  not_params:\n    a: 1\n', "'a'"),
     ('/**:\n  ros__parameters:\n    a:\n', "'a'"),
     ('/**:\n  ros__parameters:\n    a: [1, x]\n', 'mixes'),
+    ('? [a, b]\n: {ros__parameters: {x: 1}}\n', 'node name must be a plain name'),
+    ('/sim_node:\n  ros__parameters:\n    ? [a]\n    : 1\n', 'parameter name must be a plain name'),
+    ('uav2:\n  ros__parameters: {a: 1}\n  sim_node:\n    ros__parameters: {a: 2}\n', 'side by side'),
 ])
 def test_bad_params_files(tmp_path, content, fragment):
     f = tmp_path / 'bad.yaml'
@@ -306,3 +309,22 @@ def test_the_launcher_reads_nested_node_names_and_refuses_bad_ones(tmp_path):
     (tmp_path / 'sim_node.yaml').write_text('/sim-node:\n  ros__parameters:\n    seed: 4\n')
     with pytest.raises(CliError, match="'/sim-node' is not valid"):
         node_commands(['sim_node'], [], '', tmp_path, tmp_path)
+
+
+def test_a_node_is_addressed_by_keys_naming_it_and_by_p_even_when_a_file_repeats_it(tmp_path):
+    f = tmp_path / 'fleet.yaml'
+    f.write_text('/**:\n  ros__parameters:\n    robot_id: 1\n    frobnicate: 2\n'
+                 '/uav2/*:\n  ros__parameters:\n    shared: 3\n'
+                 '/**/sim_node:\n  ros__parameters:\n    episods: 1\n')
+    a = parse_ros_args(['--ros-args', '--params-file', str(f)])
+    # the shipped files' form (/**/sim_node) names the node; /** and /uav2/* do not
+    assert a.addressed_names('/uav2/sim_node') == {'episods'}
+    b = parse_ros_args(['--ros-args', '-p', 'frobnicate:=1', '--params-file', str(f)])
+    assert b.addressed_names('/sim_node') == {'episods', 'frobnicate'}
+
+
+def test_the_launchers_reader_refuses_ros__parameters_beside_node_names():
+    from uav_rl_ros.param_files import node_entries
+
+    with pytest.raises(ValueError, match='only entry'):
+        node_entries({'uav2': {'ros__parameters': {'a': 1}, 'sim_node': {'ros__parameters': {}}}})

@@ -72,15 +72,24 @@ CURVE_KEYS = ("episodes", "wall_s", "val_mean_ratio")
 """What the learning-curve figure reads from every row of a run's curve.json."""
 
 
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
 def _read_run(run: str, path: Path) -> tuple[dict, list]:
     """Return (config, curve rows) of a training run's curve.json; CliError if unusable."""
     try:
         data = json.loads(path.read_text())
         cfg, rows = data.get("config", {}), data["curve"]
-        if not isinstance(cfg, dict) or not isinstance(rows, list) or not all(
-                isinstance(r, dict) and all(isinstance(r.get(k), (int, float)) for k in CURVE_KEYS)
-                for r in rows):
-            raise ValueError(f"'curve' must be a list of rows with {', '.join(CURVE_KEYS)}")
+        if not isinstance(cfg, dict):
+            raise ValueError("'config' must be a mapping")
+        # val_score is optional (older runs lack it: then no margin figure), but numeric
+        if not isinstance(rows, list) or not all(
+                isinstance(r, dict) and all(_number(r.get(k)) for k in CURVE_KEYS)
+                and _number(r.get("val_score", 0.0)) for r in rows):
+            raise ValueError(f"'curve' must be a list of rows with numeric "
+                             f"{', '.join(CURVE_KEYS)} (and val_score)")
+        cfg = dict(cfg, name=str(cfg.get("name", Path(run).name)))
     except (OSError, ValueError, KeyError, AttributeError, RecursionError) as e:
         raise CliError(f"--run {run!r}: unreadable curve.json ({e})") from None
     return cfg, rows

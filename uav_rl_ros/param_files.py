@@ -23,7 +23,7 @@ import re
 __all__ = ['join_node_key', 'node_entries', 'node_key_problem', 'node_pattern_matches',
            'params_for_node']
 
-_NAME = re.compile(r'^[A-Za-z_][A-Za-z0-9_]*$')
+_NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')     # used with fullmatch: no trailing newline
 
 
 def join_node_key(prefix: str, name: str) -> str:
@@ -53,10 +53,10 @@ def node_key_problem(key: str) -> str | None:
         for token in namespace[1:-1].split('/') if len(namespace) > 1 else []:
             if not token:
                 return f'{namespace} contains a repeated forward slash'
-            if token not in ('*', '**') and not _NAME.match(token):
+            if token not in ('*', '**') and not _NAME.fullmatch(token):
                 return (f'namespace token {token!r}: use letters, digits and _, not '
                         'starting with a digit, or a wildcard * / **')
-    if node not in ('*', '**') and not _NAME.match(node):
+    if node not in ('*', '**') and not _NAME.fullmatch(node):
         return (f'node name {node!r}: use letters, digits and _, not starting with a digit, '
                 'or a wildcard * / **')
     return None
@@ -84,23 +84,32 @@ def node_pattern_matches(pattern: str, node_fqn: str) -> bool:
 def node_entries(data: dict, prefix: str = '') -> list:
     """Return the ``(node key, ros__parameters)`` pairs of a loaded params file, in file order.
 
-    Nested node names are joined as rcl joins them; a key that rcl would refuse raises
-    ValueError naming it.
+    Nested node names are joined as rcl joins them. What rcl refuses raises ValueError
+    naming it: a node name rcl would not take, a name that is not a string, a value that
+    is neither a node's mapping nor ``ros__parameters``, and ``ros__parameters`` beside
+    other node names or at the top level.
     """
     out = []
-    for key, block in (data or {}).items():
-        if not isinstance(block, dict):
-            continue
+    keys = list(data or {})
+    if 'ros__parameters' in keys and (len(keys) > 1 or not prefix):
+        raise ValueError(f'{prefix or "the top level"}: ros__parameters must be the only '
+                         'entry under a node name')
+    for key in keys:
+        block = data[key]
+        if not isinstance(key, str):
+            raise ValueError(f'node name {key!r} is not a string')
         if key == 'ros__parameters':
-            if prefix:
-                out.append((prefix, block))
-            continue
-        name = join_node_key(prefix, str(key))
-        if 'ros__parameters' in block:
-            problem = node_key_problem(name)
+            if block not in (None, '') and not isinstance(block, dict):
+                raise ValueError(f'ros__parameters of {prefix} must be a mapping')
+            problem = node_key_problem(prefix)
             if problem:
-                raise ValueError(f'node name {name!r} is not valid: {problem}')
-        out.extend(node_entries(block, name))
+                raise ValueError(f'node name {prefix!r} is not valid: {problem}')
+            out.append((prefix, dict(block or {})))
+            continue
+        if not isinstance(block, dict):
+            raise ValueError(f'{join_node_key(prefix, key)!r} is neither a node name nor '
+                             'ros__parameters')
+        out.extend(node_entries(block, join_node_key(prefix, key)))
     return out
 
 

@@ -386,7 +386,7 @@ def _run(args: argparse.Namespace) -> int:
         # metadata.yaml, and each file's own record lists only the files before it).
         listed = set((bag.bag_metadata or {}).get('relative_file_paths') or [])
         names = [Path(f).name for f in bag.files]
-        split = names == [f'{path.name}_{i}.mcap' for i in range(len(names))]
+        split = names == [f'{path.resolve().name}_{i}.mcap' for i in range(len(names))]
         unsplit = (len(names) if path.is_dir() and len(names) > 1 and not split
                    and not set(names) <= listed else 0)
         try:

@@ -129,17 +129,22 @@ class Trainer:
         pj = self.out / "curve.json"
         try:
             rows = json.loads(pj.read_text())["curve"]
-            whole = [isinstance(r, dict) and all(k in r for k in CURVE_FIELDS) for r in rows]
-            if isinstance(rows, list) and all(whole):
+            if isinstance(rows, list) and all(
+                    isinstance(r, dict) and all(k in r for k in CURVE_FIELDS) for r in rows):
                 return rows
         except (OSError, ValueError, KeyError, TypeError):
             pass
         p = self.out / "curve.csv"
         if not p.exists():
             return []
-        with open(p) as f:
-            return [{k: (int(float(v)) if k in ("episodes", "updates") else float(v))
-                     for k, v in row.items()} for row in csv.DictReader(f)]
+        try:
+            with open(p) as f:
+                return [{k: (int(float(v)) if k in ("episodes", "updates") else float(v))
+                         for k, v in row.items()} for row in csv.DictReader(f)]
+        except (OSError, ValueError, TypeError):
+            # The curve is a record, not state: a damaged one starts again from here.
+            self.log(f"{p}: unreadable learning curve; it restarts at this resume")
+            return []
 
     # ------------------------------------------------------------------ rollouts
 

@@ -138,14 +138,18 @@ class RosArgs:
         return values
 
     def addressed_names(self, node_fqn: str) -> set[str]:
-        """Names given to this node on purpose: by ``-p``, or by a file key without wildcards.
+        """Names given to this node on purpose: by ``-p``, or by a file key naming the node.
 
-        A shared params file's ``/**:`` entries are for many nodes; a node that lacks one of
-        them is not told off for it.
+        A key that names the node (``/sim_node``, ``/**/sim_node``) addresses it; one whose
+        node name is a wildcard (``/**``, ``/uav2/*``) is a shared file's entry for many
+        nodes, and a node that lacks one of its parameters is not told off for it.
         """
+        def names_the_node(pattern):
+            return pattern.rstrip('/').rsplit('/', 1)[-1] not in ('*', '**')
+
         return {name for pattern, params in self.param_table.items()
                 if node_pattern_matches(pattern, node_fqn) for name in params
-                if self.param_origin.get((pattern, name)) == 'cli' or '*' not in pattern}
+                if self.param_origin.get((pattern, name)) == 'cli' or names_the_node(pattern)}
 
     def node_log_level(self, node_name: str) -> str | None:
         return self.logger_levels.get(node_name, self.log_level)
@@ -327,10 +331,21 @@ def _load_params_file(path: str, table: dict, origin: dict):
         raise RosArgsError(f'params file {path}: no ros__parameters section')
 
 
+def _scalar_key(key_node, path, what) -> str:
+    if not isinstance(key_node, yaml.ScalarNode):
+        raise RosArgsError(f'params file {path}: a {what} must be a plain name, got a '
+                           f'{"list" if isinstance(key_node, yaml.SequenceNode) else "mapping"}')
+    return key_node.value
+
+
 def _walk_nodes(node, names, path, table, origin) -> bool:
+    keys = [_scalar_key(k, path, 'node name') for k, _ in node.value]
+    if 'ros__parameters' in keys and len(keys) > 1:
+        # rcl: "Internal error creating param namespace"
+        raise RosArgsError(f'params file {path}: {"/".join(names) or "the top level"} holds '
+                           'ros__parameters and other node names side by side')
     found = False
-    for key_node, value_node in node.value:
-        key = key_node.value
+    for key, (_, value_node) in zip(keys, node.value):
         if key == 'ros__parameters':
             if not names:
                 raise RosArgsError(f'params file {path}: ros__parameters needs a node name '
@@ -346,9 +361,7 @@ def _walk_nodes(node, names, path, table, origin) -> bool:
                                    f'({problem})')
             params = table.setdefault(pattern, {})
             if isinstance(value_node, yaml.MappingNode):
-                _flatten_params(value_node, '', path, params)
-                for name in _mapping_names(value_node, ''):
-                    origin[(pattern, name)] = 'file'
+                _flatten_params(value_node, '', path, params, pattern, origin)
             elif not (isinstance(value_node, yaml.ScalarNode) and value_node.value == ''):
                 raise RosArgsError(f'params file {path}: ros__parameters of {pattern} must '
                                    'be a mapping')
@@ -361,23 +374,16 @@ def _walk_nodes(node, names, path, table, origin) -> bool:
     return found
 
 
-def _mapping_names(node, prefix) -> list:
-    """List the flattened parameter names of a ros__parameters mapping, as _flatten_params."""
-    names = []
+def _flatten_params(node, prefix, path, params, pattern, origin):
     for key_node, value_node in node.value:
-        name = f'{prefix}{key_node.value}'
-        nested = isinstance(value_node, yaml.MappingNode)
-        names += _mapping_names(value_node, name + '.') if nested else [name]
-    return names
-
-
-def _flatten_params(node, prefix, path, params):
-    for key_node, value_node in node.value:
-        name = f'{prefix}{key_node.value}'
+        name = f'{prefix}{_scalar_key(key_node, path, "parameter name")}'
         if isinstance(value_node, yaml.MappingNode):
-            _flatten_params(value_node, name + '.', path, params)
+            _flatten_params(value_node, name + '.', path, params, pattern, origin)
         else:
             params[name] = _node_value(value_node, f'params file {path}: parameter {name!r}')
+            # a -p stays the parameter's origin even when a later file repeats the name
+            if origin.get((pattern, name)) != 'cli':
+                origin[(pattern, name)] = 'file'
 
 
 # --- the parser ----------------------------------------------------------------------
