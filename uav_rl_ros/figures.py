@@ -126,9 +126,9 @@ def _run(args) -> int:
     for run, (cfg, rows) in runs:
         val = cfg.get("val_scenario", "?")
         val = "+".join(map(str, val)) if isinstance(val, list) else val
-        curves[f'{cfg.get("name", Path(run).name)} ({val})'] = rows
+        curves[f'{cfg["name"]} ({val})'] = rows
         if cfg.get("val_select") == "margin_es" and all("val_score" in r for r in rows):
-            margins[cfg.get("name", Path(run).name)] = rows
+            margins[cfg["name"]] = rows
     if curves:
         learning_curve_figure(out / "learning_curve.png", curves)
     for label, rows in margins.items():     # runs selected by their margin over a baseline

@@ -31,9 +31,9 @@ from .scenarios import Scenario
 __all__ = ["POLICIES", "Policy", "PolicySpecError", "check_policy_spec", "make_policy",
            "policy_seed", "file_problem"]
 
-POLICIES = tuple(BASELINES) + ("optimal", "dpg", "dpg:PATH", "dpg:NAME")
-"""What `--policy` accepts, as `uav-rl --help` lists it."""
 NAMES = tuple(BASELINES) + ("optimal", "dpg")
+POLICIES = NAMES + ("dpg:PATH", "dpg:NAME")
+"""What `--policy` accepts, as `uav-rl --help` lists it."""
 
 
 class PolicySpecError(ValueError):

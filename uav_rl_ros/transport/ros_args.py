@@ -83,9 +83,9 @@ class RosArgs:
     """Parsed command line: ROS parts plus the untouched non-ROS arguments."""
 
     remaps: list[RemapRule] = field(default_factory=list)
-    # node name ('/**' or a fully qualified '/ns/node') -> {param: value}
+    # node key as written ('/**', 'sim_node', '/**/sim_node', 'uav2/sim_node') -> {param: value}
     param_table: dict[str, dict[str, object]] = field(default_factory=dict)
-    # (node key, parameter) -> 'cli' (-p) or 'file', whichever set it last
+    # (node key, parameter) -> 'cli' (-p) or 'file'; a -p stays 'cli' if a later file repeats it
     param_origin: dict[tuple[str, str], str] = field(default_factory=dict)
     params_files: list[str] = field(default_factory=list)
     log_level: str | None = None
