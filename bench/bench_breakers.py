@@ -50,7 +50,7 @@ print("|---|---|---|---|---|")
 for name, scn in cases.items():
     users = eval_users(scn, 50, 1)
     opt = optimal_returns(scn, users)[0]
-    r = {p: (rollout(load_dpg_policy(spec, scn) if p == "dpg" else make_baseline(p, scn),
+    r = {p: (rollout(load_dpg_policy(spec, scn, seed=0) if p == "dpg" else make_baseline(p, scn),
                      scn, users, 1).returns / opt).mean()
          for p in ("dpg", "es", "es_filtered", "oracle")}
     print(f"| {name} | {r['dpg']:.3f} | {r['es']:.3f} | {r['es_filtered']:.3f} | "

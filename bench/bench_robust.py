@@ -116,7 +116,7 @@ def suite() -> list[dict]:
 
 def make(policy: str, scn, spec: str):
     if policy == "dpg":
-        return load_dpg_policy(spec.partition(":")[2] or None, scn)
+        return load_dpg_policy(spec.partition(":")[2] or None, scn, seed=0)
     return make_baseline(policy, scn, seed=0)
 
 

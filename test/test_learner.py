@@ -386,3 +386,25 @@ def test_a_damaged_curve_does_not_stop_a_resume(tmp_path):
     assert t._read_curve() == [] and "unreadable learning curve" in said[0]
     (tmp_path / "curve.json").write_text(json.dumps({"curve": [{"episodes": 1}]}))   # rows lack fields
     assert t._read_curve() == []
+
+
+def test_a_random_warmup_policy_is_seeded_in_eval_and_validation(tmp_path):
+    # The paper's config draws its first L moves at random: from the policy's own rng,
+    # which eval seeds from --seed and validation from VAL_SEED.
+    from uav_rl_ros.evaluate import eval_users, rollout
+    from uav_rl_ros.policy_registry import make_policy
+    cfg = TrainConfig(state="paper", window=3, hidden=[8], action="polar_sigmoid",
+                      actor_init="random", random_warmup=True)
+    a = DPGAgent(cfg, state_dim("paper", 3, 15))
+    path = tmp_path / "p.safetensors"
+    save_checkpoint(path, a, {}, full=False)
+    scn = load_scenario("heterogeneous")
+    users = eval_users(scn, 3, 5)
+    runs = [rollout(make_policy(f"dpg:{path}", scn, seed), scn, users, 5).returns
+            for seed in (5, 5, 6)]
+    assert np.array_equal(runs[0], runs[1])
+    assert not np.array_equal(runs[0], runs[2])
+    base = TrainConfig.from_yaml(ROOT / "config" / "train_paper.yaml")
+    t = Trainer(replace(base, **TINY), tmp_path / "v", log=lambda m: None,
+                show_progress=False)
+    assert t.validate() == t.validate()

@@ -95,7 +95,7 @@ def make_policy(spec: str, scenario: Scenario, seed: int = 0):
 
     where = f"checkpoint file {path!r}" if path else "the shipped dpg policy"
     try:
-        return load_dpg_policy(_checkpoint_file(path) or None, scenario)
+        return load_dpg_policy(_checkpoint_file(path) or None, scenario, policy_seed(seed))
     except OSError as e:
         raise PolicySpecError(f"{where}: cannot be read: {e.strerror or e}") from None
     except (ValueError, KeyError, RuntimeError) as e:

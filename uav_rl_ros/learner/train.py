@@ -247,7 +247,9 @@ class Trainer:
             if self.state_dim != state_dim(self.cfg.state, self.cfg.window, scn.num_users):
                 self.val_score = float("nan")
                 return float("nan"), float("nan")
-            pol = DpgPolicy(self.agent, scn.horizon, scn.max_step, start=scn.start, area=scn.area)
+            # Seeded: a config with random_warmup draws its first L moves from the policy's rng.
+            pol = DpgPolicy(self.agent, scn.horizon, scn.max_step, VAL_SEED, start=scn.start,
+                            area=scn.area)
             all_ratios.append(rollout(pol, scn, users, VAL_SEED).returns / opt)
         self.val_score = self.selection_score(all_ratios)
         return (float(np.mean([r.mean() for r in all_ratios])),
