@@ -22,12 +22,13 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 
 from uav_rl_ros import channel, cli
 from uav_rl_ros.commands.common import positive_int
 from uav_rl_ros.evaluate import eval_users
 from uav_rl_ros.progress import Progress, progress_enabled
-from uav_rl_ros.scenarios import load_scenario
+from uav_rl_ros.scenarios import config_dir, load_scenario
 
 from conftest import uav_rl_executable
 
@@ -92,6 +93,30 @@ def test_optimal_json_is_one_feasible_trajectory(run_cli):
     assert out["history"][-1] == pytest.approx(out["objective"])
     # The optimum sits among the users, not at the start.
     assert np.linalg.norm(q[-1] - users.tracks[0, 0].mean(0)) < 5
+
+
+@pytest.mark.parametrize("chan", [
+    {"shadowing": {"model": "correlated", "std_db": 8, "decorrelation_m": 20}},
+    {"los": {"model": "realised", "environment": "high_rise"}}])
+def test_optimal_prints_the_trajectory_that_earns_its_j(run_cli, tmp_path, chan):
+    # Off the paper's channel the yardstick may be the true map's best hover point: the
+    # trajectory printed must be the one whose return on the episode's channel is J.
+    data = yaml.safe_load((config_dir() / "scenario_heterogeneous.yaml").read_text())
+    data["channel"] = {**data["channel"], **chan}
+    data["channel"].pop("shadowing_std_db", None)
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump(data))
+    proc = run_cli("optimal", "--scenario", str(f), "--seed", "1", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    scn = load_scenario(str(f))
+    users = eval_users(scn, 1, 1)
+    draw = users.channel.select(slice(0, 1)) if users.channel is not None else None
+    q = np.array(out["trajectory"])
+    j = channel.large_scale_return(q, users.tracks[0], users.powers[0], scn.channel, draw)
+    assert out["objective"] == pytest.approx(float(j), rel=1e-9)
+    assert out["hover_point"] == q[-1].tolist()
+    assert out["trajectory_source"] in ("sca", "best_hover")
 
 
 def test_optimal_human_output(run_cli):

@@ -59,21 +59,29 @@ def _run_optimal(args: argparse.Namespace) -> int:
                             scn.max_step, ch.altitude, ch.path_loss_exponent, ch.snr_ref)
     except OptimalSolveError as e:
         raise _solve_error(e) from None
-    objective = float(res.objective)
+    objective, traj, source = float(res.objective), res.trajectory, "sca"
     if not ch.is_paper_large_scale:
-        # The SCA sees path loss only; the yardstick is scored on the episode's true channel.
+        # The SCA sees path loss only; the yardstick is scored on the episode's true channel,
+        # and there it may be the best hover point of the true map instead: print the
+        # trajectory that earns the J printed.
         draw = users.channel.select(slice(0, 1)) if users.channel is not None else None
-        objective, _ = optimal_episode(scn, tracks, powers, start=start, draw=draw)
-    hover = res.trajectory[-1]
+        objective, traj = optimal_episode(scn, tracks, powers, start=start, draw=draw)
+        objective, traj = float(objective), np.asarray(traj, float)
+        if not np.allclose(traj, res.trajectory):
+            source = "best_hover"
+    hover = traj[-1]
     out = {
         "scenario": scn.name, "seed": args.seed, "objective": objective,
         "start": [float(v) for v in start],
+        "trajectory_source": source,
         "iterations": int(res.iterations), "status": str(res.status),
         "solve_time_s": float(res.solve_time_s),
         "hover_point": [float(hover[0]), float(hover[1])],
-        "hover_slot": _hover_slot(res.trajectory),
+        "hover_slot": _hover_slot(traj),
         "horizon": scn.horizon, "max_step": scn.max_step,
-        "trajectory": res.trajectory.tolist(), "history": [float(h) for h in res.history],
+        "trajectory": traj.tolist(),
+        # The SCA's own objective per iteration, on the path-loss channel it optimises.
+        "history": [float(h) for h in res.history],
         "users": {"positions": tracks[0].tolist(), "powers": powers.tolist(), "static": static},
     }
     if args.json:
@@ -84,6 +92,9 @@ def _run_optimal(args: argparse.Namespace) -> int:
     print(f"  J           {objective:.6f} bit/s/Hz summed over {scn.horizon} slots"
           + ("" if ch.is_paper_large_scale
              else " (on the episode's true channel; see docs/channels.md)"))
+    if source == "best_hover":
+        print("  trajectory  the best hover point of the true map, flown straight to (it beats "
+              "the path-loss SCA's trajectory on this channel)")
     for label, value in (
             ("iterations", res.iterations), ("status", res.status),
             ("solve time", f"{res.solve_time_s:.3f} s"),
