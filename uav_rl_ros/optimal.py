@@ -295,7 +295,8 @@ def _sca(traj0, w, powers, start, max_step, altitude, beta, snr_ref, end, tol, m
         scale = weight.max()
         if not np.isfinite(scale) or scale <= 0.0:
             raise OptimalSolveError(
-                f"surrogate weights degenerate (max {scale!r}); are all powers 0?")
+                f"surrogate weights degenerate (max {float(scale):.3g}): every user's rate "
+                f"gradient is 0 or not finite here (powers 0, or SNRs beyond float range)")
         x, status = problem.solve(weight / scale, pull / scale, end_n, solver)
         new = _clip_moves(np.vstack([start, start + max_step * x]), max_step)
         j_new = _objective(new, w, powers, altitude, beta, snr_ref)

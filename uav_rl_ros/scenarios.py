@@ -160,6 +160,10 @@ MAX_FADING_SAMPLES = 10000
 _MOBILITY_KEYS = {"model", "switch_slot", "region", "speed", "pause", "alpha"}
 
 
+MAX_STD = {"shadowing_std_db": 30.0, "rss_noise_std_db": 30.0, "rate_noise_std_rel": 10.0}
+"""Spreads beyond any measured channel (shadowing is 2-12 dB); 1000 dB drove every J to 0."""
+
+
 def _num(v, name, lo=None, hi=None, lo_open=False, integer=False):
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ScenarioError(f"scenario field {name!r}: expected a number, got {v!r}")
@@ -225,6 +229,9 @@ def scenario_from_dict(data: dict) -> Scenario:
     kw: dict = {"name": str(data.get("name", d.name))}
     if "area" in data:
         kw["area"] = _box(data["area"], "area")
+        if any(hi <= lo for lo, hi in kw["area"]):
+            raise ScenarioError(f"scenario field 'area': {data['area']!r} has no extent "
+                                f"(each axis needs min < max)")
     area = kw.get("area", d.area)
     if "start" in data:
         s = data["start"]
@@ -247,21 +254,23 @@ def scenario_from_dict(data: dict) -> Scenario:
         kw["bounds"] = data["bounds"]
 
     ch = {}
-    for key, lo, lo_open in (("altitude", 0, True), ("path_loss_exponent", 0, True),
-                             ("ref_gain_db", None, False), ("noise_power_db", None, False)):
+    # Bounds wide enough for any real link budget and narrow enough that every rate, SNR and
+    # J stays a finite float (10 ** (5000 / 10) overflows; an altitude of 1e-300 m gives inf).
+    for key, lo, hi in (("altitude", 1e-3, 1e5), ("path_loss_exponent", 0.5, 10.0),
+                        ("ref_gain_db", -300.0, 300.0), ("noise_power_db", -300.0, 300.0)):
         if key in data:
-            ch[key] = _num(data[key], key, lo=lo, lo_open=lo_open)
+            ch[key] = _num(data[key], key, lo=lo, hi=hi)
     chan = _section(data.get("channel") or {}, "channel", _CHANNEL_KEYS)
     for key in ("shadowing_std_db", "rss_noise_std_db", "rate_noise_std_rel"):
         if key in chan:
-            ch[key] = _num(chan[key], f"channel.{key}", lo=0)
+            ch[key] = _num(chan[key], f"channel.{key}", lo=0, hi=MAX_STD[key])
     ch.update(_shadowing(chan))
     ch.update(_los(chan))
     if "fading_samples" in chan:
         ch["fading_samples"] = _num(chan["fading_samples"], "channel.fading_samples", lo=1,
                                     hi=MAX_FADING_SAMPLES, integer=True)
     if "rician_k_db" in chan:
-        ch["rician_k_db"] = _num(chan["rician_k_db"], "channel.rician_k_db")
+        ch["rician_k_db"] = _num(chan["rician_k_db"], "channel.rician_k_db", lo=-100.0, hi=100.0)
     if "fading" in chan:
         ch["fading"] = _choice(chan["fading"], "channel.fading", FADING)
     kw["channel"] = ChannelParams(**ch)
@@ -272,6 +281,10 @@ def scenario_from_dict(data: dict) -> Scenario:
         if not isinstance(pos, (list, tuple)) or not pos:
             raise ScenarioError(f"scenario field 'users.positions': expected a non-empty list "
                                 f"of [x, y], got {pos!r}")
+        also = sorted({"region", "cluster", "clusters", "uniform"} & set(users))
+        if also:
+            raise ScenarioError(f"scenario field 'users.{also[0]}': cannot be combined with "
+                                f"users.positions (explicit positions place every user)")
         kw["positions"] = tuple(_point(p, f"users.positions[{i}]") for i, p in enumerate(pos))
         kw["placement"] = "explicit"
         kw["num_users"] = len(kw["positions"])
@@ -340,6 +353,23 @@ def scenario_from_dict(data: dict) -> Scenario:
         # The first move would clip the UAV into the area, so q_0 would not be where J starts.
         raise ScenarioError(f"scenario field 'start': {list(start)!r} is outside the area "
                             f"{[list(a) for a in area]!r}")
+    if kw.get("bounds", d.bounds):
+        # The SCA optimum is not confined to the area; with every user inside it, it need not
+        # be (moving towards the users' box shortens every distance), so refuse users outside.
+        places = []
+        if kw.get("positions"):
+            places += [(f"users.positions[{i}]", ((x, x), (y, y)))
+                       for i, (x, y) in enumerate(kw["positions"])]
+        elif kw.get("placement", d.placement) == "region":
+            places.append(("users.region", kw.get("region", d.region)))
+        if kw["mobility"].model == "two_stage":
+            places.append(("mobility.region", kw["mobility"].region))
+        for name, box in places:
+            if not all(alo <= lo and hi <= ahi for (lo, hi), (alo, ahi) in zip(box, area)):
+                raise ScenarioError(
+                    f"scenario field {name!r}: {[list(b) for b in box]!r} is outside the area "
+                    f"{[list(a) for a in area]!r} the UAV may fly in (bounds: true): the "
+                    f"optimum would lie outside it too; move the users or set bounds: false")
     scn = replace(d, **kw)
     problem = episode_memory_problem(scn, 1)
     if problem:
@@ -359,7 +389,8 @@ def _shadowing(chan: dict) -> dict:
     model = _choice(sh.get("model", "iid"), "channel.shadowing.model", _ch.SHADOWING_MODELS)
     out = {"shadowing_model": model}
     if "std_db" in sh:
-        out["shadowing_std_db"] = _num(sh["std_db"], "channel.shadowing.std_db", lo=0)
+        out["shadowing_std_db"] = _num(sh["std_db"], "channel.shadowing.std_db", lo=0,
+                                       hi=MAX_STD["shadowing_std_db"])
     if "decorrelation_m" in sh:
         if model != "correlated":
             raise ScenarioError("scenario field 'channel.shadowing.decorrelation_m': only for "
