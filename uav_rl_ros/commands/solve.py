@@ -168,7 +168,13 @@ EVAL = Subcommand(
         "Fly policy P through N episodes whose users are drawn from --seed (the same users for\n"
         "every policy), solve each episode's optimum (cached on disk, see UAV_RL_CACHE), and\n"
         "report every episode's J, the optimal J and their ratio, then the mean, median and\n"
-        "5th percentile of the ratio. --json prints one object (see EvalResult.summary)."),
+        "5th percentile of the ratio. --json prints one object (see EvalResult.summary).\n"
+        "The N episodes are drawn together: a run is reproduced by the same --seed and\n"
+        "--episodes. Episode i's first user positions (uniform in a region or the area) do\n"
+        "not depend on N; what is drawn after them does (powers from a dB range, the second\n"
+        "region of two-stage, other mobility, a cluster placement, a uniform start, shadowing\n"
+        "and LoS draws), so a run of 50 episodes is then not the first 50 of a run of 200\n"
+        "(and `uav-rl optimal --seed S` is `uav-rl eval --episodes 1 --seed S`)."),
     example=(
         "uav-rl eval --policy es --scenario heterogeneous --episodes 50 --seed 1\n"
         "uav-rl eval --policy dpg:runs/policy.safetensors --scenario two-stage --episodes 10 "
