@@ -35,3 +35,26 @@ def test_total_power_map_of_the_paper_channel_is_the_path_loss():
     q = np.array([xs[3], ys[5]])
     expect = channel.to_dbw(channel.mean_gain(q, users.tracks[0, 0], users.powers[0], scn.channel).sum())
     assert db.shape == (len(ys), len(xs)) and db[5, 3] == expect
+
+
+def test_figures_of_your_own_scenario_draw_its_own_channel(tmp_path, monkeypatch):
+    # `uav-rl figures --scenario FILE`: its trajectory, rate and RSS map -- the map of its own
+    # channel (here 8 dB correlated shadowing, no LoS), not the figure's default one.
+    import yaml
+    from uav_rl_ros import channel_map, cli
+    from uav_rl_ros.scenarios import config_dir
+    data = yaml.safe_load((config_dir() / "scenario_heterogeneous.yaml").read_text())
+    data.update(name="mine", horizon=20)
+    data["channel"] = {"shadowing": {"model": "correlated", "std_db": 8, "decorrelation_m": 20}}
+    f = tmp_path / "mine.yaml"
+    f.write_text(yaml.safe_dump(data))
+    seen = []
+    real = channel_map.total_power_map
+    monkeypatch.setattr(channel_map, "total_power_map",
+                        lambda scn, users, **kw: seen.append(scn.channel) or real(scn, users, **kw))
+    out = tmp_path / "figs"
+    assert cli.main(["figures", "--scenario", str(f), "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        "figures.json", "mine.png", "mine_rate.png", "mine_rss_map.png"]
+    own = seen[-1]
+    assert own.shadowing_std_db == 8.0 and own.los_model == "none"

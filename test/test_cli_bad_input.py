@@ -86,6 +86,10 @@ CASES = [
      ["uav-rl launch: error:", "a_dir/sim_node.yaml", "is a directory"]),
     ("node-checkpoint-a-directory", POLICY_NODE + ["-p", "checkpoint:=DIR"], ["checkpoint", "a_dir", "is a directory"]),
     ("figures-negative-seed", CLI + ["figures", "--seed", "-1"], ["uav-rl figures: error:", "--seed", "'-1'"]),
+    ("figures-not-a-learned-policy", CLI + ["figures", "--policy", "es"],
+     ["uav-rl figures: error:", "'es'", "dpg:PATH"]),
+    ("figures-out-below-a-file", CLI + ["figures", "--out", "FILE/sub", "--scenario", "heterogeneous"],
+     ["uav-rl figures: error:", "a_file/sub", "cannot create"]),
     # checked before the figures are drawn: no folder is made (test below)
     ("figures-run-without-a-curve", CLI + ["figures", "--out", "DIR/figs", "--run", "DIR"],
      ["uav-rl figures: error:", "a_dir", "no curve.json"]),

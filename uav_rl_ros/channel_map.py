@@ -48,13 +48,26 @@ def total_power_map(scn: Scenario, users, episode: int = 0, step_m: float = 1.0)
     return xs, ys, channel.to_dbw(gain.sum(-1)).reshape(len(ys), len(xs))
 
 
+def _channel_title(ch: ChannelParams) -> str:
+    """What the large-scale map adds to path loss (fading and reading noise are not on it)."""
+    parts = []
+    if ch.shadowing_std_db > 0:
+        parts.append(f"{ch.shadowing_std_db:g} dB correlated shadowing, D = {ch.decorrelation_m:g} m"
+                     if ch.correlated_shadowing else
+                     f"{ch.shadowing_std_db:g} dB i.i.d. shadowing (per slot: not on the map)")
+    if ch.los_model != "none":
+        parts.append(f"{ch.los_environment} {ch.los_model} LoS")
+    return ", ".join(parts) or "its large-scale channel: path loss only"
+
+
 def rss_map_figure(path, scenario: str | Scenario = "heterogeneous", seed: int = 1,
                    channel_params: dict | None = None, step_m: float = 1.0) -> Path:
     """Two panels of one seeded episode: path loss only, and the episode's large-scale channel."""
     from .plots import _save, plt
 
     base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    scn = replace(base, channel=replace(base.channel, **(channel_params or MAP_CHANNEL)))
+    scn = replace(base, channel=replace(
+        base.channel, **(MAP_CHANNEL if channel_params is None else channel_params)))
     users = eval_users(scn, 1, seed)
     plain = replace(scn, channel=ChannelParams(altitude=scn.channel.altitude,
                                                path_loss_exponent=scn.channel.path_loss_exponent,
@@ -65,9 +78,7 @@ def rss_map_figure(path, scenario: str | Scenario = "heterogeneous", seed: int =
     hi = max(m[2].max() for m in maps)
     fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.8), dpi=110, sharey=True)
     ch = scn.channel
-    titles = ["path loss only (the paper)",
-              f"{ch.shadowing_std_db:g} dB correlated shadowing, D = {ch.decorrelation_m:g} m"
-              + (f", {ch.los_environment} {ch.los_model} LoS" if ch.los_model != "none" else "")]
+    titles = ["path loss only (the paper)", _channel_title(ch)]
     for ax, (xs, ys, db), title in zip(axes, maps, titles):
         im = ax.pcolormesh(xs, ys, db, shading="auto", cmap="viridis", vmin=lo, vmax=hi)
         w = users.tracks[0, 0]

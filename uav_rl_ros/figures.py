@@ -21,10 +21,10 @@ from datetime import datetime
 from pathlib import Path
 
 
-from .commands.common import CliError, Subcommand, out_dir, seed_int
+from .commands.common import CliError, Subcommand, out_dir, policy_arg, scenario_arg, seed_int
 from .policy_registry import make_policy
 from .evaluate import eval_users, optimal_returns, rollout
-from .scenarios import load_scenario
+from .scenarios import Scenario, load_scenario
 
 FIGURES = (("fig3_homogeneous", "homogeneous", "Fig. 3: homogeneous users"),
            ("fig4_heterogeneous", "heterogeneous", "Fig. 4: heterogeneous users"),
@@ -36,7 +36,7 @@ def scenario_figures(out: Path, scenario_name: str, stem: str, title: str, seed:
     """One episode of `scenario_name`: trajectory and per-slot rate PNGs; returns J per policy."""
     from .plots import rate_figure, trajectory_figure
 
-    scn = load_scenario(scenario_name)
+    scn = scenario_name if isinstance(scenario_name, Scenario) else load_scenario(scenario_name)
     users = eval_users(scn, 1, seed)
     opt_j, opt_q = optimal_returns(scn, users)
     trajs, rates, returns = {"optimal": opt_q[0]}, {}, {"optimal": float(opt_j[0])}
@@ -60,12 +60,29 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help="output folder (default: a new figures-<time> folder here)")
     p.add_argument("--seed", type=seed_int, default=1,
                    help="episode seed (the same users for every policy)")
-    p.add_argument("--policy", default="dpg",
+    p.add_argument("--policy", default="dpg", type=_dpg_spec,
                    help="learned policy: dpg (the shipped ones: per scenario where there is one, "
                         "else the default), dpg:PATH or dpg:NAME")
+    p.add_argument("--scenario", type=scenario_arg, action="append", default=[], metavar="S",
+                   help="your own scenario (a YAML/JSON file or a built-in name; repeatable): "
+                        "its trajectory, rate and RSS-map figures instead of Figs. 3-5")
     p.add_argument("--run", action="append", default=[], metavar="DIR",
                    help="training run folder(s) (uav-rl train --out DIR: curve.json, curve.csv) "
                         "for the learning-curve figure (repeatable)")
+
+
+def _dpg_spec(text: str) -> str:
+    """Argparse type: dpg, dpg:PATH or dpg:NAME (the figures compare the learned policy with es)."""
+    spec = policy_arg(text)
+    if spec.partition(":")[0] != "dpg":
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: the figures draw a learned policy beside es; give dpg, dpg:PATH or "
+            f"dpg:NAME (uav-rl eval --policy {text} scores any policy)")
+    return spec
+
+
+def _stem(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name) or "scenario"
 
 
 CURVE_KEYS = ("episodes", "wall_s", "val_mean_ratio")
@@ -106,22 +123,33 @@ def _run(args) -> int:
                            "curve.json and curve.csv; train one with uav-rl train --out DIR)")
         runs.append((run, _read_run(run, p)))
     out = Path(args.out or f"figures-{datetime.now():%Y%m%d-%H%M%S}")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CliError(f"--out {str(out)!r}: cannot create the folder: {e.strerror or e}") from None
     summary = {}
     try:
         from .learner.agent import scenario_policy_path
     except ImportError:
         def scenario_policy_path(_name):
             return None
-    for stem, scn, title in FIGURES:
-        # dpg alone: the policy trained on this scenario where one is shipped, as in uav-rl demo.
-        spec = (f"dpg:{scn}" if args.policy == "dpg" and scenario_policy_path(scn)
-                else args.policy)
-        summary[scn] = scenario_figures(out, scn, stem, title, args.seed,
-                                        policy_specs={"dpg": spec})
-    # A non-default channel, as the UAV meets it: the RSS map of one episode.
     from .channel_map import rss_map_figure
-    rss_map_figure(out / "rss_map_correlated_shadowing.png", "heterogeneous", args.seed)
+    if args.scenario:
+        for own in args.scenario:
+            stem = _stem(own.name)
+            summary[own.name] = scenario_figures(out, own, stem, own.name, args.seed,
+                                                 policy_specs={"dpg": args.policy})
+            # Its own large-scale channel beside the paper's path loss.
+            rss_map_figure(out / f"{stem}_rss_map.png", own, args.seed, channel_params={})
+    else:
+        for stem, scn, title in FIGURES:
+            # dpg alone: the policy trained on this scenario where one is shipped (uav-rl demo).
+            spec = (f"dpg:{scn}" if args.policy == "dpg" and scenario_policy_path(scn)
+                    else args.policy)
+            summary[scn] = scenario_figures(out, scn, stem, title, args.seed,
+                                            policy_specs={"dpg": spec})
+        # A non-default channel, as the UAV meets it: the RSS map of one episode.
+        rss_map_figure(out / "rss_map_correlated_shadowing.png", "heterogeneous", args.seed)
     curves, margins = {}, {}
     for run, (cfg, rows) in runs:
         val = cfg.get("val_scenario", "?")
@@ -148,8 +176,11 @@ COMMAND = Subcommand(
         "Fly the learned policy, the extremum-seeking baseline and the SCA optimum on one "
         "seeded episode of the homogeneous (Fig. 3), heterogeneous (Fig. 4) and two-stage "
         "mobile (Fig. 5) scenarios and draw the trajectories with the users and the start "
-        "point, plus per-slot sum rates; with --run, also the learning curve of training runs."),
-    example="uav-rl figures --out figs --run runs/default --run runs/paper",
+        "point, plus per-slot sum rates, and an RSS map of correlated shadowing; with\n"
+        "--scenario FILE, the same for your own scenario (its RSS map on its own channel)\n"
+        "instead; with --run, also the learning curve of training runs."),
+    example="uav-rl figures --out figs --run runs/default --run runs/paper\n"
+            "uav-rl figures --out figs --scenario my_users.yaml",
     add_arguments=_add,
     run=_run,
 )
