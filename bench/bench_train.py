@@ -150,8 +150,8 @@ def run_ours(label: str, cfg: TrainConfig, budget_s: float, val_every_s: float,
         if check is not None:
             # The yardstick the SB3 rows use must be the trainer's own:
             # same users, same optima, same rollout.
-            vm, _ = check(DpgPolicy(tr.agent, check.scenario.horizon, check.scenario.max_step,
-                                     VAL_SEED))
+            vm, _ = check(DpgPolicy(tr.agent, check.scenario.horizon,
+                                    check.scenario.max_step, VAL_SEED))
             if vm != curve.rows[0]["val_mean_ratio"]:
                 raise SystemExit(f"bench validator disagrees with Trainer.validate: {vm} != "
                                  f"{curve.rows[0]['val_mean_ratio']}")

@@ -49,11 +49,11 @@ def total_power_map(scn: Scenario, users, episode: int = 0, step_m: float = 1.0)
 
 
 def _channel_title(ch: ChannelParams) -> str:
-    """What the large-scale map adds to path loss (fading and reading noise are not on it)."""
+    """Describe what the large-scale map adds to path loss (fading and noise are not on it)."""
     parts = []
     if ch.shadowing_std_db > 0:
-        parts.append(f"{ch.shadowing_std_db:g} dB correlated shadowing, D = {ch.decorrelation_m:g} m"
-                     if ch.correlated_shadowing else
+        parts.append(f"{ch.shadowing_std_db:g} dB correlated shadowing, "
+                     f"D = {ch.decorrelation_m:g} m" if ch.correlated_shadowing else
                      f"{ch.shadowing_std_db:g} dB i.i.d. shadowing (per slot: not on the map)")
     if ch.los_model != "none":
         parts.append(f"{ch.los_environment} {ch.los_model} LoS")

@@ -126,7 +126,8 @@ def _run(args) -> int:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise CliError(f"--out {str(out)!r}: cannot create the folder: {e.strerror or e}") from None
+        raise CliError(f"--out {str(out)!r}: cannot create the folder: "
+                       f"{e.strerror or e}") from None
     summary = {}
     try:
         from .learner.agent import scenario_policy_path
