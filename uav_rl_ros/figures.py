@@ -72,7 +72,7 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 
 def _dpg_spec(text: str) -> str:
-    """Argparse type: dpg, dpg:PATH or dpg:NAME (the figures compare the learned policy with es)."""
+    """Argparse type: dpg, dpg:PATH or dpg:NAME (the figures draw a learned policy beside es)."""
     spec = policy_arg(text)
     if spec.partition(":")[0] != "dpg":
         raise argparse.ArgumentTypeError(
