@@ -27,14 +27,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 import numpy as np
 
-from uav_rl_ros.policy_registry import make_policy
+from uav_rl_ros.policy_registry import PolicySpecError, check_policy_spec, make_policy
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.learner.agent import shipped_policy_names
-from uav_rl_ros.scenarios import BUILTIN, load_scenario
+from uav_rl_ros.scenarios import BUILTIN, ScenarioError, load_scenario
 
 POLICIES = ("dpg", "dpg/scenario", "es", "es_filtered", "oracle", "random", "hover")
 
@@ -49,9 +50,18 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", nargs="*", default=list(BUILTIN))
     ap.add_argument("--out", default="results.json")
     a = ap.parse_args(argv)
+    if a.episodes < 1 or a.seed < 0:
+        print(f"bench_results: --episodes must be >= 1 and --seed >= 0, got {a.episodes}, "
+              f"{a.seed}", file=sys.stderr)
+        return 2
+    try:
+        check_policy_spec(a.policy)
+        scenarios = {name: load_scenario(name) for name in a.scenarios}
+    except (ScenarioError, PolicySpecError) as e:
+        print(f"bench_results: {e}", file=sys.stderr)
+        return 2
     report = {"episodes": a.episodes, "seed": a.seed, "policy": a.policy, "scenarios": {}}
-    for name in a.scenarios:
-        scn = load_scenario(name)
+    for name, scn in scenarios.items():
         users = eval_users(scn, a.episodes, a.seed)
         t0 = time.perf_counter()
         opt, _ = optimal_returns(scn, users)

@@ -41,11 +41,14 @@ import yaml
 
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
-from uav_rl_ros.learner.agent import load_dpg_policy
+from uav_rl_ros.learner.agent import load_agent, resolve_checkpoint, shipped_policy_path
+from uav_rl_ros.learner.checkpoint import CheckpointError
+from uav_rl_ros.policy_registry import PolicySpecError, check_policy_spec, make_policy
 from uav_rl_ros.scenarios import ScenarioError, config_dir, scenario_from_dict
 from uav_rl_ros.symmetry import SYMMETRIES, map_episode
 
 POLICIES = ("dpg", "es", "es_filtered", "oracle", "hover", "random")
+DOCS_JSON = "docs/robust.json"
 
 
 def base(name: str) -> dict:
@@ -116,7 +119,7 @@ def suite() -> list[dict]:
 
 def make(policy: str, scn, spec: str):
     if policy == "dpg":
-        return load_dpg_policy(spec.partition(":")[2] or None, scn, seed=0)
+        return make_policy(spec, scn, 0)
     return make_baseline(policy, scn, seed=0)
 
 
@@ -217,9 +220,11 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--policy", default="dpg",
-                    help="the learned policy: dpg (shipped default) or dpg:PATH")
+                    help="the learned policy: dpg (shipped default), dpg:PATH or dpg:NAME")
     ap.add_argument("--only", nargs="*", help="case names, or prefixes ending in '/' or '*'")
-    ap.add_argument("--out", default="docs/robust.json")
+    ap.add_argument("--out", help=f"JSON results (default: {DOCS_JSON} for the documented run, "
+                                  "--episodes 100 --seed 1 --policy dpg over every case; "
+                                  "nothing for any other run)")
     ap.add_argument("--markdown",
                     help="also write the per-case table, with why each case is in, here")
     a = ap.parse_args(argv)
@@ -227,12 +232,27 @@ def main(argv=None) -> int:
         print(f"bench_robust: --episodes must be >= 2 and --seed >= 0, got {a.episodes}, {a.seed}",
               file=sys.stderr)
         return 2
+    try:
+        spec = check_policy_spec(a.policy)
+        if spec.partition(":")[0] != "dpg":
+            raise PolicySpecError(f"--policy {a.policy!r}: the suite compares a learned policy "
+                                  "with the baselines; give dpg, dpg:PATH or dpg:NAME")
+        # Read it now, so a damaged file is one line before any case runs (a checkpoint for
+        # one K is skipped case by case instead).
+        load_agent(resolve_checkpoint(spec.partition(":")[2]) or shipped_policy_path())
+    except (PolicySpecError, CheckpointError) as e:
+        print(f"bench_robust: {e}", file=sys.stderr)
+        return 2
     cases = suite()
-    if a.only:
-        cases = [c for c in cases
-                 if any(c["name"] == o
-                        or (o.endswith(("/", "*")) and c["name"].startswith(o.rstrip("*")))
-                        for o in a.only)]
+    if a.only is not None:
+        def wanted(c, o):
+            return c["name"] == o or (o.endswith(("/", "*")) and c["name"].startswith(o.rstrip("*")))
+        unknown = [o for o in a.only if not any(wanted(c, o) for c in cases)]
+        if unknown or not a.only:
+            print(f"bench_robust: --only {' '.join(unknown) or '(nothing)'}: no such case "
+                  f"(names: {', '.join(c['name'] for c in cases)})", file=sys.stderr)
+            return 2
+        cases = [c for c in cases if any(wanted(c, o) for o in a.only)]
     rows, skipped, cache = [], [], {}
     print(f"{len(cases)} cases, {a.episodes} episodes each, seed {a.seed}, policy {a.policy}")
     print("| case | dpg | es | es_filtered | oracle | hover | random "
@@ -242,7 +262,7 @@ def main(argv=None) -> int:
     for c in cases:
         try:
             row = run_case(c, a.episodes, a.seed, a.policy, cache)
-        except ScenarioError as e:
+        except (ScenarioError, PolicySpecError) as e:
             skipped.append({"case": c["name"], "why": str(e)})
             print(f"| {c['name']} | skipped: {e} |", flush=True)
             continue
@@ -256,12 +276,17 @@ def main(argv=None) -> int:
     print(f"\n{len(rows)} cases run, {len(skipped)} skipped; "
           f"dpg below es_filtered (beyond one s.e.) on: {', '.join(below) or 'none'}")
     print("\n" + compact_table(rows))
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"episodes": a.episodes, "seed": a.seed, "policy": a.policy,
-                               "summary": summary, "rows": rows, "skipped": skipped},
-                              indent=1))
-    print(f"wrote {out}")
+    documented = a.only is None and (a.episodes, a.seed, a.policy) == (100, 1, "dpg")
+    if a.out or documented:
+        out = Path(a.out or DOCS_JSON)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps({"episodes": a.episodes, "seed": a.seed, "policy": a.policy,
+                                   "summary": summary, "rows": rows, "skipped": skipped},
+                                  indent=1))
+        print(f"wrote {out}")
+    else:
+        # A partial or other run must not replace the documented results.
+        print(f"not written to {DOCS_JSON} (not the documented run); --out FILE keeps it")
     if a.markdown:
         Path(a.markdown).write_text(markdown(rows, skipped, a))
         print(f"wrote {a.markdown}")

@@ -172,6 +172,8 @@ def test_config_rejects_bad_values_with_field_name(tmp_path):
         TrainConfig(gamma=1.5).validate()
     with pytest.raises(ConfigError, match="'batch_size'"):
         TrainConfig(batch_size=0).validate()
+    with pytest.raises(ConfigError, match="'episodes'"):   # as --episodes 0 is refused
+        TrainConfig(episodes=0).validate()
     p = tmp_path / "c.yaml"
     p.write_text("nonsense_key: 1\n")
     with pytest.raises(ConfigError, match="nonsense_key"):

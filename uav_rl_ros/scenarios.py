@@ -128,6 +128,9 @@ def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
         path = config_dir() / f"scenario_{s}.yaml"
     else:
         path = Path(s)
+        if path.is_dir():
+            raise ScenarioError(f"scenario {s!r}: is a directory; give a YAML/JSON scenario "
+                                f"file or a built-in name ({', '.join(BUILTIN)})")
         if not path.is_file():
             raise ScenarioError(f"scenario {s!r}: no such built-in ({', '.join(BUILTIN)}) or file")
     try:
@@ -226,6 +229,8 @@ def _choice(v, name, allowed):
 def scenario_from_dict(data: dict) -> Scenario:
     _unknown(data, _TOP_KEYS, "")
     d = Scenario()
+    if "name" in data and not isinstance(data["name"], str):
+        raise ScenarioError(f"scenario field 'name': expected a string, got {data['name']!r}")
     kw: dict = {"name": str(data.get("name", d.name))}
     if "area" in data:
         kw["area"] = _box(data["area"], "area")
@@ -347,6 +352,11 @@ def scenario_from_dict(data: dict) -> Scenario:
     if "alpha" in mob:
         mkw["alpha"] = _num(mob["alpha"], "mobility.alpha", lo=0, hi=0.999)
     kw["mobility"] = Mobility(**mkw)
+    horizon = kw.get("horizon", d.horizon)
+    if kw["mobility"].model == "two_stage" and kw["mobility"].switch_slot > horizon:
+        raise ScenarioError(f"scenario field 'mobility.switch_slot': {kw['mobility'].switch_slot} "
+                            f"is after the last slot (horizon {horizon}): the users would never "
+                            f"move")
     start = kw.get("start", d.start)
     if (kw.get("bounds", d.bounds) and not kw.get("random_start")
             and not all(lo <= c <= hi for c, (lo, hi) in zip(start, area))):

@@ -194,8 +194,9 @@ class TrainConfig:
         for name in ("random_warmup", "residual_dither", "twin_critic"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, "must be true or false")
-        if not isinstance(self.episodes, int) or self.episodes < 0:
-            bad("episodes", "must be an integer >= 0")
+        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) \
+                or self.episodes < 1:
+            bad("episodes", "must be an integer >= 1 (as --episodes)")
         for name, allowed in (("state", STATES), ("rss_unit", ("linear", "db")),
                               ("action", ("polar_sigmoid", "disc", "disc_log")),
                               ("feature", ("gru", "none")),
