@@ -246,7 +246,8 @@ def main(argv=None) -> int:
     cases = suite()
     if a.only is not None:
         def wanted(c, o):
-            return c["name"] == o or (o.endswith(("/", "*")) and c["name"].startswith(o.rstrip("*")))
+            return c["name"] == o or (o.endswith(("/", "*"))
+                                      and c["name"].startswith(o.rstrip("*")))
         unknown = [o for o in a.only if not any(wanted(c, o) for c in cases)]
         if unknown or not a.only:
             print(f"bench_robust: --only {' '.join(unknown) or '(nothing)'}: no such case "
