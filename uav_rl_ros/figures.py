@@ -155,6 +155,9 @@ def _run(args) -> int:
     for run, (cfg, rows) in runs:
         val = cfg.get("val_scenario", "?")
         val = "+".join(map(str, val)) if isinstance(val, list) else val
+        family = cfg.get("val_family", 0)
+        if isinstance(family, int) and family > 0:
+            val += f"+{family} drawn"     # scenarios drawn from the training class
         curves[f'{cfg["name"]} ({val})'] = rows
         if cfg.get("val_select") == "margin_es" and all("val_score" in r for r in rows):
             margins[cfg["name"]] = rows

@@ -109,6 +109,8 @@ def margin_curve_figure(path, rows: list, label: str) -> Path:
     ep = [r["episodes"] for r in rows]
     ax.plot(ep, [r["val_score"] for r in rows], marker=".", label=label)
     ax.axhline(0.0, color="k", lw=0.8)
+    # Margins of a tiny run are ~1e-16: an offset label would sit on the title.
+    ax.ticklabel_format(axis="y", useOffset=False)
     ax.set_xlabel("training episodes")
     ax.set_ylabel("worst validation margin + s.e.")
     ax.set_title("over the baseline the actor starts from (0 = a tie)", fontsize=9)
