@@ -79,6 +79,8 @@ BAD = [
     ("area without extent", "area: [[0, 0], [0, 0]]\nstart: [0, 0]\n", "area", "no extent"),
     ("users outside the area", "users: {region: [[150, 160], [150, 160]]}\n", "users.region",
      "outside the area"),
+    ("default region outside a small area", "area: [[0, 20], [0, 10]]\nstart: [1, 1]\n",
+     "users.region", "(the default) is outside the area"),
     ("a user outside the area", "users: {positions: [[1, 2], [120, 3]]}\n",
      "users.positions[1]", "outside the area"),
     ("second region outside", "mobility: {model: two_stage, region: [[90, 110], [0, 10]]}\n",

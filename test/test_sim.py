@@ -220,7 +220,8 @@ def test_steps_are_clipped_to_V_and_negative_steps_to_zero():
 
 
 def test_area_bounds_are_respected():
-    scn = scenario_from_dict({"area": [[0, 20], [0, 10]], "start": [1, 1], "horizon": 40})
+    scn = scenario_from_dict({"area": [[0, 20], [0, 10]], "start": [1, 1], "horizon": 40,
+                              "users": {"region": [[15, 20], [5, 10]]}})
     sim = BatchedSim(scn, 4, seed=0)
     sim.reset()
     headings = np.array([np.pi, -np.pi / 2, np.pi / 4, -3 * np.pi / 4])   # into the walls and the far corner

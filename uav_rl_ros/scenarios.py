@@ -368,16 +368,17 @@ def scenario_from_dict(data: dict) -> Scenario:
         # be (moving towards the users' box shortens every distance), so refuse users outside.
         places = []
         if kw.get("positions"):
-            places += [(f"users.positions[{i}]", ((x, x), (y, y)))
+            places += [(f"users.positions[{i}]", ((x, x), (y, y)), True)
                        for i, (x, y) in enumerate(kw["positions"])]
         elif kw.get("placement", d.placement) == "region":
-            places.append(("users.region", kw.get("region", d.region)))
+            places.append(("users.region", kw.get("region", d.region), "region" in kw))
         if kw["mobility"].model == "two_stage":
-            places.append(("mobility.region", kw["mobility"].region))
-        for name, box in places:
+            places.append(("mobility.region", kw["mobility"].region, "region" in mob))
+        for name, box, given in places:
             if not all(alo <= lo and hi <= ahi for (lo, hi), (alo, ahi) in zip(box, area)):
                 raise ScenarioError(
-                    f"scenario field {name!r}: {[list(b) for b in box]!r} is outside the area "
+                    f"scenario field {name!r}: {[list(b) for b in box]!r}"
+                    f"{'' if given else ' (the default)'} is outside the area "
                     f"{[list(a) for a in area]!r} the UAV may fly in (bounds: true): the "
                     f"optimum would lie outside it too; move the users or set bounds: false")
     scn = replace(d, **kw)
