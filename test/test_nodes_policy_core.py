@@ -153,6 +153,21 @@ def test_older_samples_are_ignored(ckpts):
     assert _zt(_feed(core, 3, [3], rows[3:])) == _zt(_feed(plain, 3, [3], rows[3:]))
 
 
+def test_a_stray_newer_sample_does_not_stall_a_writer_that_re_publishes(ckpts):
+    # One /uav/rss far ahead (a hand-made message, a bag played in) must not become the
+    # reference for good: sim_node re-publishing its slot, waiting for the move, wins.
+    rows = _samples()
+    core, log = _core("dpg", ckpts[0])
+    _feed(core, 8, range(4), rows)
+    assert core.on_rss(rss_data(1000, 0, rows[0])) is not None    # taken: a new episode
+    assert core.on_rss(rss_data(8, 4, rows[4])) is None           # older: ignored once
+    again = core.on_rss(rss_data(8, 4, rows[4]))                   # re-published: followed
+    assert again is not None and (again.episode, again.slot) == (8, 4)
+    nxt = core.on_rss(rss_data(8, 5, rows[5]))
+    assert nxt is not None and (nxt.episode, nxt.slot) == (8, 5)
+    assert log.keys()[-2:] == ["rss_older", "rss_reanchor"]
+
+
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
 def test_nonfinite_rss_is_a_hover_and_restarts_the_window(ckpts, bad):
     rows = _samples()

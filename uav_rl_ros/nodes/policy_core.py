@@ -180,6 +180,7 @@ class PolicyCore:
         self._built_for = None         # (K, T, V) of self.policy
         self.num_users = None
         self.last_key = None           # (episode, slot) of the newest sample taken
+        self._older = None             # key of the last sample ignored as older
         self._window_ok = False        # the policy's window holds the previous slot
         self._base = 0                 # slot at which the window last started over
         self._last_move = np.zeros(2)  # (dx, dy) last commanded, metres
@@ -249,9 +250,17 @@ class PolicyCore:
             return self._duplicate(sample)
         kind = self._classify(sample)
         if kind == 'older':
-            self.warn('rss_older', f'/uav/rss {sample.key} is older than {self.last_key}: '
-                      'ignored')
-            return None
+            if sample.key != self._older:
+                self._older = sample.key
+                self.warn('rss_older', f'/uav/rss {sample.key} is older than {self.last_key}: '
+                          'ignored')
+                return None
+            # The same older sample again: its writer re-publishes it, waiting for an answer
+            # (sim_node in lockstep). The newer one was a stray (a bag played in, a hand-made
+            # message); follow the writer that is waiting rather than stall it for good.
+            self.warn('rss_reanchor', f'/uav/rss {sample.key} re-published after '
+                      f'{self.last_key}: following it (difference window restarted)')
+            kind = 'join'
         if kind in ('gap', 'restart'):
             self.warn(f'rss_{kind}', f'/uav/rss jumped from {self.last_key} to {sample.key} '
                       f'({"slots dropped" if kind == "gap" else "sim_node restarted"}): '
@@ -261,6 +270,7 @@ class PolicyCore:
                       f'{self.num_users}: treated as a new episode')
             kind = 'start'
         self.last_key = sample.key
+        self._older = None
         self._pending = None
         reward, self._reward = self._reward, None
         if sample.slot >= self.horizon:
