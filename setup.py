@@ -65,11 +65,11 @@ setup(
     entry_points={
         'console_scripts': [
             'uav-rl = uav_rl_ros.cli:main',
-            'sim_node = uav_rl_ros.nodes.sim_node:main',
-            'policy_node = uav_rl_ros.nodes.policy_node:main',
-            'trainer_node = uav_rl_ros.nodes.trainer_node:main',
-            'replay_node = uav_rl_ros.nodes.replay_node:main',
-            'recorder_node = uav_rl_ros.nodes.recorder_node:main',
+            'sim_node = uav_rl_ros.nodes.entry:sim_node',
+            'policy_node = uav_rl_ros.nodes.entry:policy_node',
+            'trainer_node = uav_rl_ros.nodes.entry:trainer_node',
+            'replay_node = uav_rl_ros.nodes.entry:replay_node',
+            'recorder_node = uav_rl_ros.nodes.entry:recorder_node',
         ],
     },
 )

@@ -279,3 +279,22 @@ def test_resumed_trainer_counts_transitions_on(tmp_path):
     assert first["transitions"] == scn.horizon and first["episodes"] == 1
     assert second["episodes"] == 2 and second["updates"] > first["updates"]
     assert second["transitions"] == 2 * scn.horizon
+
+
+@pytest.mark.parametrize("node", ["sim_node", "policy_node"])
+def test_ctrl_c_during_start_up_is_a_quiet_exit_0(node):
+    # The console entry point (what `ros2 run` starts) installs its handlers before the node
+    # module imports numpy, torch and the middleware; a signal inside those imports used to
+    # end in a KeyboardInterrupt traceback and exit 130.
+    import subprocess
+    import sys
+    env = node_env()
+    code = (f"import sys; sys.argv[0] = {node!r}; "
+            f"from uav_rl_ros.nodes.entry import {node}; sys.exit({node}())")
+    for delay in (0.2, 0.5, 0.9):
+        proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0 and "Traceback" not in err, (delay, err)

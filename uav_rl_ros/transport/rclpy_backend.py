@@ -39,7 +39,7 @@ import sys
 import rclpy
 import rclpy.utilities
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 import rclpy.impl.rcutils_logger as _rcutils_logger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -57,6 +57,10 @@ __all__ = ['RclpyNode', 'message_class', 'serialize', 'deserialize', 'try_shutdo
 EXIT_EXCEPTIONS = (KeyboardInterrupt, ExternalShutdownException)
 
 _init_args: list[str] | None = None
+
+
+SPIN_POLL_S = 0.1
+"""How often an idle spin looks at shutdown_event (a signal's exit is at most this late)."""
 
 
 def message_class(ros_type: str) -> type:
@@ -329,7 +333,16 @@ class RclpyNode:
     # --- executor --------------------------------------------------------------------
 
     def spin(self):
-        rclpy.spin(self._node)
+        # Not rclpy.spin: run_node's SIGINT/SIGTERM handler only sets shutdown_event, and a
+        # spin with nothing to do never looked at it (an idle policy_node outlived Ctrl-C).
+        executor = SingleThreadedExecutor()
+        executor.add_node(self._node)
+        try:
+            while not shutdown_event.is_set() and rclpy.ok():
+                executor.spin_once(timeout_sec=SPIN_POLL_S)
+        finally:
+            executor.remove_node(self._node)
+            executor.shutdown(timeout_sec=0.0)
 
     def spin_once(self, timeout_s: float | None = None):
         rclpy.spin_once(self._node, timeout_sec=timeout_s)

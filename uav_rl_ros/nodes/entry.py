@@ -1,0 +1,53 @@
+# Copyright 2026 uav_rl_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The nodes' console entry points (`ros2 run uav_rl_ros sim_node`, ...).
+
+A node module imports numpy, torch or the middleware before its main can install the
+signal handlers of `transport.run_node`; a Ctrl-C in that second used to end in a
+KeyboardInterrupt traceback and exit 130. Here the handlers come first, before any of
+those imports, so a SIGINT or SIGTERM at start-up is the same quiet exit 0 as later.
+"""
+import importlib
+import signal
+
+
+def _leave(signum, frame):
+    raise SystemExit(0)
+
+
+def _run(module: str):
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _leave)
+    return importlib.import_module(f'uav_rl_ros.nodes.{module}').main()
+
+
+def sim_node():
+    return _run('sim_node')
+
+
+def policy_node():
+    return _run('policy_node')
+
+
+def trainer_node():
+    return _run('trainer_node')
+
+
+def replay_node():
+    return _run('replay_node')
+
+
+def recorder_node():
+    return _run('recorder_node')
