@@ -20,6 +20,8 @@ import dataclasses
 import math
 
 import numpy as np
+import time
+
 import pytest
 
 from uav_rl_ros.policy_registry import make_policy
@@ -371,3 +373,15 @@ def test_checkpoint_parameter_takes_a_shipped_policy_name():
     assert factory.checkpoint == str(shipped_policy_path("two-stage"))
     with pytest.raises(PolicyError, match="no-such-policy"):
         PolicyFactory("dpg", "no-such-policy")
+
+
+def test_an_rss_held_for_its_reward_is_reported_once():
+    rows = _samples()
+    core, log = _core("es_filtered")
+    assert core.on_rss(rss_data(0, 0, rows[0])) is None          # held: R_0 not heard yet
+    core.check_waiting(time.monotonic() + 1.0)
+    assert "reward_wait" not in log.keys()
+    core.check_waiting(time.monotonic() + 5.0)
+    core.check_waiting(time.monotonic() + 9.0)
+    assert log.keys().count("reward_wait") == 1
+    assert core.on_reward(1.0) is not None                        # then it flies

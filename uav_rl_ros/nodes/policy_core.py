@@ -35,6 +35,7 @@ episode. No move leaves the core unless both numbers are finite and 0 <= z <= V.
 
 from dataclasses import dataclass, replace
 import math
+import time
 
 import numpy as np
 
@@ -161,6 +162,10 @@ class PolicyFactory:
         return float(z2[0]), float(th2[0])
 
 
+REWARD_WAIT_S = 2.0
+"""A slot's rss held this long without its reward is reported (check_waiting)."""
+
+
 def _ignore(*_args):
     return None
 
@@ -189,6 +194,8 @@ class PolicyCore:
         self._cache = None             # the Move of the newest slot answered
         self._reward = None            # newest /uav/reward not yet paired with an rss
         self._pending = None           # (rss, kind) waiting for its reward (rate-based policies)
+        self._pending_since = 0.0      # time.monotonic() when it began to wait
+        self._warned_wait = None       # key of the last sample check_waiting warned about
         self.moves = 0
 
     # -- inputs ---------------------------------------------------------------------------
@@ -288,8 +295,21 @@ class PolicyCore:
             # policy whose rate fit starts at R_0 (es_filtered, the 'robust' state) waits at
             # slot 0 too; plain es ignores R_0.
             self._pending = (sample, kind)
+            self._pending_since = time.monotonic()
             return None
         return self._act(sample, kind, reward)
+
+    def check_waiting(self, now: float | None = None) -> None:
+        """Warn once per sample held longer than REWARD_WAIT_S for its /uav/reward."""
+        if self._pending is None or self._pending[0].key == self._warned_wait:
+            return
+        now = time.monotonic() if now is None else now
+        if now - self._pending_since > REWARD_WAIT_S:
+            self._warned_wait = self._pending[0].key
+            self.warn('reward_wait', f'/uav/rss {self._pending[0].key} waits for its /uav/reward '
+                      f'(policy {self.factory.name!r} climbs the observed sum rate): none for '
+                      f'{REWARD_WAIT_S:g} s -- is sim_node\'s /uav/reward reaching this node '
+                      '(remapped, or left out of a bag played in)?')
 
     def reload(self, path: str) -> bool:
         """Switch to the DPG checkpoint at ``path``; on failure warn and keep the old one."""

@@ -97,6 +97,8 @@ class PolicyNode:
         if factory.needs_reward:
             n.create_subscription('std_msgs/msg/Float64', 'uav/reward', self.on_reward,
                                   transport.RELIABLE)
+            # An rss held for its reward says so, instead of a silent node.
+            n.create_timer(1.0, self.core.check_waiting)
         n.create_subscription('std_msgs/msg/String', 'uav/episode', self.on_episode,
                               transport.LATCHED)
         n.create_subscription('std_msgs/msg/String', 'trainer/checkpoint', self.on_checkpoint,
@@ -106,7 +108,8 @@ class PolicyNode:
             what += f' ({factory.checkpoint})'
         if p['exploration_noise'] > 0:
             what += f', exploration noise {p["exploration_noise"]:g}'
-        self.logger.info(f'policy {what}; answering {n.resolve_topic("uav/rss")} on '
+        also = (f' with its {n.resolve_topic("uav/reward")}' if factory.needs_reward else '')
+        self.logger.info(f'policy {what}; answering {n.resolve_topic("uav/rss")}{also} on '
                          f'{n.resolve_topic("uav/cmd_move")}')
         self._flying = False
 
