@@ -55,6 +55,8 @@ def test_params_file_mirrors_the_declared_defaults(node):
     ("trainer_node", ["-p", "checkpoint_every_s:=0.0"], ["'checkpoint_every_s'"]),
     ("trainer_node", ["-p", "config:=/nonexistent.yaml"], ["'config'", "/nonexistent.yaml"]),
     ("trainer_node", ["-p", "logs_dir:=/nonexistent/logs"], ["'logs_dir'", "/nonexistent/logs"]),
+    ("trainer_node", ["-p", "out_dir:=README.md"], ["'out_dir'", "not a directory"]),
+    ("trainer_node", ["-p", "out_dir:=/proc/uav_rl_ros_x"], ["'out_dir'", "cannot be created"]),
 ])
 def test_bad_parameter_exits_2_with_one_line(node, args, fragments):
     proc = subprocess.run([sys.executable, "-m", f"uav_rl_ros.nodes.{node}", "--ros-args"] + args,

@@ -18,10 +18,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-
-import numpy as np
 import time
 
+import numpy as np
 import pytest
 
 from uav_rl_ros.policy_registry import make_policy

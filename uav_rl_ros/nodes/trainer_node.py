@@ -61,6 +61,15 @@ def check_parameters(v: dict):
         return f"parameter 'checkpoint_every_s' = {every!r}: must be > 0 s"
     if not v['out_dir'].strip():
         return "parameter 'out_dir' = '': must name a directory"
+    out = v['out_dir']
+    if os.path.exists(out) and not os.path.isdir(out):
+        return f"parameter 'out_dir' = {out!r}: exists and is not a directory"
+    try:    # made now: a checkpoint that cannot be written would be lost only at the first save
+        os.makedirs(out, exist_ok=True)
+    except OSError as e:
+        return f"parameter 'out_dir' = {out!r}: cannot be created: {e.strerror or e}"
+    if not os.access(out, os.W_OK | os.X_OK):
+        return f"parameter 'out_dir' = {out!r}: not writable"
     if v['config'] and not os.path.isfile(v['config']):
         return f"parameter 'config' = {v['config']!r}: no such file"
     if v['flying_policy'] and v['flying_policy'] != 'dpg' \

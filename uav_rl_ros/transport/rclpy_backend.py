@@ -35,6 +35,7 @@ sees (and what /rosout reports as file and line).
 import importlib
 import os
 import sys
+import time
 
 import rclpy
 import rclpy.utilities
@@ -124,22 +125,34 @@ class RclpyLogger(LoggerBase):
         super().__init__()
         self._logger = logger
 
+    def _log(self, severity: str, msg: str):
+        if rclpy.ok():
+            getattr(self._logger, severity)(msg)
+            return
+        # After the context is gone (Ctrl-C, then the last checkpoint's line) rclpy would
+        # still try /rosout and rcl prints "publisher's context is invalid": the console
+        # line alone, in rclpy's format.
+        if severity != 'debug':
+            tag = 'WARN' if severity == 'warning' else severity.upper()
+            print(f'[{tag}] [{time.time():.9f}] [{self._logger.name}]: {msg}',
+                  file=sys.stderr, flush=True)
+
     def debug(self, msg: str):
-        self._logger.debug(msg)
+        self._log('debug', msg)
 
     def info(self, msg: str):
-        self._logger.info(msg)
+        self._log('info', msg)
 
     def warning(self, msg: str):
-        self._logger.warning(msg)
+        self._log('warning', msg)
 
     warn = warning
 
     def error(self, msg: str):
-        self._logger.error(msg)
+        self._log('error', msg)
 
     def fatal(self, msg: str):
-        self._logger.fatal(msg)
+        self._log('fatal', msg)
 
     def _emit(self, severity: str, msg: str):
         getattr(self, 'warning' if severity == 'warn' else severity)(msg)
