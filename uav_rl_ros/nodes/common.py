@@ -75,7 +75,7 @@ class RssSample:
 
 def _stamp(value, name: str) -> int:
     if not math.isfinite(value) or value < 0 or value != int(value) or value > 2**53:
-        raise BadMessage(f'/uav/rss {name} stamp {value!r} is not a whole number >= 0',
+        raise BadMessage(f'/uav/rss {name} stamp {float(value)!r} is not a whole number >= 0',
                          'stamp')
     return int(value)
 

@@ -91,8 +91,8 @@ def check_parameters(v: dict):
     if v['clock'] == 'realtime' and rate == 0:
         return "parameter 'slot_rate' = 0.0: realtime needs a rate > 0 Hz"
     if not math.isfinite(v['retransmit_s']) or v['retransmit_s'] < 0:
-        return (f"parameter 'retransmit_s' = {v['retransmit_s']!r}: must be >= 0 s "
-                '(0 = never re-publish)')
+        return (f"parameter 'retransmit_s' = {v['retransmit_s']!r}: must be a finite number "
+                '>= 0 s (0 = never re-publish)')
     if v['episodes'] < 0:
         return f"parameter 'episodes' = {v['episodes']}: must be >= 0 (0 = run forever)"
     if v['seed'] < 0:
