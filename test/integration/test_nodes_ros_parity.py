@@ -148,7 +148,8 @@ def test_parameter_services_read_only_live_and_typed(wire):
     assert list(client.call("GetParameterTypes", names=["seed", "frame_id"]).types) == [2, 4]
 
     refused = client.set("slot_rate", 2.0)
-    assert not refused.successful and "read-only" in refused.reason
+    assert not refused.successful
+    assert refused.reason == "Trying to set a read-only parameter: slot_rate."   # rclpy's text
     assert client.get("slot_rate") == (3, 10.0)
     # after a refused set the type is still double (not dynamic)
     assert client.call("DescribeParameters", names=["slot_rate"]).descriptors[0].type == 3

@@ -320,7 +320,7 @@ class ParameterStore:
             if name not in self.defaults:
                 continue
             if self.read_only(name):
-                return f'parameter {name!r} is read-only (it is used only at start)'
+                return f'Trying to set a read-only parameter: {name}.'   # rclpy's words
             try:
                 pending[name] = changes[name] = coerce_parameter(
                     name, self.defaults[name], value)
