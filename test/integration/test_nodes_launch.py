@@ -107,7 +107,7 @@ def test_launch_file_starts_the_three_executables_with_their_params():
     assert {"sim_node", "policy_node", "trainer_node", "uav_rl_ros"} <= consts
     setup = (REPO / "setup.py").read_text()
     for node in ("sim_node", "policy_node", "trainer_node"):
-        assert f"'{node} = uav_rl_ros.nodes.{node}:main'" in setup
+        assert f"'{node} = uav_rl_ros.nodes.entry:{node}'" in setup
         assert (REPO / "config" / f"{node}.yaml").is_file()
     compile(LAUNCH_FILE.read_text(), str(LAUNCH_FILE), "exec")
 
