@@ -232,20 +232,28 @@ def test_wire_names_qos_and_discovery_info(tmp_path, wire):
                                15.0, "the responder's participant")
         assert participant.qos[Policy.Userdata].data == b'enclave=/;'
 
+        rosout, events = seen_pubs['rt/rosout'], seen_pubs['rt/parameter_events']
+        expected = {cmd.key.bytes, status.key.bytes, rosout.key.bytes, events.key.bytes}
+
         def node_entry():
+            # The newest entry that lists them all: the node re-publishes its entry as it
+            # adds endpoints, and an earlier sample can still be in the reader.
             for sample in info_reader.take(N=50):
                 for n in sample.node_entities_info_seq:
                     # cmd, status, /rosout, /parameter_events and 6 parameter services
-                    if n.node_name == 'resp2' and len(n.writer_gid_seq) == 10:
+                    if n.node_name == 'resp2' and len(n.writer_gid_seq) == 10 \
+                            and expected <= {bytes(g.data) for g in n.writer_gid_seq} \
+                            and rss.key.bytes in {bytes(g.data) for g in n.reader_gid_seq}:
                         return sample, n
             return None
 
-        sample, entry = wait_for(node_entry, 15.0, 'node resp2 in ros_discovery_info')
+        sample, entry = wait_for(node_entry, 15.0, 'node resp2 in ros_discovery_info, listing '
+                                 'its cmd, status, /rosout, /parameter_events writers and rss '
+                                 'reader')
         assert entry.node_namespace == '/uav7'
         assert bytes(sample.gid.data) == cmd.participant_key.bytes
         writer_gids = {bytes(g.data) for g in entry.writer_gid_seq}
-        rosout, events = seen_pubs['rt/rosout'], seen_pubs['rt/parameter_events']
-        assert {cmd.key.bytes, status.key.bytes, rosout.key.bytes, events.key.bytes} <= writer_gids
+        assert expected <= writer_gids
         assert rosout.type_name == 'rcl_interfaces::msg::dds_::Log_'
         assert rosout.qos[Policy.Durability] == Policy.Durability.TransientLocal
         readers = {bytes(g.data) for g in entry.reader_gid_seq}
