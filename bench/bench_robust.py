@@ -43,7 +43,7 @@ from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.learner.agent import load_agent, resolve_checkpoint, shipped_policy_path
 from uav_rl_ros.learner.checkpoint import CheckpointError
-from uav_rl_ros.policy_registry import PolicySpecError, check_policy_spec, make_policy
+from uav_rl_ros.policy_registry import PolicySpecError, check_dpg_spec, make_policy
 from uav_rl_ros.scenarios import ScenarioError, config_dir, scenario_from_dict
 from uav_rl_ros.symmetry import SYMMETRIES, map_episode
 
@@ -237,10 +237,8 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     try:
-        spec = check_policy_spec(a.policy)
-        if spec.partition(":")[0] != "dpg":
-            raise PolicySpecError(f"--policy {a.policy!r}: the suite compares a learned policy "
-                                  "with the baselines; give dpg, dpg:PATH or dpg:NAME")
+        spec = check_dpg_spec(a.policy, "the suite compares a learned policy with the "
+                                        "baselines")
         # Read it now, so a damaged file is one line before any case runs (a checkpoint for
         # one K is skipped case by case instead).
         load_agent(resolve_checkpoint(spec.partition(":")[2]) or shipped_policy_path())

@@ -21,8 +21,8 @@ from datetime import datetime
 from pathlib import Path
 
 
-from .commands.common import CliError, Subcommand, out_dir, policy_arg, scenario_arg, seed_int
-from .policy_registry import make_policy
+from .commands.common import CliError, Subcommand, out_dir, scenario_arg, seed_int
+from .policy_registry import PolicySpecError, check_dpg_spec, make_policy
 from .evaluate import eval_users, optimal_returns, rollout
 from .scenarios import Scenario, load_scenario
 
@@ -73,12 +73,11 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 def _dpg_spec(text: str) -> str:
     """Argparse type: dpg, dpg:PATH or dpg:NAME (the figures draw a learned policy beside es)."""
-    spec = policy_arg(text)
-    if spec.partition(":")[0] != "dpg":
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: the figures draw a learned policy beside es; give dpg, dpg:PATH or "
-            f"dpg:NAME (uav-rl eval --policy {text} scores any policy)")
-    return spec
+    try:
+        return check_dpg_spec(text, "the figures draw a learned policy beside es (uav-rl eval "
+                                    f"--policy {text} scores any policy)")
+    except PolicySpecError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _stem(name: str) -> str:

@@ -74,6 +74,17 @@ def check_policy_spec(text: str) -> str:
     return text
 
 
+def check_dpg_spec(text: str, why: str) -> str:
+    """`text` if it names a learned policy (dpg, dpg:PATH, dpg:NAME); else PolicySpecError.
+
+    ``why``: what the caller does with it, for the refusal of any other policy.
+    """
+    spec = check_policy_spec(text)
+    if spec.partition(":")[0] != "dpg":
+        raise PolicySpecError(f"{text!r}: {why}; give dpg, dpg:PATH or dpg:NAME")
+    return spec
+
+
 def policy_seed(seed: int) -> int:
     """Return a policy's own seed: a stream of randomness apart from the user draws of `seed`."""
     return int(np.random.SeedSequence([seed, 2]).generate_state(1)[0])
