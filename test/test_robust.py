@@ -30,7 +30,11 @@ from uav_rl_ros.symmetry import MIRRORS, ROTATIONS, SYMMETRIES, map_episode, map
 
 
 def _walk(window, grad, noise, steps, rng):
-    """Fly a zig-zag through a field log R = 0.5 + grad . q (+ noise), pushing into `window`."""
+    """Fly a zig-zag through a field log R = 0.5 + grad . q (+ noise), pushing into `window`.
+
+    The RSS pushed is a placeholder (0 dBW, constant): the windows these tests build fit the
+    heard rate alone (rss_rate=False); the RSS's own reading of the rate is tested below.
+    """
     pos = np.zeros(2)
     window.reset(np.zeros((1, 1)), np.exp([0.5 + rng.normal(0, noise)]))
     for t in range(steps):
@@ -42,7 +46,7 @@ def _walk(window, grad, noise, steps, rng):
 def test_rate_fit_recovers_the_slope_and_judges_the_noise():
     rng = np.random.default_rng(0)
     grad = np.array([0.02, -0.01])
-    w = DifferenceWindow(4)
+    w = DifferenceWindow(4, rss_rate=False)
     _walk(w, grad, 0.0, 10, rng)
     g, t, sd, _, valid = w.rate_fit()
     assert valid[0] and np.allclose(g[0], grad, atol=1e-6)
@@ -50,7 +54,7 @@ def test_rate_fit_recovers_the_slope_and_judges_the_noise():
     # With noise 0.1 in log R the noise estimate is near it and the slope's t-statistic small.
     est, ts = [], []
     for seed in range(40):
-        w = DifferenceWindow(4)
+        w = DifferenceWindow(4, rss_rate=False)
         _walk(w, grad, 0.1, 12, np.random.default_rng(seed))
         est.append(w.rate_noise()[0])
         ts.append(w.rate_fit()[1][0])
@@ -61,7 +65,7 @@ def test_rate_fit_recovers_the_slope_and_judges_the_noise():
 def _level_change(steps, level):
     """Walk a clean plane for `steps` slots, then step 1.5 m and hear log R raised by `level`."""
     grad = np.array([0.02, 0.0])
-    w = DifferenceWindow(4)
+    w = DifferenceWindow(4, rss_rate=False)
     _walk(w, grad, 0.0, steps, np.random.default_rng(0))
     pos = w.position[0] + [1.5, 0.0]
     w.push(np.zeros((1, 1)), np.array([[1.5, 0.0]]), np.exp([0.5 + level + grad @ pos]))
@@ -84,11 +88,98 @@ def test_a_small_level_change_on_a_clean_map_shifts_the_history_but_noise_does_n
     _level_change(8, 0.2)
     # The same change of 0.2 amid reading noise of 0.05 is not taken for a level change:
     # the history is fitted through as it was heard (none of it moved).
-    w = DifferenceWindow(4)
+    w = DifferenceWindow(4, rss_rate=False)
     _walk(w, np.array([0.02, 0.0]), 0.05, 11, np.random.default_rng(1))
     before = w.log_rate[0].copy()
     w.push(np.zeros((1, 1)), np.array([[1.5, 0.0]]), np.exp([w.log_rate[0, 0] + 0.2]))
     assert np.array_equal(w.log_rate[0, 1:], before[:-1])
+
+
+def _shannon_walk(window, rng, steps=14, rate_noise=0.0, rss_noise_db=0.0, sigma_db=10.0,
+                  rss_offset_m=0.0):
+    """Fly a zig-zag past three users under the paper's channel (RSS and rate of eq. 2).
+
+    Noise power sigma_db; rate_noise: relative noise on the heard rate; rss_noise_db: on the
+    RSS; rss_offset_m: the RSS is heard from users that far east of those the rate comes
+    from (an RSS that is not the rate's channel). Returns the clean log R.
+    """
+    users = np.array([[40.0, 30.0], [55.0, 20.0], [35.0, 45.0]])
+    power = np.array([1e3, 3e3, 2e3])
+    pos, clean = np.array([5.0, 5.0]), []
+
+    def read():
+        def gain(at):
+            return power / (((at - pos) ** 2).sum(axis=1) + 10.0 ** 2)
+
+        r = np.log2(1.0 + gain(users) / 10.0 ** (sigma_db / 10.0)).sum()
+        clean.append(np.log(r))
+        rss = 10.0 * np.log10(gain(users + [rss_offset_m, 0.0]))
+        if rss_noise_db:
+            rss = rss + rng.normal(0.0, rss_noise_db, 3)
+        return rss[None], np.array([r * (1.0 + rate_noise * rng.standard_normal())])
+
+    window.reset(*read())
+    for t in range(1, steps + 1):
+        move = np.array([1.8, 0.9 if t % 2 else -0.9])
+        pos = pos + move
+        rss, r = read()
+        window.push(rss, move[None], r)
+    return np.array(clean[::-1])          # newest first, as the ring
+
+
+def test_the_rss_pins_down_the_noise_floor_and_a_clean_channel_keeps_the_heard_rate():
+    # No reading noise: the rate the RSS gives is the heard one to rounding, so the ring is
+    # the heard rate bit for bit (the shipped policy's inputs on every deterministic channel).
+    w, plain = DifferenceWindow(4), DifferenceWindow(4, rss_rate=False)
+    _shannon_walk(w, np.random.default_rng(0))
+    _shannon_walk(plain, np.random.default_rng(0))
+    assert np.array_equal(w.log_rate, plain.log_rate) and w.rss_mix[0] == 0.0
+    assert w.sigma_sums[0, 1] / w.sigma_sums[0, 0] == pytest.approx(np.log(10.0), abs=1e-9)
+
+
+def test_a_noisy_heard_rate_is_replaced_by_the_rate_of_clean_rss():
+    # 5 % noise on the rate, clean RSS: the fit runs on the RSS's rate, and its noise is gone.
+    errs = {True: [], False: []}
+    for seed in range(10):
+        for mix in (True, False):
+            w = DifferenceWindow(4, rss_rate=mix)
+            clean = _shannon_walk(w, np.random.default_rng(seed), rate_noise=0.05)
+            n = w.rate_count[0]
+            errs[mix].append(np.abs(w.log_rate[0, :n] - clean[:n]).max())
+            if mix:
+                assert w.rss_mix[0] > 0.9
+    # Measured: median 0.002 (the noise floor's estimate) vs 0.06 for the heard rate.
+    assert np.median(errs[True]) < 0.2 * np.median(errs[False])
+
+
+def test_noisy_rss_leaves_the_heard_rate():
+    for seed in range(5):
+        w = DifferenceWindow(4)
+        _shannon_walk(w, np.random.default_rng(seed), rss_noise_db=1.0)    # the RSS is the noisy one
+        assert w.rss_mix[0] == 0.0
+        # Both noisy alike (1 dB on each of 3 users vs 5 % on the rate): not clearly better.
+        w = DifferenceWindow(4)
+        _shannon_walk(w, np.random.default_rng(seed), rss_noise_db=1.0, rate_noise=0.05)
+        assert w.rss_mix[0] == 0.0
+
+
+def test_an_rss_from_another_channel_is_followed_when_the_rate_noise_hides_it():
+    # The mix's stated limit (features._rss_rate_mix): eq. 2 ties the RSS to the rate; an
+    # RSS of users 30 m off, smooth, beside a rate with 5 % noise, is taken as the cleaner
+    # reading. Kept as a test so that a change to this is a decision, not an accident.
+    w = DifferenceWindow(4)
+    _shannon_walk(w, np.random.default_rng(0), rate_noise=0.05, rss_offset_m=30.0)
+    assert w.rss_mix[0] > 0.9
+
+
+def test_es_filtered_climbs_the_rss_rate_when_the_heard_rate_is_noisy():
+    clean = load_scenario("heterogeneous")
+    users = eval_users(clean, 8, 5)
+    noisy = replace(clean, channel=replace(clean.channel, rate_noise_std_rel=0.05))
+    j_clean, j_noisy = _mean_j("es_filtered", clean, users), _mean_j("es_filtered", noisy, users)
+    # Measured (100 episodes, bench_robust rate_noise5pct): 0.991 vs 0.994 clean; 0.860
+    # fitting the heard rate alone.
+    assert j_noisy / j_clean > 0.99
 
 
 def _mean_j(policy, scn, users):

@@ -67,6 +67,13 @@ ES_GAIN = 400.0
 ES_DITHER = 0.1
 # t-statistic of the fitted gradient at which es_filtered takes half its step
 ES_T_HALF = 0.5
+# The rate from the RSS (_rss_rate_mix): points before a noise judgement; how many times
+# noisier (in variance) the heard rate must be before the RSS's rate is mixed in (below it
+# the mix gains little and a misjudged noise costs: RSS noise 0.5 dB 0.9939 -> 0.9928 at 1);
+# Newton steps for sigma.
+MIX_MIN_POINTS = 3
+MIX_RATIO = 4.0
+SIGMA_NEWTON_STEPS = 40
 
 
 def total_power_db(rss_dbw: np.ndarray) -> np.ndarray:
@@ -77,16 +84,57 @@ def total_power_db(rss_dbw: np.ndarray) -> np.ndarray:
 
 
 _RATE_FIELDS = ("rate_pos", "log_rate", "rate_count", "d_log_rate", "best_log_rate",
-                "best_rate_pos", "pred_err")
+                "best_rate_pos", "pred_err", "obs_log_rate", "rss_w", "shift", "noise_sums",
+                "sigma_sums", "rss_mix")
 """The rate memory of DifferenceWindow (what `_push_rate` changes)."""
+
+
+def _log_sigma_evidence(e: np.ndarray, reward: np.ndarray,
+                        guess: np.ndarray | None = None) -> np.ndarray:
+    """(N, 2): each slot's evidence on u = ln sigma, as (weight, weight x u).
+
+    u solves sum_k log2(1 + e_k exp(-u)) = R. The left side falls from +inf to 0 as u grows
+    and is convex, so Newton converges from anywhere: one step from any start lands left of
+    the root, and from the left it never overshoots. `guess` (N,) (NaN: none) starts it
+    there, else left of the root. The weight is the inverse variance of that u for a
+    relative error on R: (dR/du / R)^2.
+    """
+    e = np.where(np.isfinite(e), np.maximum(e, 0.0), 0.0)
+    r = np.asarray(reward, float)
+    top = e.max(axis=-1)
+    ok = np.isfinite(r) & (r > 0) & (top > 0)
+    r = np.where(ok, r, 1.0)
+    u = np.log(np.where(ok, top, 1.0)) - r * np.log(2.0) - 1.0    # f(u) > 0: left of the root
+    if guess is not None:
+        u = np.where(np.isfinite(guess), guess, u)
+    for _ in range(SIGMA_NEWTON_STEPS):
+        s = e * np.exp(-u)[:, None]
+        f = np.log1p(s).sum(axis=-1) / np.log(2.0) - r
+        if np.all(np.abs(f) <= 1e-13 * r):
+            break
+        df = -(s / (1.0 + s)).sum(axis=-1) / np.log(2.0)
+        u = u - f / np.where(df < 0, df, -1.0)
+    s = e * np.exp(-u)[:, None]
+    slope = (s / (1.0 + s)).sum(axis=-1) / np.log(2.0)
+    wgt = np.where(ok & np.isfinite(u), (slope / r) ** 2, 0.0)
+    return np.stack([wgt, wgt * np.nan_to_num(u)], -1)
+
+
+def _log_rss_rate(e: np.ndarray, log_sigma: np.ndarray) -> np.ndarray:
+    """Return log sum_k log2(1 + e_k / sigma) for RSS e (..., K) in W (-inf where it is 0)."""
+    with np.errstate(divide="ignore"):
+        return np.log(np.log1p(e * np.exp(-log_sigma)[..., None]).sum(axis=-1) / np.log(2.0))
 
 
 class DifferenceWindow:
     """Batched ring of the last L RSS differences and moves (zero-padded at the start)."""
 
     def __init__(self, window: int, num_envs: int = 1, num_users: int | None = None,
-                 jump_db: float = JUMP_DB):
+                 jump_db: float = JUMP_DB, rss_rate: bool = True):
         self.window = window
+        self.rss_rate = rss_rate
+        """Mix a rate computed from the RSS into the rate fit (`_rss_rate_mix`); False: the
+        heard rate only."""
         self.jump_db = jump_db
         self.num_envs = num_envs
         self.num_users = num_users
@@ -123,6 +171,15 @@ class DifferenceWindow:
         self.best_rate_pos = np.zeros((n, 2))
         self.pred_err = np.zeros((n, 2))            # running squared errors: short fit, long fit
         self.handedness = np.ones(n)
+        # The same ring, raw: log R as heard, the per-user RSS (W) of each slot and the level
+        # shifts added for jumps; log_rate is rebuilt from them each slot (see _rss_rate_mix).
+        k = self.num_users
+        self.obs_log_rate = np.zeros((n, FIT_MEMORY))
+        self.rss_w = np.zeros((n, FIT_MEMORY, k))
+        self.shift = np.zeros((n, FIT_MEMORY))
+        self.noise_sums = np.zeros((n, 3))          # slots judged, sum of noise^2: heard, from RSS
+        self.sigma_sums = np.zeros((n, 2))          # sum of weights, sum of weight x log sigma
+        self.rss_mix = np.zeros(n)
         if reward is not None:
             # Which side the dither starts on, per episode: a coin flipped by the first reading
             # (its sixth decimal), so no side of the map is preferred on average -- the mirror
@@ -144,7 +201,9 @@ class DifferenceWindow:
                 mask = heard.reshape((-1,) + (1,) * (new.ndim - 1))
                 setattr(self, k, np.where(mask, new, old))
             return
-        lr = np.log(np.maximum(reward, 1e-300))
+        heard_lr = np.log(np.maximum(reward, 1e-300))
+        e = 10.0 ** (np.clip(self.rss, -300.0, 300.0) / 10.0)          # this slot's RSS, W
+        lr = self._rss_rate_mix(reward, heard_lr, e) if self.rss_rate else heard_lr
         had = self.rate_count > 0
         step = np.where(had, lr - self.log_rate[:, 0], 0.0)
         # A change larger than a V-metre move makes on a smooth map and far above the reading
@@ -171,17 +230,93 @@ class DifferenceWindow:
             # predicts for this move, so the series stays continuous and keeps its slope.
             g = self.rate_fit()[0]
             expected = np.einsum("ni,ni->n", g, self.position - self.rate_pos[:, 0])
-            self.log_rate += np.where(jumped, step - expected, 0.0)[:, None]
+            delta = np.where(jumped, step - expected, 0.0)[:, None]
+            self.log_rate += delta
+            self.shift += delta
         self.d_log_rate = np.roll(self.d_log_rate, 1, axis=1)
         self.d_log_rate[:, 0] = np.clip(step, -JUMP_LOG, JUMP_LOG)
         self.rate_pos = np.roll(self.rate_pos, 1, axis=1)
         self.log_rate = np.roll(self.log_rate, 1, axis=1)
         self.rate_pos[:, 0] = self.position
         self.log_rate[:, 0] = lr
+        self.obs_log_rate = np.roll(self.obs_log_rate, 1, axis=1)
+        self.rss_w = np.roll(self.rss_w, 1, axis=1)
+        self.shift = np.roll(self.shift, 1, axis=1)
+        self.obs_log_rate[:, 0] = heard_lr
+        self.rss_w[:, 0] = e
+        self.shift[:, 0] = 0.0
         self.rate_count = np.minimum(self.rate_count + 1, FIT_MEMORY)
         better = jumped | (lr > self.best_log_rate)
         self.best_log_rate = np.where(better, lr, self.best_log_rate)
         self.best_rate_pos = np.where(better[:, None], self.position, self.best_rate_pos)
+
+    def _rss_rate_mix(self, reward: np.ndarray, heard_lr: np.ndarray,
+                      e: np.ndarray) -> np.ndarray:
+        """Return this slot's log R for the fit, and rebuild the ring (log_rate) with it.
+
+        The sum rate is the Shannon rate of the per-user RSS over the receiver's noise floor,
+        R = sum_k log2(1 + e_k / sigma) (the paper's eq. 2); only sigma is unknown, and each
+        slot's (e, R) pins it down. So a second reading of log R comes from the RSS: where
+        the RSS is cleaner than the heard rate (noise on the reported rate, a rate averaged
+        over few pilots), mixing the two filters what neither can alone. The mix weight is
+        the inverse-variance one, from each series' own noise estimate averaged over the
+        episode, and zero until three points are in, where the RSS's rate is not clearly the
+        cleaner (MIX_RATIO) and where the two agree to rounding. It assumes what eq. 2 says:
+        the RSS and the rate come from one channel; an RSS from another channel that the
+        heard rate's noise hides would be followed (test/test_robust.py shows one).
+        """
+        before = self.sigma_sums[:, 1] / np.where(self.sigma_sums[:, 0] > 0,
+                                                  self.sigma_sums[:, 0], np.nan)
+        self.sigma_sums += _log_sigma_evidence(e, reward, before)
+        have = self.sigma_sums[:, 0] > 0
+        log_sigma = self.sigma_sums[:, 1] / np.maximum(self.sigma_sums[:, 0], 1e-300)
+        ring_hat = _log_rss_rate(self.rss_w, log_sigma[:, None])            # (N, M)
+        now_hat = _log_rss_rate(e[:, None], log_sigma[:, None])[:, 0]        # (N,)
+        cnt = np.minimum(self.rate_count + 1, FIT_MEMORY)
+        pos = np.concatenate([self.position[:, None], self.rate_pos[:, :-1]], axis=1)
+        obs = np.concatenate([heard_lr[:, None], self.obs_log_rate[:, :-1]], axis=1)
+        hat = np.concatenate([now_hat[:, None], ring_hat[:, :-1]], axis=1)
+        inside = np.arange(FIT_MEMORY)[None, :] < cnt[:, None]
+        ok = have & (np.isfinite(hat) | ~inside).all(axis=1)
+        hat = np.where(ok[:, None] & np.isfinite(hat), hat, obs)
+        ring_hat = np.where(ok[:, None] & np.isfinite(ring_hat), ring_hat, self.obs_log_rate)
+        # Readings that agree to rounding (a channel without reading noise) leave nothing to
+        # filter: the heard rate is kept bit for bit, and no noise is judged.
+        differ = np.where(inside, np.abs(obs - hat), 0.0).max(axis=1) > 1e-9
+        judged = ok & differ & (cnt >= MIX_MIN_POINTS)
+        if judged.any():
+            n_obs = self._mix_noise(pos, obs, cnt)
+            n_hat = self._mix_noise(pos, hat, cnt)
+            self.noise_sums += np.where(judged[:, None],
+                                        np.stack([np.ones_like(n_obs), n_obs ** 2,
+                                                  n_hat ** 2], -1), 0.0)
+        slots = self.noise_sums[:, 0]
+        v_obs = self.noise_sums[:, 1] / np.maximum(slots, 1)
+        v_hat = self.noise_sums[:, 2] / np.maximum(slots, 1)
+        mix = np.where(judged & (v_obs > MIX_RATIO * v_hat),
+                       v_obs / np.maximum(v_obs + v_hat, 1e-300), 0.0)
+        # Rebuilt only where a mix is or was in it: elsewhere log_rate is the heard ring with
+        # its shifts, as it was accumulated (bit for bit what the fit had without the mix).
+        rebuild = ((mix > 0) | (self.rss_mix > 0))[:, None]
+        self.rss_mix = mix
+        m = mix[:, None]
+        mixed = np.where(m > 0, self.obs_log_rate + m * (ring_hat - self.obs_log_rate),
+                         self.obs_log_rate) + self.shift
+        self.log_rate = np.where(rebuild, mixed, self.log_rate)
+        return np.where(mix > 0, heard_lr + mix * (now_hat - heard_lr), heard_lr)
+
+    def _mix_noise(self, p: np.ndarray, y: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """Return the (N,) noise of a ring for the mix.
+
+        `_series_noise` from five points; with three or four, the raw second differences
+        along the path (a plane fits them exactly), which also hold the map's curvature --
+        early, only the two readings' ratio matters.
+        """
+        raw = y[:, :-2] - 2.0 * y[:, 1:-1] + y[:, 2:]
+        ok = np.arange(FIT_MEMORY - 2)[None, :] < (n - 2)[:, None]
+        early = np.sqrt((np.where(ok, raw, 0.0) ** 2).sum(axis=1)
+                        / np.maximum(ok.sum(axis=1), 1) / 6.0)
+        return np.where(n >= 5, self._series_noise(p, y, n), early)
 
     def add_rate(self, reward: np.ndarray) -> None:
         """Add the observed sum rate of the current slot, when it arrives after that slot's RSS.
@@ -300,10 +435,15 @@ class DifferenceWindow:
             parts += [(gap * DB_SCALE)[:, None], back]
         return np.concatenate(parts, axis=1), phi
 
-    def _wls(self, w: np.ndarray, n: np.ndarray):
-        """Weighted least squares of log R ~ c + g . q over the rate ring with weights w (N, M)."""
+    def _wls(self, w: np.ndarray, n: np.ndarray, p: np.ndarray | None = None,
+             y: np.ndarray | None = None):
+        """Weighted least squares of log R ~ c + g . q over the rate ring with weights w (N, M).
+
+        `p`, `y`: another ring of positions and values of the same shape, instead.
+        """
         wsum = np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
-        p, y = self.rate_pos, np.where(w > 0, self.log_rate, 0.0)
+        p = self.rate_pos if p is None else p
+        y = np.where(w > 0, self.log_rate if y is None else y, 0.0)
         pc = p - (w[..., None] * p).sum(axis=1, keepdims=True) / wsum[..., None]
         yc = y - (w * y).sum(axis=1, keepdims=True) / wsum
         a = np.einsum("nm,nmi,nmj->nij", w, pc, pc)
@@ -391,9 +531,12 @@ class DifferenceWindow:
         median absolute value estimates the noise; one outlier (a jump) cannot inflate it.
         Zero before five points.
         """
-        n = self.rate_count
+        return self._series_noise(self.rate_pos, self.log_rate, self.rate_count)
+
+    def _series_noise(self, p: np.ndarray, y: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """`rate_noise` of a ring of positions `p` (N, M, 2) and values `y` (N, M), n points."""
         inside = (np.arange(FIT_MEMORY)[None, :] < n[:, None]) * 1.0
-        _, _, _, e, _ = self._wls(inside, n)
+        _, _, _, e, _ = self._wls(inside, n, p, y)
         d2 = e[:, :-2] - 2.0 * e[:, 1:-1] + e[:, 2:]                    # (N, FIT_MEMORY - 2)
         ok = np.arange(FIT_MEMORY - 2)[None, :] < (n - 2)[:, None]
         enough = (ok.sum(axis=1) >= 3)
