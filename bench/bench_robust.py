@@ -95,7 +95,8 @@ def suite() -> list[dict]:
                "RSS readings with receiver error: the policy must filter, not amplify",
                merge(het, {"channel": {"rss_noise_std_db": s}})) for s in (0.5, 1.0, 3.0)],
         *[case(f"rate_noise{int(r * 100)}pct",
-               "noise on the observed sum rate: the one reading the state is built from",
+               "noise on the reported sum rate, the reading the policy climbs (a clean RSS "
+               "can filter it)",
                merge(het, {"channel": {"rate_noise_std_rel": r}})) for r in (0.02, 0.05)],
         *[case(f"shadow{s}dB_{d}m",
                "spatially correlated shadowing: a rugged map with local peaks",

@@ -157,7 +157,7 @@ def test_noisy_rss_leaves_the_heard_rate():
         w = DifferenceWindow(4)
         _shannon_walk(w, np.random.default_rng(seed), rss_noise_db=1.0)    # the RSS is the noisy one
         assert w.rss_mix[0] == 0.0
-        # Both noisy alike (1 dB on each of 3 users vs 5 % on the rate): not clearly better.
+        # Both noisy: 1 dB on each of 3 users makes the RSS's rate the noisier of the two.
         w = DifferenceWindow(4)
         _shannon_walk(w, np.random.default_rng(seed), rss_noise_db=1.0, rate_noise=0.05)
         assert w.rss_mix[0] == 0.0

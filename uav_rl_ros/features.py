@@ -33,8 +33,11 @@ Three states:
   back to it in the egocentric frame). The window alone forgets a peak L slots after
   passing it, so a policy could not tell "hovering at the peak" from "hovering anywhere";
   with the memory it can come back to the peak and stay there.
-- 'robust' (our default): built from the observed sum rate R_t and the UAV's own moves
-  only, so a noisy or biased RSS reading cannot mislead it. A weighted least-squares fit
+- 'robust' (our default): built from the sum rate R_t and the UAV's own moves. R_t is
+  read twice: as heard, and as the Shannon rate of the per-user RSS over a noise floor
+  estimated from both (`_rss_rate_mix`); the second is mixed in only where the heard rate
+  is the noisier, so a noisy RSS cannot mislead it and a noisy rate is filtered
+  by a clean RSS. A weighted least-squares fit
   of log R over the last FIT_MEMORY positions gives the ascent direction, its
   t-statistic and the fit's residual (the noise level the policy is in); everything is
   in the frame of that direction, nothing in world coordinates, so the state is the
@@ -68,11 +71,11 @@ ES_DITHER = 0.1
 # t-statistic of the fitted gradient at which es_filtered takes half its step
 ES_T_HALF = 0.5
 # The rate from the RSS (_rss_rate_mix): points before a noise judgement; how many times
-# noisier (in variance) the heard rate must be before the RSS's rate is mixed in (below it
-# the mix gains little and a misjudged noise costs: RSS noise 0.5 dB 0.9939 -> 0.9928 at 1);
-# Newton steps for sigma.
+# noisier (in variance) the heard rate must be before the RSS's rate is mixed in (with no
+# such bar a clean rate took in a little of a noisy RSS, and the fit then judged itself
+# noisier than it was: RSS noise 0.5 dB 0.9939 -> 0.9928); Newton steps for sigma.
 MIX_MIN_POINTS = 3
-MIX_RATIO = 4.0
+MIX_RATIO = 1.0
 SIGMA_NEWTON_STEPS = 40
 
 
@@ -260,8 +263,8 @@ class DifferenceWindow:
         the RSS is cleaner than the heard rate (noise on the reported rate, a rate averaged
         over few pilots), mixing the two filters what neither can alone. The mix weight is
         the inverse-variance one, from each series' own noise estimate averaged over the
-        episode, and zero until three points are in, where the RSS's rate is not clearly the
-        cleaner (MIX_RATIO) and where the two agree to rounding. It assumes what eq. 2 says:
+        episode, and zero until three points are in, where the heard rate is the cleaner of
+        the two (MIX_RATIO) and where the two agree to rounding. It assumes what eq. 2 says:
         the RSS and the rate come from one channel; an RSS from another channel that the
         heard rate's noise hides would be followed (test/test_robust.py shows one).
         """
