@@ -242,6 +242,11 @@ def test_the_training_family_is_seeded_and_always_valid():
     assert a == b
     scns = [draw_family_scenario(np.random.default_rng(s)) for s in range(50)]
     assert len({s.num_users for s in scns}) > 10 and sum(s.random_start for s in scns) > 10
+    # Every draw is a scenario the loader accepts: a training run draws one per batch, and
+    # one refused draw ends it (a two-stage switch after the horizon did, 70 in 20,000).
+    rng = np.random.default_rng(0)
+    for _ in range(20000):
+        draw_family_scenario(rng)
 
 
 def test_symmetries_are_isometries_of_the_square():

@@ -74,11 +74,16 @@ def family_dict(rng: np.random.Generator) -> dict:
     if rng.random() < 0.3:
         channel["rss_noise_std_db"] = float(rng.uniform(0.0, 3.0))
     start = "uniform" if rng.random() < 0.5 else [float(v) for v in rng.uniform(0.0, 100.0, 2)]
+    horizon = int(rng.integers(40, 161))
+    if mobility["model"] == "two_stage" and mobility["switch_slot"] > horizon:
+        # A jump after the last slot never happens: the users are static (what these drawn
+        # episodes were before a scenario with such a switch was refused; same draws).
+        mobility = {"model": "static"}
     return {
         "name": "family",
         "area": AREA,
         "start": start,
-        "horizon": int(rng.integers(40, 161)),
+        "horizon": horizon,
         "max_step": 2.0,
         "altitude": float(rng.uniform(20.0, 110.0)),
         "path_loss_exponent": float(rng.uniform(2.0, 3.2)),
