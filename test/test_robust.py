@@ -137,6 +137,24 @@ def test_the_rss_pins_down_the_noise_floor_and_a_clean_channel_keeps_the_heard_r
     assert w.sigma_sums[0, 1] / w.sigma_sums[0, 0] == pytest.approx(np.log(10.0), abs=1e-9)
 
 
+def test_the_noise_floor_solve_converges_far_from_and_close_to_the_users():
+    from uav_rl_ros.features import _log_sigma_evidence
+    # Per-user RSS (W) and sum rate: low SNR (R ~ 1e-40), high SNR (30 bit/s/Hz), one user
+    # heard only, and starting guesses far on either side of the root.
+    e = np.array([[1e-3, 2e-3, 5e-4], [1e3, 1e5, 1.0], [1e-30, 1e-30, 1e-30], [0.0, 0.0, 1e30]])
+    r = np.array([0.01, 30.0, 1e-40, 20.0])
+    for guess in (None, np.array([40.0, -40.0, 60.0, -80.0])):
+        with np.errstate(all="raise"):
+            w = _log_sigma_evidence(e, r, guess)
+        u = w[:, 1] / w[:, 0]
+        assert (w[:, 0] > 0).all()
+        assert np.allclose(np.log1p(e * np.exp(-u)[:, None]).sum(axis=1) / np.log(2.0), r,
+                           rtol=1e-9, atol=0.0)
+    # Nothing to solve: no rate heard, or no power heard.
+    w = _log_sigma_evidence(np.array([[1.0, 1.0], [0.0, 0.0]]), np.array([0.0, 1.0]))
+    assert (w == 0).all()
+
+
 def test_a_noisy_heard_rate_is_replaced_by_the_rate_of_clean_rss():
     # 5 % noise on the rate, clean RSS: the fit runs on the RSS's rate, and its noise is gone.
     errs = {True: [], False: []}

@@ -98,28 +98,34 @@ def _log_sigma_evidence(e: np.ndarray, reward: np.ndarray,
 
     u solves sum_k log2(1 + e_k exp(-u)) = R. The left side falls from +inf to 0 as u grows
     and is convex, so Newton converges from anywhere: one step from any start lands left of
-    the root, and from the left it never overshoots. `guess` (N,) (NaN: none) starts it
-    there, else left of the root. The weight is the inverse variance of that u for a
-    relative error on R: (dR/du / R)^2.
+    the root, and from the left it never overshoots. It starts at `guess` (N,) (NaN: none),
+    else at the low-SNR root ln(sum_k e_k / (R ln 2)) (log1p(x) <= x: at or right of the
+    root, and exact far from the users). The weight is the inverse variance of that u for
+    a relative error on R, (dR/du / R)^2; zero where it did not converge.
     """
     e = np.where(np.isfinite(e), np.maximum(e, 0.0), 0.0)
     r = np.asarray(reward, float)
-    top = e.max(axis=-1)
-    ok = np.isfinite(r) & (r > 0) & (top > 0)
+    total = e.sum(axis=-1)
+    ok = np.isfinite(r) & (r > 0) & (total > 0) & np.isfinite(total)
     r = np.where(ok, r, 1.0)
-    u = np.log(np.where(ok, top, 1.0)) - r * np.log(2.0) - 1.0    # f(u) > 0: left of the root
+    u = np.log(np.where(ok, total, 1.0) / (r * np.log(2.0)))
     if guess is not None:
         u = np.where(np.isfinite(guess), guess, u)
-    for _ in range(SIGMA_NEWTON_STEPS):
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(SIGMA_NEWTON_STEPS):
+            s = e * np.exp(-u)[:, None]
+            f = np.log1p(s).sum(axis=-1) / np.log(2.0) - r
+            if np.all(np.abs(f) <= 1e-13 * r):
+                break
+            df = -(s / (1.0 + s)).sum(axis=-1) / np.log(2.0)
+            # From the right of the root (a guess above it) the tangent can point far left
+            # where f' is tiny: at most 30 nepers per step, so exp(-u) stays finite.
+            u = u - np.minimum(f / np.where(df < 0, df, -1.0), 30.0)
         s = e * np.exp(-u)[:, None]
         f = np.log1p(s).sum(axis=-1) / np.log(2.0) - r
-        if np.all(np.abs(f) <= 1e-13 * r):
-            break
-        df = -(s / (1.0 + s)).sum(axis=-1) / np.log(2.0)
-        u = u - f / np.where(df < 0, df, -1.0)
-    s = e * np.exp(-u)[:, None]
     slope = (s / (1.0 + s)).sum(axis=-1) / np.log(2.0)
-    wgt = np.where(ok & np.isfinite(u), (slope / r) ** 2, 0.0)
+    ok &= np.isfinite(u) & (np.abs(f) <= 1e-9 * r)
+    wgt = np.where(ok, (slope / r) ** 2, 0.0)
     return np.stack([wgt, wgt * np.nan_to_num(u)], -1)
 
 
