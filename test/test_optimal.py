@@ -332,3 +332,40 @@ def test_bad_input_is_a_one_line_value_error(kwargs, match):
     with pytest.raises(ValueError, match=match) as info:
         solve_optimal(**args)
     assert "\n" not in str(info.value)
+
+
+def test_grids_over_a_large_area_are_bounded_and_chunking_changes_nothing(monkeypatch):
+    xs, ys, spacing = channel.area_grid(((0, 100), (0, 100)), 2.0)
+    assert spacing == 2.0 and len(xs) == len(ys) == 51            # the paper's area: as it was
+    xs, ys, spacing = channel.area_grid(((0, 3000), (0, 3000)), 2.0)
+    assert len(xs) * len(ys) <= channel.GRID_MAX_POINTS and spacing > 2.0
+    ch = channel.ChannelParams(shadowing_model="correlated", shadowing_std_db=4.0)
+    draw = channel.draw_episode_channel(ch, 1, 3, np.random.default_rng(0))
+    q = np.random.default_rng(1).uniform(0, 100, (500, 2))
+    users = np.array([[20.0, 30.0], [70.0, 60.0], [50.0, 90.0]])
+    powers = np.ones(3)
+    whole = channel.grid_gain_reduce(q, users, powers, ch, draw, lambda g: g.sum(-1))
+    monkeypatch.setattr(channel, "GRID_CHUNK", 3 * 256 * 7)         # 7 points at a time
+    assert np.array_equal(channel.grid_gain_reduce(q, users, powers, ch, draw,
+                                                   lambda g: g.sum(-1)), whole)
+
+
+def test_the_optimum_of_a_3_km_shadowed_area_fits_in_memory(tmp_path, cli_env):
+    # Its best-hover grid at 2 m asked for 21.5 GiB at once (a new user's 3 km x 3 km map).
+    import resource
+    import subprocess
+    import sys
+    scn = tmp_path / "big.yaml"
+    scn.write_text("name: big\narea: [[0, 3000], [0, 3000]]\nstart: [100, 100]\nhorizon: 75\n"
+                   "users: {count: 5, region: [[150, 200], [150, 200]], powers: 1.0}\n"
+                   "channel: {shadowing: {model: correlated, std_db: 4, decorrelation_m: 50}}\n")
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
+
+    env = dict(cli_env, UAV_RL_CACHE=str(tmp_path / "cache"))     # solved here, not cached
+    out = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "optimal", "--scenario",
+                          str(scn), "--seed", "1"], capture_output=True, text=True,
+                         env=env, timeout=280, preexec_fn=limit)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "hover point" in out.stdout

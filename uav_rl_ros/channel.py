@@ -383,6 +383,39 @@ def large_scale_gain(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: C
     return gain * np.exp(db * LN10_OVER_10)
 
 
+GRID_MAX_POINTS = 250_000
+"""Most points of a grid over the area (best hover point, RSS maps): a km-sized area at 2 m
+would be millions of points, each costing K users x the shadowing field's sinusoids."""
+GRID_CHUNK = 4_000_000
+"""Points x users x sinusoids evaluated at once on a grid (~32 MB per float64 temporary)."""
+
+
+def area_grid(area, spacing: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """(xs, ys, spacing) of a grid over `area`, at `spacing` or coarser (GRID_MAX_POINTS)."""
+    (x0, x1), (y0, y1) = area
+    spacing = max(spacing, math.sqrt((x1 - x0 + spacing) * (y1 - y0 + spacing)
+                                     / GRID_MAX_POINTS))
+    return (np.arange(x0, x1 + 1e-9, spacing), np.arange(y0, y1 + 1e-9, spacing), spacing)
+
+
+def grid_gain_reduce(q: np.ndarray, users: np.ndarray, powers: np.ndarray, ch: ChannelParams,
+                     draw: "ChannelDraw | None", reduce) -> np.ndarray:
+    """reduce(large_scale_gain) at every point of q (P, 2) for one episode's users (K, 2).
+
+    Evaluated in chunks of GRID_CHUNK / (K x sinusoids) points, so memory stays bounded
+    whatever the grid; `reduce` maps a (p, K) gain to (p,) (a sum rate, a total power).
+    """
+    k = users.shape[-2]
+    per_point = k * (1 if draw is None or draw.phases is None else draw.phases.shape[-1])
+    chunk = max(1, GRID_CHUNK // max(per_point, 1))
+    out = []
+    for i in range(0, len(q), chunk):
+        part = q[i:i + chunk]
+        w = np.broadcast_to(users, (len(part),) + users.shape)
+        out.append(reduce(large_scale_gain(part, w, powers, ch, draw, np.zeros(len(part), int))))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
 def _rows_of(per_episode: np.ndarray, rows, lead: tuple) -> np.ndarray:
     if rows is None:
         return per_episode.reshape(lead + per_episode.shape[-1:]) if lead else per_episode[0]

@@ -37,15 +37,12 @@ MAP_CHANNEL = {"shadowing_model": "correlated", "shadowing_std_db": 8.0, "decorr
 
 def total_power_map(scn: Scenario, users, episode: int = 0, step_m: float = 1.0):
     """(xs, ys, dBW (ny, nx)): the large-scale total received power at every grid point, slot 0."""
-    (x0, x1), (y0, y1) = scn.area
-    xs = np.arange(x0, x1 + 1e-9, step_m)
-    ys = np.arange(y0, y1 + 1e-9, step_m)
+    xs, ys, _ = channel.area_grid(scn.area, step_m)     # coarser on a large area
     q = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
     draw = None if users.channel is None else users.channel.select(slice(episode, episode + 1))
-    rows = np.zeros(len(q), int)
-    w = np.broadcast_to(users.tracks[episode, 0], (len(q),) + users.tracks.shape[2:])
-    gain = channel.large_scale_gain(q, w, users.powers[episode], scn.channel, draw, rows)
-    return xs, ys, channel.to_dbw(gain.sum(-1)).reshape(len(ys), len(xs))
+    total = channel.grid_gain_reduce(q, users.tracks[episode, 0], users.powers[episode],
+                                     scn.channel, draw, lambda g: g.sum(-1))
+    return xs, ys, channel.to_dbw(total).reshape(len(ys), len(xs))
 
 
 def _channel_title(ch: ChannelParams) -> str:

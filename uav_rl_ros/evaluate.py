@@ -230,18 +230,28 @@ def _best_hover(scenario: Scenario, tracks, powers, start, draw):
     hover over the best spot of the true map, so this feasible trajectory with full
     knowledge is a second candidate for the yardstick (the better of the two is kept).
     """
-    from .channel import large_scale_gain, rate_terms
+    from .channel import area_grid, grid_gain_reduce, rate_terms
     from .optimal import _pursue
 
-    (x0, x1), (y0, y1) = scenario.area
-    xs = np.arange(x0, x1 + 1e-9, HOVER_GRID_M)
-    ys = np.arange(y0, y1 + 1e-9, HOVER_GRID_M)
-    q = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
-    w = np.broadcast_to(tracks[0], (len(q),) + tracks.shape[1:])
-    rate = rate_terms(large_scale_gain(q, w, powers, scenario.channel, draw,
-                                       np.zeros(len(q), int)),
-                      scenario.channel).sum(-1)
-    best = q[int(np.argmax(rate))]
+    ch = scenario.channel
+
+    def best_on(xs, ys):
+        q = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
+        rate = grid_gain_reduce(q, tracks[0], powers, ch, draw,
+                                lambda g: rate_terms(g, ch).sum(-1))
+        return q[int(np.argmax(rate))]
+
+    xs, ys, spacing = area_grid(scenario.area, HOVER_GRID_M)
+    best = best_on(xs, ys)
+    if spacing > HOVER_GRID_M:
+        # A large area is searched on a coarser grid first, then at HOVER_GRID_M around
+        # the best point of it.
+        (x0, x1), (y0, y1) = scenario.area
+        fx = np.arange(max(x0, best[0] - spacing), min(x1, best[0] + spacing) + 1e-9,
+                       HOVER_GRID_M)
+        fy = np.arange(max(y0, best[1] - spacing), min(y1, best[1] + spacing) + 1e-9,
+                       HOVER_GRID_M)
+        best = best_on(np.append(fx, best[0]), np.append(fy, best[1]))
     traj = _pursue(np.asarray(start, float), np.broadcast_to(best, (scenario.horizon, 2)),
                    scenario.max_step)
     return large_scale_return(traj, tracks, powers, scenario.channel, draw), traj
