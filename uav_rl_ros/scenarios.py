@@ -36,6 +36,16 @@ from .loaders import load_yaml, parse_problem, too_big
 
 BUILTIN = ("homogeneous", "heterogeneous", "two-stage", "anywhere", "spread")
 MOBILITY_MODELS = ("static", "two_stage", "random_waypoint", "gauss_markov")
+_MOBILITY_USES = {"switch_slot": ("two_stage",), "region": ("two_stage",),
+                  "speed": ("random_waypoint", "gauss_markov"), "pause": ("random_waypoint",),
+                  "alpha": ("gauss_markov",)}
+"""Which mobility models read each mobility field (any other is refused: it would do nothing)."""
+MAX_COORD_M = 1e7
+"""Area coordinates and max_step beyond this (10,000 km) are refused: no real flight, and the
+optimum's arithmetic degenerates (an area of 1e200 m, a step of 1e300 m)."""
+MAX_POWER_DB = 300.0
+MAX_POWER_W = 1e30
+"""User powers: +-300 dB (a range) or at most 1e30 W, as the link-budget fields (dB +-300)."""
 FADING = ("none", "rayleigh", "rician")
 
 
@@ -234,6 +244,9 @@ def scenario_from_dict(data: dict) -> Scenario:
     kw: dict = {"name": str(data.get("name", d.name))}
     if "area" in data:
         kw["area"] = _box(data["area"], "area")
+        if any(abs(c) > MAX_COORD_M for axis in kw["area"] for c in axis):
+            raise ScenarioError(f"scenario field 'area': {data['area']!r} reaches beyond "
+                                f"{MAX_COORD_M:g} m from the origin")
         if any(hi <= lo for lo, hi in kw["area"]):
             raise ScenarioError(f"scenario field 'area': {data['area']!r} has no extent "
                                 f"(each axis needs min < max)")
@@ -251,7 +264,8 @@ def scenario_from_dict(data: dict) -> Scenario:
     for key, lo, integer, lo_open in (("horizon", 1, True, False), ("window", 1, True, False),
                                       ("max_step", 0, False, True)):
         if key in data:
-            kw[key] = _num(data[key], key, lo=lo, integer=integer, lo_open=lo_open)
+            kw[key] = _num(data[key], key, lo=lo, integer=integer, lo_open=lo_open,
+                           hi=MAX_COORD_M if key == "max_step" else None)
     if "bounds" in data:
         if not isinstance(data["bounds"], bool):
             raise ScenarioError(f"scenario field 'bounds': expected true/false, "
@@ -278,6 +292,11 @@ def scenario_from_dict(data: dict) -> Scenario:
         ch["rician_k_db"] = _num(chan["rician_k_db"], "channel.rician_k_db", lo=-100.0, hi=100.0)
     if "fading" in chan:
         ch["fading"] = _choice(chan["fading"], "channel.fading", FADING)
+    fading = ch.get("fading", "none")
+    for key, uses in (("fading_samples", ("rayleigh", "rician")), ("rician_k_db", ("rician",))):
+        if key in chan and fading not in uses:
+            raise ScenarioError(f"scenario field 'channel.{key}': only with channel.fading "
+                                f"{' or '.join(uses)} (fading is {fading!r})")
     kw["channel"] = ChannelParams(**ch)
 
     users = _section(data.get("users", {}), "users", _USER_KEYS)
@@ -311,7 +330,13 @@ def scenario_from_dict(data: dict) -> Scenario:
         elif "clusters" in users:
             raise ScenarioError("scenario field 'users.clusters': needs users.cluster "
                                 "(the size of each, metres)")
+        elif "uniform" in users and not isinstance(users["uniform"], bool):
+            raise ScenarioError(f"scenario field 'users.uniform': expected true/false, "
+                                f"got {users['uniform']!r}")
         elif users.get("uniform"):
+            if "region" in users:
+                raise ScenarioError("scenario field 'users.region': cannot be combined with "
+                                    "users.uniform: true (uniform places users over the area)")
             kw["placement"] = "uniform"
         elif "region" in users:
             kw["region"] = _box(users["region"], "users.region")
@@ -320,8 +345,10 @@ def scenario_from_dict(data: dict) -> Scenario:
         p = users["powers"]
         if isinstance(p, dict):
             _unknown(p, {"low_db", "high_db"}, "users.powers.")
-            lo = _num(p.get("low_db", 0.0), "users.powers.low_db")
-            hi = _num(p.get("high_db", 0.0), "users.powers.high_db")
+            lo = _num(p.get("low_db", 0.0), "users.powers.low_db", lo=-MAX_POWER_DB,
+                      hi=MAX_POWER_DB)
+            hi = _num(p.get("high_db", 0.0), "users.powers.high_db", lo=-MAX_POWER_DB,
+                      hi=MAX_POWER_DB)
             if hi < lo:
                 raise ScenarioError(f"scenario field 'users.powers': low_db {lo} > high_db {hi}")
             kw["powers"] = ("db_range", lo, hi)
@@ -329,10 +356,10 @@ def scenario_from_dict(data: dict) -> Scenario:
             if len(p) != k:
                 raise ScenarioError(f"scenario field 'users.powers': {len(p)} values "
                                     f"for {k} users")
-            kw["powers"] = tuple(_num(x, f"users.powers[{i}]", lo=0, lo_open=True)
-                                 for i, x in enumerate(p))
+            kw["powers"] = tuple(_num(x, f"users.powers[{i}]", lo=0, lo_open=True,
+                                      hi=MAX_POWER_W) for i, x in enumerate(p))
         else:
-            kw["powers"] = _num(p, "users.powers", lo=0, lo_open=True)
+            kw["powers"] = _num(p, "users.powers", lo=0, lo_open=True, hi=MAX_POWER_W)
 
     mob = data.get("mobility") or {}
     if isinstance(mob, str):
@@ -351,6 +378,12 @@ def scenario_from_dict(data: dict) -> Scenario:
         mkw["pause"] = _num(mob["pause"], "mobility.pause", lo=0, integer=True)
     if "alpha" in mob:
         mkw["alpha"] = _num(mob["alpha"], "mobility.alpha", lo=0, hi=0.999)
+    model = mkw.get("model", Mobility.model)
+    for key in ("switch_slot", "region", "speed", "pause", "alpha"):
+        if key in mob and model not in _MOBILITY_USES[key]:
+            raise ScenarioError(f"scenario field 'mobility.{key}': only for model "
+                                f"{' or '.join(repr(m) for m in _MOBILITY_USES[key])} "
+                                f"(model is {model!r})")
     kw["mobility"] = Mobility(**mkw)
     horizon = kw.get("horizon", d.horizon)
     if kw["mobility"].model == "two_stage" and kw["mobility"].switch_slot > horizon:
@@ -398,6 +431,9 @@ def _shadowing(chan: dict) -> dict:
         raise ScenarioError("scenario field 'channel.shadowing_std_db': give either it "
                             "(the i.i.d. shadowing) or channel.shadowing, not both")
     model = _choice(sh.get("model", "iid"), "channel.shadowing.model", _ch.SHADOWING_MODELS)
+    if "std_db" not in sh:
+        raise ScenarioError("scenario field 'channel.shadowing.std_db': required (the "
+                            "shadowing's standard deviation, dB; without it there is none)")
     out = {"shadowing_model": model}
     if "std_db" in sh:
         out["shadowing_std_db"] = _num(sh["std_db"], "channel.shadowing.std_db", lo=0,
@@ -419,6 +455,9 @@ def _los(chan: dict) -> dict:
     if "los" not in chan:
         return {}
     los = _section(chan["los"], "channel.los", _LOS_KEYS, " {model, environment}")
+    if "model" not in los:
+        raise ScenarioError("scenario field 'channel.los.model': required (none, mean_excess "
+                            "or realised; without it there is no LoS model)")
     out = {}
     if "model" in los:
         out["los_model"] = _choice(los["model"], "channel.los.model", _ch.LOS_MODELS)
