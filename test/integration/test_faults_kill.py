@@ -298,3 +298,30 @@ def test_ctrl_c_during_start_up_is_a_quiet_exit_0(node):
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
         assert proc.returncode == 0 and "Traceback" not in err, (delay, err)
+
+
+@pytest.mark.parametrize("node,ready", [("sim_node", r"scenario \w+: K ="),
+                                        ("policy_node", r"policy .*; answering")])
+def test_a_second_ctrl_c_while_leaving_is_still_exit_0(node, ready):
+    # `ros2 launch` + Ctrl-C delivers SIGINT twice: the terminal's to the process group, then
+    # launch's own to each node. The second, while the node tore down or Python finalised
+    # (which puts the default handler back), killed it by signal: "process has died
+    # [exit code -2]" (exit 130 under a shell).
+    import subprocess
+    import sys
+    code = (f"import sys; sys.argv[0] = {node!r}; "
+            f"from uav_rl_ros.nodes.entry import {node}; sys.exit({node}())")
+    for gap in (0.05, 0.3):
+        proc = subprocess.Popen([sys.executable, "-c", code], env=node_env(),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        lines = []
+        for line in proc.stderr:
+            lines.append(line)
+            if re.search(ready, line):
+                break
+        proc.send_signal(signal.SIGINT)
+        time.sleep(gap)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        err = "".join(lines) + proc.communicate(timeout=30)[1]
+        assert proc.returncode == 0 and "Traceback" not in err, (gap, proc.returncode, err)

@@ -24,6 +24,10 @@ import signal
 
 
 def _leave(signum, frame):
+    # Ignore the second SIGINT that ros2 launch sends after the terminal's (see
+    # transport.common.ignore_exit_signals; importing transport here would defeat the point).
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
     raise SystemExit(0)
 
 

@@ -29,7 +29,7 @@ from ..wire.msgs import normalize_type_name
 __all__ = [
     'QoS', 'RELIABLE', 'SENSOR', 'LATCHED', 'ParameterError', 'TransportError',
     'LoggerBase', 'StderrLogger', 'coerce_parameter', 'check_parameter_defaults',
-    'resolve_parameters', 'shutdown_event', 'install_signal_handlers',
+    'resolve_parameters', 'shutdown_event', 'install_signal_handlers', 'ignore_exit_signals',
     'normalize_type_name', 'ParameterStore', 'SEVERITY_LEVELS', 'parameter_type',
 ]
 
@@ -46,6 +46,7 @@ def install_signal_handlers():
 
     def handler(signum, frame):
         shutdown_event.set()
+        ignore_exit_signals()
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:
@@ -54,9 +55,28 @@ def install_signal_handlers():
             pass
 
     def restore():
+        if shutdown_event.is_set():
+            ignore_exit_signals()      # on the way out: a second signal must not kill it
+            return
         for sig, old in previous.items():
             signal.signal(sig, old)
     return restore
+
+
+def ignore_exit_signals() -> None:
+    """Ignore further SIGINT/SIGTERM: the process is already on its way out.
+
+    `ros2 launch` and a terminal's Ctrl-C both deliver SIGINT (the terminal to the process
+    group, then launch to each node). A second one during the teardown -- or after main
+    returned, when Python's finalisation has put the default handler back (it leaves an
+    ignored signal ignored) while torch unloads -- killed the node by signal: launch
+    printed "process has died [exit code -2]".
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, signal.SIG_IGN)
+        except ValueError:  # not the main thread
+            pass
 
 
 class ParameterError(ValueError):
