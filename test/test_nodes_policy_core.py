@@ -215,6 +215,11 @@ def test_no_move_after_the_horizon_and_event_sets_t_and_v(ckpts):
     assert moves[-1] is None and all(0 <= m.z <= 1.5 for m in moves[:-1])
     core.on_episode({"event": "start", "horizon": "many", "max_step": -1})
     assert (core.horizon, core.max_step) == (3, 1.5) and log.keys() == ["episode_event"] * 2
+    # A JSON integer has no bound: T = 10**400 made every later /uav/rss fail to compare.
+    core.on_episode({"event": "start", "episode": 1, "slot": 0, "horizon": 10 ** 400,
+                     "num_users": 15, "max_step": 1.5})
+    assert core.horizon == 3 and log.keys()[-1] == "episode_event"
+    assert _feed(core, 1, [0], rows)[0] is not None
 
 
 def test_es_pairs_each_reward_with_its_rss_in_either_order():

@@ -134,10 +134,15 @@ class EpisodeStart:
     start: tuple | None
     """q_0 (x, y) in metres, when the event names one."""
     horizon: int | None
-    """T, an int >= 1."""
+    """T, an int in [1, MAX_HORIZON]."""
     max_step: float | None
     """V in metres per slot, 0 < V <= MAX_STEP_LIMIT."""
     bad: tuple = ()
+
+
+MAX_HORIZON = 10 ** 9
+"""The largest T a start event may give: a JSON integer has no bound, and 10**400 slots made
+every later comparison with a float fail (OverflowError on each /uav/rss and /uav/reward)."""
 
 
 def parse_episode_start(event: dict):
@@ -154,7 +159,8 @@ def parse_episode_start(event: dict):
             bad.append(('start', start))
         start = None
     horizon = event.get('horizon')
-    if not (isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 1):
+    if not (isinstance(horizon, int) and not isinstance(horizon, bool)
+            and 1 <= horizon <= MAX_HORIZON):
         bad.append(('horizon', horizon))
         horizon = None
     max_step = event.get('max_step')
