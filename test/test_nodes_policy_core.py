@@ -389,3 +389,41 @@ def test_an_rss_held_for_its_reward_is_reported_once():
     core.check_waiting(time.monotonic() + 9.0)
     assert log.keys().count("reward_wait") == 1
     assert core.on_reward(1.0) is not None                        # then it flies
+
+
+@pytest.mark.parametrize("name", ["dpg", "es_filtered"])
+def test_the_last_reward_of_an_episode_is_not_the_next_episodes_r0(name):
+    """R_T comes with the episode's last rss, which gets no move; on its own topic it can
+    arrive after that rss, and after the next episode's rss 0. Taken as that episode's R_0
+    it changed the whole flight (on a loaded real Jazzy: J 1.2589 -> 1.2293, no warning)."""
+    scn = load_scenario("heterogeneous")
+    want = rollout(make_policy(name, scn, 1), scn, eval_users(scn, 2, 0), 0).returns
+    sim = SimCore(scn, 0, 2)
+    core = PolicyCore(PolicyFactory(name, start=scn.start, area=scn.area))
+    events, js, late = sim.begin_episode(), [0.0, 0.0], None
+    while events:
+        move = None
+        for e in events:
+            if e.kind == "episode":
+                core.on_episode(e.payload)
+            elif e.kind == "slot":
+                s = e.payload
+                js[s.episode] += s.reward if s.slot > 0 else 0.0
+                msg = rss_data(s.episode, s.slot, s.rss_dbw)
+                if s.slot == scn.horizon:
+                    assert core.on_rss(msg) is None        # the last rss, before its R_T
+                    late = s.reward
+                elif late is not None:                     # the next rss 0, before R_T
+                    assert core.on_rss(msg) is None
+                    assert core.on_reward(late) is None    # R_T: owed, not R_0
+                    late, move = None, core.on_reward(s.reward)
+                else:
+                    assert core.on_reward(s.reward) is None
+                    move = core.on_rss(msg)
+        if move is None:
+            if not sim.in_episode and sim.episode < 2:
+                events = sim.begin_episode()
+                continue
+            break
+        events = sim.step(move.z, move.theta)
+    assert js == pytest.approx(list(want), rel=1e-9)

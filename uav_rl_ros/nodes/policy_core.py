@@ -170,6 +170,10 @@ def _ignore(*_args):
     return None
 
 
+MAX_OWED = 1
+"""Most rewards owed to slots already taken: R_T of the episode that just ended."""
+
+
 class PolicyCore:
     """Gap-aware driver of one Policy for the stream of /uav/rss samples."""
 
@@ -193,6 +197,7 @@ class PolicyCore:
         self._start = None             # q_0 from the episode start event, when it has one
         self._cache = None             # the Move of the newest slot answered
         self._reward = None            # newest /uav/reward not yet paired with an rss
+        self._owed = 0                 # rewards still to come for slots taken without theirs
         self._pending = None           # (rss, kind) waiting for its reward (rate-based policies)
         self._pending_since = 0.0      # time.monotonic() when it began to wait
         self._warned_wait = None       # key of the last sample check_waiting warned about
@@ -226,6 +231,13 @@ class PolicyCore:
         value = float(reward)
         if not math.isfinite(value):
             self.warn('reward_nonfinite', f'non-finite /uav/reward {value!r}')
+        if self._owed:
+            # sim_node sends one reward per slot, in order, just before that slot's rss; on
+            # another topic it can arrive after it. This one belongs to a slot already taken
+            # without it (the episode's last, which gets no move): pairing it with the next
+            # rss made R_T of one episode the R_0 of the next, and changed its flight.
+            self._owed -= 1
+            return None
         if self._pending is not None:
             (sample, kind), self._pending = self._pending, None
             return self._act(sample, kind, value)
@@ -280,8 +292,11 @@ class PolicyCore:
         self._older = None
         self._pending = None
         reward, self._reward = self._reward, None
+        if kind in ('join', 'restart'):
+            self._owed = 0             # another run: what the old one owed will not come
         if sample.slot >= self.horizon:
             self._window_ok = False    # the episode is over: nothing to answer
+            self._owe(reward)
             return None
         if not sample.finite:
             self.warn('rss_nonfinite', f'/uav/rss {sample.key} holds NaN or inf: hovering')
@@ -298,6 +313,15 @@ class PolicyCore:
             self._pending_since = time.monotonic()
             return None
         return self._act(sample, kind, reward)
+
+    def _owe(self, reward) -> None:
+        """Note the episode's last slot taken without its reward: R_T is still on the way.
+
+        It is not the next episode's R_0. Only there: a slot 0 heard without R_0 may never
+        get it (R_0 is published once, perhaps before this node matched).
+        """
+        if reward is None and self.factory.needs_reward:
+            self._owed = min(self._owed + 1, MAX_OWED)
 
     def check_waiting(self, now: float | None = None) -> None:
         """Warn once per sample held longer than REWARD_WAIT_S for its /uav/reward."""
