@@ -98,9 +98,9 @@ def read_checkpoint(path) -> tuple[dict, dict]:
     """(tensors, metadata) after checking that this is one of our checkpoints."""
     p = Path(path)
     if not p.is_file():
-        raise CheckpointError(
-            f"checkpoint {str(p)!r}: "
-            f"{'is a directory, not a file' if p.is_dir() else 'not found'}")
+        why = ('is a directory, not a file' if p.is_dir()
+               else 'not a regular file' if p.exists() else 'not found')
+        raise CheckpointError(f"checkpoint {str(p)!r}: {why}")
     try:
         data = p.read_bytes()
         tensors = st_load(data)

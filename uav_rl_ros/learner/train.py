@@ -110,7 +110,8 @@ class Trainer:
             k = diff[0] if diff else "state_dim"
             raise CheckpointError(f"checkpoint {str(path)!r}: was trained with "
                                   f"{k}={theirs.get(k, sdim)!r}, this run asks for "
-                                  f"{mine.get(k, self.state_dim)!r}; use another --out")
+                                  f"{mine.get(k, self.state_dim)!r}; use another run directory "
+                                  f"(--out, or trainer_node's out_dir)")
         load_into(self.agent, tensors, path, full=True)
         self.progress = self._last_progress = progress
         self.agent.updates = int(progress.get("updates", 0))

@@ -61,7 +61,7 @@ def check_parameters(v: dict):
     if v['seed'] < 0:
         return f"parameter 'seed' = {v['seed']}: must be >= 0"
     if not math.isfinite(v['max_step']) or v['max_step'] <= 0:
-        return f"parameter 'max_step' = {v['max_step']!r}: must be > 0 m"
+        return f"parameter 'max_step' = {v['max_step']!r}: must be a finite number > 0 (m)"
     if len(v['start']) != 2 or not all(math.isfinite(c) for c in v['start']):
         return f"parameter 'start' = {v['start']!r}: expected [x, y] in metres"
     area = v['area']

@@ -396,8 +396,8 @@ class TrainerCore:
                 self.flying_score = self._score_of(flying)
             bar = self.flying_score
             if bar is not None and math.isfinite(bar) and score < bar:
-                return (f'not announced: validation score {score:.4f} is below that of '
-                        f'the policy flying ({bar:.4f})')
+                return (f'not announced: validation score {score:.6g} is below that of '
+                        f'the policy flying ({bar:.6g})')
             self.flying_score = score
         self.announced_updates = updates
         return None
