@@ -76,6 +76,9 @@ ES_T_HALF = 0.5
 # noisier than it was: RSS noise 0.5 dB 0.9939 -> 0.9928); Newton steps for sigma.
 MIX_MIN_POINTS = 3
 MIX_RATIO = 1.0
+RSS_RATE = True
+"""Default of DifferenceWindow(rss_rate=...): bench/bench_heldout.py sets it False for the
+fit on the heard rate alone (the ablation), everything else leaves it."""
 SIGMA_NEWTON_STEPS = 40
 
 
@@ -139,9 +142,9 @@ class DifferenceWindow:
     """Batched ring of the last L RSS differences and moves (zero-padded at the start)."""
 
     def __init__(self, window: int, num_envs: int = 1, num_users: int | None = None,
-                 jump_db: float = JUMP_DB, rss_rate: bool = True):
+                 jump_db: float = JUMP_DB, rss_rate: bool | None = None):
         self.window = window
-        self.rss_rate = rss_rate
+        self.rss_rate = RSS_RATE if rss_rate is None else rss_rate
         """Mix a rate computed from the RSS into the rate fit (`_rss_rate_mix`); False: the
         heard rate only."""
         self.jump_db = jump_db
