@@ -170,7 +170,7 @@ _SHADOWING_KEYS = {"model", "std_db", "decorrelation_m"}
 _LOS_KEYS = {"model", "environment"}
 MAX_FADING_SAMPLES = 10000
 """Most pilot samples per slot a scenario may ask for (each is a draw per user and episode)."""
-_MOBILITY_KEYS = {"model", "switch_slot", "region", "speed", "pause", "alpha"}
+_MOBILITY_KEYS = {"model", *_MOBILITY_USES}
 
 
 MAX_STD = {"shadowing_std_db": 30.0, "rss_noise_std_db": 30.0, "rate_noise_std_rel": 10.0}
@@ -458,9 +458,7 @@ def _los(chan: dict) -> dict:
     if "model" not in los:
         raise ScenarioError("scenario field 'channel.los.model': required (none, mean_excess "
                             "or realised; without it there is no LoS model)")
-    out = {}
-    if "model" in los:
-        out["los_model"] = _choice(los["model"], "channel.los.model", _ch.LOS_MODELS)
+    out = {"los_model": _choice(los["model"], "channel.los.model", _ch.LOS_MODELS)}
     if "environment" in los:
         out["los_environment"] = _choice(los["environment"], "channel.los.environment",
                                          tuple(_ch.LOS_ENVIRONMENTS))
