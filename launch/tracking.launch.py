@@ -27,7 +27,9 @@ dictionary, which launch_ros writes out under the ``/**`` key, so they apply und
 ``namespace``.
 When sim_node exits the launch shuts down: with code 0 after ``exit_when_done``, and
 with an error (``ros2 launch`` exits non-zero) when sim_node failed, e.g. exit 2 on a
-bad parameter.
+bad parameter. Any other node that fails (policy_node on a bad parameter, trainer_node on
+a checkpoint that does not fit) ends the launch with an error too, as ``uav-rl launch``
+does: a simulator left waiting for moves that never come would look like a hang.
 """
 
 import os
@@ -64,22 +66,34 @@ def _nodes(context):
                     parameters=_parameters(name, namespace, context), output='screen',
                     emulate_tty=True)
         actions.append(node)
-        if name == 'sim_node':
-            actions.append(RegisterEventHandler(OnProcessExit(target_action=node,
-                                                              on_exit=_sim_node_exited)))
+        handler = _sim_node_exited if name == 'sim_node' else _node_exited(name)
+        actions.append(RegisterEventHandler(OnProcessExit(target_action=node,
+                                                          on_exit=handler)))
     return actions
 
 
 class EssentialNodeFailed(RuntimeError):
-    """sim_node ended with an error: the launch ends, and ``ros2 launch`` exits 1."""
+    """A node ended with an error: the launch ends, and ``ros2 launch`` exits 1."""
+
+
+def _failed(name, event, context):
+    if getattr(context, 'is_shutdown', False):
+        return None         # stopping anyway (Ctrl-C, sim_node done): nothing to add
+    # An exception raised here makes the launch service shut down and return 1 (a
+    # Shutdown action alone would end the launch with 0).
+    raise EssentialNodeFailed(f'{name} exited with code {event.returncode}')
 
 
 def _sim_node_exited(event, context):
     if event.returncode == 0:
         return [Shutdown(reason='sim_node exited')]
-    # An exception raised here makes the launch service shut down and return 1 (a
-    # Shutdown action alone would end the launch with 0).
-    raise EssentialNodeFailed(f'sim_node exited with code {event.returncode}')
+    return _failed('sim_node', event, context)
+
+
+def _node_exited(name):
+    def on_exit(event, context):
+        return None if event.returncode == 0 else _failed(name, event, context)
+    return on_exit
 
 
 def generate_launch_description():

@@ -95,6 +95,11 @@ def test_rss_layout_is_the_topic_contract():
     # A second K after the first must not reuse the first layout.
     episode, slot, values = cdr.decode_rss(cdr.encode_rss(1, 2, rss[:3]))
     assert (episode, slot, values.tolist()) == (1, 2, rss[:3].tolist())
+    # sim_node's layout carries the move flown into the slot before the RSS.
+    raw = ser(multiarray(np.r_[7, 42, 1.5, 0.25, rss], [('users', 15, 15)], 4))
+    episode, slot, values = cdr.decode_rss(raw)
+    assert (episode, slot) == (7, 42)
+    np.testing.assert_array_equal(values, rss)
 
 
 def test_point_stamped_and_path_match_rosbags():

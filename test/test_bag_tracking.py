@@ -266,3 +266,33 @@ def test_events_logged_out_of_order_still_match(tmp_path):
     got = [(e.episode, e.complete, e.ret) for e in episodes]
     assert got == [(0, True, 1.5), (1, True, 1.5)]
     assert np.isnan(episodes[0].reward).all() and episodes[0].reward.shape == (2,)
+
+
+def test_moves_carried_by_the_rss_survive_a_lost_twist(tmp_path):
+    """sim_node's rss carries the move flown into its slot: a Twist missing from the
+    recording leaves its slot without a move when the Twists are matched by recording
+    order, and nothing is missing when the moves are read by stamp."""
+    import dataclasses
+
+    from uav_rl_ros.scenarios import load_scenario
+
+    from helpers.nodes import write_tracking_bag
+
+    scn = dataclasses.replace(load_scenario('heterogeneous'), horizon=5)
+    moves = [(0.5 + 0.1 * i, 0.3 * i) for i in range(10)]
+    want = np.array(moves, float).reshape(2, 5, 2)
+    old = read_tracking_run(write_tracking_bag(tmp_path / 'old.mcap', scn, 1, 2, moves,
+                                               lost={4}))
+    assert np.isnan(old[0].moves[4]).all() and np.allclose(old[0].moves[:4], want[0][:4])
+    eps = read_tracking_run(write_tracking_bag(tmp_path / 'new.mcap', scn, 1, 2, moves,
+                                               flown=True, lost={4}))
+    assert [e.complete for e in eps] == [True, True]
+    for ep, m in zip(eps, want):
+        np.testing.assert_allclose(ep.moves, m, rtol=0, atol=1e-12)
+    store = get_typestore(Stores.ROS2_JAZZY)     # an independent reader sees the layout
+    from rosbags.rosbag2 import Reader
+    with Reader(tmp_path / 'new.mcap') as r:
+        for conn, _, raw in r.messages():
+            if conn.topic == '/uav/rss':
+                msg = store.deserialize_cdr(raw, conn.msgtype)
+                assert msg.layout.data_offset == 4 and len(msg.data) == 4 + 15

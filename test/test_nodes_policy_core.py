@@ -25,7 +25,7 @@ import pytest
 
 from uav_rl_ros.policy_registry import make_policy
 from uav_rl_ros.evaluate import eval_users, rollout
-from uav_rl_ros.nodes.common import rss_data
+from uav_rl_ros.nodes.common import RSS_MOVE_OFFSET, rss_data
 from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyError, PolicyFactory
 from uav_rl_ros.nodes.sim_core import SimCore
 from uav_rl_ros.scenarios import UserDraw, load_scenario
@@ -270,6 +270,38 @@ def test_rate_policies_wait_for_r0_and_fly_the_rollout_in_either_order(name):
                 break
             events = sim.step(move.z, move.theta)
         assert j == pytest.approx(want, rel=1e-9), reward_first
+
+
+@pytest.mark.parametrize("flown", [True, False], ids=["rss_with_move", "older_layout"])
+def test_the_position_follows_the_moves_sim_node_flew(flown):
+    """In realtime sim_node hovers through a slot whose move came too late. The rss of
+    the next slot says what was flown, and policy_node dead-reckons from that; from an rss
+    without it (the older layout) it can only assume its own move was flown."""
+    scn = load_scenario("heterogeneous")
+    sim = SimCore(scn, 1, 1)
+    core = PolicyCore(PolicyFactory("es_filtered", start=scn.start, area=scn.area))
+    events = sim.begin_episode()
+    drift = []
+    for t in range(20):
+        move = None
+        for e in events:
+            if e.kind == "episode":
+                core.on_episode(e.payload)
+            elif e.kind == "slot":
+                s = e.payload
+                core.on_reward(s.reward)
+                move = (core.on_rss(rss_data(s.episode, s.slot, s.rss_dbw, s.move),
+                                    RSS_MOVE_OFFSET) if flown
+                        else core.on_rss(rss_data(s.episode, s.slot, s.rss_dbw)))
+                # where its rate fit thinks this slot was measured
+                here = core.policy.window.position[0]
+                drift.append(np.linalg.norm(np.array(s.position) - scn.start - here))
+        late = t % 3 == 1                         # every third move missed its slot
+        events = sim.step(0.0, 0.0) if late else sim.step(move.z, move.theta)
+    if flown:
+        assert max(drift) < 1e-9
+    else:
+        assert max(drift) > 1.0
 
 
 def test_a_lost_r0_is_flown_without_at_the_rss_re_publication():

@@ -25,6 +25,8 @@ import pytest
 
 from uav_rl_ros.policy_registry import make_policy
 from uav_rl_ros.evaluate import eval_users, rollout
+from uav_rl_ros.nodes.common import (BadMessage, parse_rss, RSS_MOVE_OFFSET, RSS_OFFSET,
+                                     rss_data)
 from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyFactory
 from uav_rl_ros.nodes.sim_core import BLOCK, SimCore, block_seed
 from uav_rl_ros.scenarios import load_scenario
@@ -161,6 +163,26 @@ def test_bad_moves_are_clipped_or_hover_never_nonfinite(z, theta, flown, problem
     step = np.array(s.position) - before
     assert np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.rss_dbw))
     assert np.linalg.norm(step) == pytest.approx(flown[0], abs=1e-12)
+    assert s.move == flown          # what the slot's /uav/rss says was flown
+
+
+def test_the_rss_carries_the_move_flown_and_both_layouts_parse():
+    core = SimCore(load_scenario("heterogeneous"), 0, 1)
+    first = [e.payload for e in core.begin_episode() if e.kind == "slot"][0]
+    s = [e.payload for e in core.step(1.5, 0.25) if e.kind == "slot"][0]
+    assert first.move == (0.0, 0.0) and s.move == (1.5, 0.25)
+    data = rss_data(s.episode, s.slot, s.rss_dbw, s.move)
+    got = parse_rss(data, RSS_MOVE_OFFSET)
+    assert got.key == (0, 1) and got.move == (1.5, 0.25)
+    np.testing.assert_array_equal(got.rss_dbw, s.rss_dbw)
+    old = parse_rss(rss_data(0, 1, s.rss_dbw), RSS_OFFSET)       # older recordings
+    assert old.move is None and old.rss_dbw.tolist() == s.rss_dbw
+    for offset, values, fragment in [(3, data, "data_offset is 3"),
+                                     (4, [0.0, 1.0, 1.5, 0.25], "4 leading values"),
+                                     (4, [0.0, 1.0, float("nan"), 0.0, -70.0], "move"),
+                                     (4, [0.0, 1.0, -1.0, 0.0, -70.0], "move")]:
+        with pytest.raises(BadMessage, match=fragment):
+            parse_rss(values, offset)
 
 
 def test_the_area_clips_the_flight_but_not_the_episode():

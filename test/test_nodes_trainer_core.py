@@ -27,7 +27,7 @@ from uav_rl_ros.learner.checkpoint import CheckpointError
 from uav_rl_ros.learner.config import TrainConfig
 from uav_rl_ros.learner.networks import DISC_FULL, to_move
 from uav_rl_ros.learner.train import Trainer
-from uav_rl_ros.nodes.common import rss_data
+from uav_rl_ros.nodes.common import RSS_MOVE_OFFSET, RSS_OFFSET, rss_data
 from uav_rl_ros.nodes.sim_core import SimCore
 from uav_rl_ros.nodes.trainer_core import TrainerCore
 from uav_rl_ros.scenarios import load_scenario
@@ -53,10 +53,11 @@ class Log:
         return [k for k, _ in self.warnings]
 
 
-def _stream(sim, trainer, events, reward_first=True, drop=(), late_moves=None):
+def _stream(sim, trainer, events, reward_first=True, drop=(), late_moves=None, echo=False):
     """Deliver SimCore events to the trainer as the topics would carry them.
 
     ``late_moves``: a list; a move is then delivered only after the next slot's rss.
+    ``echo``: the rss carries the move flown into its slot, as sim_node sends it.
     """
     for e in events:
         if e.kind == "episode":
@@ -65,10 +66,10 @@ def _stream(sim, trainer, events, reward_first=True, drop=(), late_moves=None):
             s = e.payload
             if (s.episode, s.slot) in drop:
                 continue
-            msg = rss_data(s.episode, s.slot, s.rss_dbw)
+            msg = rss_data(s.episode, s.slot, s.rss_dbw, s.move if echo else None)
             if reward_first:
                 trainer.on_reward(s.reward)
-            trainer.on_rss(msg)
+            trainer.on_rss(msg, RSS_MOVE_OFFSET if echo else RSS_OFFSET)
             if not reward_first:
                 trainer.on_reward(s.reward)
             if late_moves:
@@ -147,6 +148,41 @@ def test_reward_or_move_after_the_rss_gives_the_same_buffer(tmp_path, order, sta
     for x, y in zip(_buffer(a.buffer), _buffer(b.buffer)):
         np.testing.assert_array_equal(x, y)
     assert b.transitions == 12 and b.trainer.episodes == 2 and log.warnings == []
+
+
+@pytest.mark.parametrize("state", [{}, ROBUST], ids=["pooled", "robust"])
+def test_a_lost_move_shifts_no_later_slot_when_the_rss_carries_it(tmp_path, state):
+    """/uav/cmd_move has no slot stamp: a reader that pairs moves with slots by order took
+    the next episode's first move for a lost last move, and every later move for the slot
+    before its own, for the rest of the run, without a warning. sim_node's rss carries the
+    move flown into its slot: the buffer is the clean run's whatever cmd_move does."""
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    moves = _moves(18, seed=5)
+    clean = TrainerCore(_cfg(**state), tmp_path / "clean", resume=False)
+    _fly(SimCore(scn, 1, 3), clean, moves)
+    assert clean.transitions == 18 and clean.trainer.episodes == 3
+
+    def run(name, lost, echo, **kw):
+        log = Log()
+        core = TrainerCore(_cfg(**state), tmp_path / name, resume=False, warn=log.warn)
+        sim = SimCore(scn, 1, 3)
+        _stream(sim, core, sim.begin_episode(), echo=echo, **kw)
+        for i, move in enumerate(moves):
+            if i not in lost:
+                core.on_move(*move)
+            _stream(sim, core, sim.step(*move), echo=echo, **kw)
+        return core, log
+
+    # The last move of episode 0 and one in episode 1 lost, paired by order: wrong pairs.
+    shifted, log = run("by_order", {5, 8}, echo=False)
+    assert log.warnings == [] and shifted.trainer.episodes < 3
+    a = _buffer(shifted.buffer)[1]
+    assert not np.array_equal(a[5:10], _buffer(clean.buffer)[1][6:11])
+    for lost, kw in [({5, 8}, {}), (set(range(18)), {}), ({5}, dict(reward_first=False))]:
+        core, log = run("echo", lost, echo=True, **kw)
+        for x, y in zip(_buffer(clean.buffer), _buffer(core.buffer)):
+            np.testing.assert_array_equal(x, y)
+        assert core.transitions == 18 and core.trainer.episodes == 3 and log.warnings == []
 
 
 def test_late_copies_of_a_move_are_not_paired_with_the_next_slot(tmp_path):

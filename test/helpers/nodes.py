@@ -59,7 +59,7 @@ def make_checkpoint(path, seed: int = 1, hidden=(32, 32)) -> Path:
 
 def fly(sim_core, policy_core, max_slots: int = 100_000):
     """Run both cores in one loop until the sim is finished; return (returns, moves)."""
-    from uav_rl_ros.nodes.common import rss_data
+    from uav_rl_ros.nodes.common import RSS_MOVE_OFFSET, rss_data
 
     returns, moves = [], []
     events = sim_core.begin_episode()
@@ -73,7 +73,9 @@ def fly(sim_core, policy_core, max_slots: int = 100_000):
             elif e.kind == 'slot':
                 s = e.payload
                 assert policy_core.on_reward(s.reward) is None
-                got = policy_core.on_rss(rss_data(s.episode, s.slot, s.rss_dbw))
+                # as sim_node publishes it: with the move flown into the slot
+                got = policy_core.on_rss(rss_data(s.episode, s.slot, s.rss_dbw, s.move),
+                                         RSS_MOVE_OFFSET)
                 if got is not None:
                     move = got
         if move is None:
@@ -84,10 +86,12 @@ def fly(sim_core, policy_core, max_slots: int = 100_000):
 
 
 def write_tracking_bag(path, scenario, seed: int, episodes: int, moves,
-                       truth_topic: bool = False) -> Path:
+                       truth_topic: bool = False, flown: bool = False, lost=()) -> Path:
     """A rosbag2 MCAP of a lockstep run as sim_node and policy_node put it on the topics:
     SimCore's slots with ``moves`` (z, theta) flown in order. ``truth_topic``: record
-    /sim/truth as a topic too, as ``ros2 bag record -a`` does (no metadata records)."""
+    /sim/truth as a topic too, as ``ros2 bag record -a`` does (no metadata records).
+    ``flown``: the rss carry the move flown (sim_node's layout; else the older one);
+    ``lost``: indices of moves whose Twist is not recorded."""
     import json
 
     from uav_rl_ros.bag import writer as bag
@@ -117,13 +121,15 @@ def write_tracking_bag(path, scenario, seed: int, episodes: int, moves,
                 elif e.kind == 'slot':
                     s = e.payload
                     put('/uav/reward', bag.encode_float64(s.reward))
-                    put('/uav/rss', bag.encode_rss(s.episode, s.slot, np.array(s.rss_dbw)))
+                    put('/uav/rss', bag.encode_rss(s.episode, s.slot, np.array(s.rss_dbw),
+                                                   s.move if flown else None))
                 elif e.kind == 'truth' and truth_topic:
                     put('/sim/truth', bag.encode_string(e.payload))
 
         record(sim.begin_episode())
-        for z, th in moves:
-            put('/uav/cmd_move', bag.encode_twist(z, th))
+        for i, (z, th) in enumerate(moves):
+            if i not in lost:
+                put('/uav/cmd_move', bag.encode_twist(z, th))
             record(sim.step(z, th))
     return path
 

@@ -157,6 +157,51 @@ def test_a_failing_sim_node_fails_the_ros_launch():
     assert [type(a) for a in actions] == [Shutdown]
 
 
+def test_a_failing_policy_or_trainer_node_fails_the_ros_launch():
+    """policy_node exiting 2 (a bad parameter) left sim_node waiting for moves and the
+    launch up; now any node's failure ends it with an error, unless it is stopping anyway."""
+    module = _launch_module()
+    from types import SimpleNamespace
+
+    running, stopping = SimpleNamespace(is_shutdown=False), SimpleNamespace(is_shutdown=True)
+    for name in ("policy_node", "trainer_node"):
+        on_exit = module._node_exited(name)
+        with pytest.raises(module.EssentialNodeFailed, match=f"{name} exited with code 2"):
+            on_exit(SimpleNamespace(returncode=2), running)
+        assert on_exit(SimpleNamespace(returncode=0), running) is None
+        assert on_exit(SimpleNamespace(returncode=-9), stopping) is None
+    assert module._sim_node_exited(SimpleNamespace(returncode=1), stopping) is None
+
+
+def _sourced_workspace():
+    import shutil
+
+    if shutil.which("ros2") is None:
+        pytest.skip("the ros2 CLI is not on PATH (source a ROS 2 workspace)")
+    _launch_module()
+    from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
+
+    try:
+        get_package_share_directory("uav_rl_ros")
+    except PackageNotFoundError:
+        pytest.skip("uav_rl_ros is not in the ament index: colcon build it and source the workspace")
+
+
+def test_ros2_launch_ends_when_policy_node_fails(tmp_path):
+    _sourced_workspace()
+    bad = tmp_path / "policy.yaml"
+    bad.write_text("/policy_node:\n  ros__parameters:\n    policy: oracle\n")
+    proc = subprocess.run(["ros2", "launch", "uav_rl_ros", "tracking.launch.py",
+                           f"policy_node_params:={bad}"], capture_output=True, text=True,
+                          env=node_env(), timeout=90)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode != 0, out
+    assert "policy_node exited with code 2" in out, out
+    pids = [int(p) for p in re.findall(r"\[(?:sim|policy)_node-\d+\]: process started with pid "
+                                       r"\[(\d+)\]", out)]
+    assert len(pids) == 2 and all(_gone(p) for p in pids), out
+
+
 def test_launch_with_trainer_starts_and_stops_all_three(tmp_path):
     config = tmp_path / "train.yaml"
     config.write_text("hidden: [16]\nbuffer_size: 1000\nval_episodes: 2\n"

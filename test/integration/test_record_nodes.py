@@ -104,7 +104,7 @@ def test_recorded_run_reads_back_in_rosbags_mcap_and_replay(nodes, scenario_file
             msg = store.deserialize_cdr(raw, conn.msgtype)
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
             if conn.topic == "/uav/rss":
-                assert msg.layout.data_offset == 2 and len(msg.data) == 2 + USERS
+                assert msg.layout.data_offset == 4 and len(msg.data) == 4 + USERS
         types = {c.topic: c.msgtype for c in reader.connections}
         qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
     assert types == {"/uav/cmd_move": "geometry_msgs/msg/Twist", "/uav/rss": "std_msgs/msg/Float64MultiArray",

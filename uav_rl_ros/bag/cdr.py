@@ -134,29 +134,33 @@ def encode_float64_multiarray(data, dims=(), data_offset=0) -> bytes:
     return codec.encode(_multiarray(values, dims, data_offset))
 
 
-_RSS_PREFIXES = {}  # K -> the codec's bytes of an /uav/rss message up to its values
+_RSS_PREFIXES = {}  # (K, data_offset) -> the codec's bytes of an /uav/rss up to its values
 
 
-def _rss_prefix_bytes(k):
-    prefix = _RSS_PREFIXES.get(k)
+def _rss_prefix_bytes(k, offset=2):
+    prefix = _RSS_PREFIXES.get((k, offset))
     if prefix is None:
-        n = k + 2
-        whole = codec.encode(_multiarray([0.0] * n, (('users', k, k),), 2))
-        prefix = _RSS_PREFIXES[k] = whole[:len(whole) - 8 * n]
+        n = k + offset
+        whole = codec.encode(_multiarray([0.0] * n, (('users', k, k),), offset))
+        prefix = _RSS_PREFIXES[k, offset] = whole[:len(whole) - 8 * n]
     return prefix
 
 
-def encode_rss(episode, slot, rss_db) -> bytes:
+def encode_rss(episode, slot, rss_db, move=None) -> bytes:
     """``/uav/rss`` of msg_docs/topics.md: ``data = [episode, slot, rss_1..rss_K]`` in dBW.
 
-    The layout is ``dim = [{users, K, K}]`` with ``data_offset = 2``. It is the same for
-    every slot, so its bytes come from the codec once per K and only the values are
-    packed here (this runs once per slot).
+    The layout is ``dim = [{users, K, K}]`` with ``data_offset = 2``; with ``move`` (z,
+    theta), sim_node's ``[episode, slot, z, theta, rss_1..rss_K]`` with ``data_offset = 4``.
+    It is the same for every slot, so its bytes come from the codec once per K and only
+    the values are packed here (this runs once per slot).
     """
     arr = rss_db if isinstance(rss_db, np.ndarray) else np.asarray(rss_db, dtype='<f8')
     if arr.dtype != np.float64 or arr.ndim != 1:
         arr = np.asarray(arr, dtype='<f8').reshape(-1)
-    return _rss_prefix_bytes(arr.shape[0]) + _DD.pack(episode, slot) + arr.tobytes()
+    if move is None:
+        return _rss_prefix_bytes(arr.shape[0]) + _DD.pack(episode, slot) + arr.tobytes()
+    return (_rss_prefix_bytes(arr.shape[0], 4) + _DD.pack(episode, slot)
+            + _DD.pack(float(move[0]), float(move[1])) + arr.tobytes())
 
 
 def encode_point_stamped(x, y, z, *, stamp_ns=0, frame_id='map') -> bytes:
@@ -306,12 +310,16 @@ def _data_start(arr: MultiArray) -> int:
 
 
 def decode_rss(data):
-    """``/uav/rss`` -> ``(episode, slot, rss_db)`` (ints, float64 array of K)."""
+    """``/uav/rss`` -> ``(episode, slot, rss_db)`` (ints, float64 array of K).
+
+    Either layout: data_offset 4 ([episode, slot, z, theta], sim_node's) or 2 ([episode,
+    slot], older recordings); the move is skipped.
+    """
     arr = decode_float64_multiarray(data)
-    if arr.data_offset != 2 or arr.data.size < 2:
+    if arr.data_offset not in (2, 4) or arr.data.size < arr.data_offset:
         raise CdrError(f'not an /uav/rss layout (data_offset {arr.data_offset}, '
                        f'{arr.data.size} values)')
-    return int(arr.data[0]), int(arr.data[1]), arr.data[2:]
+    return int(arr.data[0]), int(arr.data[1]), arr.data[arr.data_offset:]
 
 
 @_decoding

@@ -217,22 +217,31 @@ def _rows_of(payloads):
 
 
 def _decode_rss(path, td):
-    """-> (episode ids, slots, list/array of rss rows) for the /uav/rss payloads."""
+    """-> (episode ids, slots, list/array of rss rows, moves flown (n, 2) or None).
+
+    The moves are there where the layout carries them (data_offset 4: [episode, slot, z,
+    theta], sim_node's); with data_offset 2 ([episode, slot], older recordings) None.
+    """
     first = td.payloads[0]
     first = first.tobytes() if isinstance(first, np.ndarray) else first
     layout = decode_float64_multiarray(first)
     if layout.data_offset < 2:
-        raise BagError(f'{path}: /uav/rss has data_offset {layout.data_offset}, expected 2 '
-                       f'([episode, slot] first)')
+        raise BagError(f'{path}: /uav/rss has data_offset {layout.data_offset}, expected 4 or '
+                       f'2 ([episode, slot] first)')
+    flown = layout.data_offset == 4
     try:
         data = decode_float64_multiarray_rows(td.payloads)
-        return data[:, 0], data[:, 1], data[:, layout.data_offset:]
+        return (data[:, 0], data[:, 1], data[:, layout.data_offset:],
+                data[:, 2:4] if flown else None)
     except CdrError:
         pass
     rows = [decode_float64_multiarray(p) for p in _rows_of(td.payloads)]
     eps = np.array([r.data[0] for r in rows])
     slots = np.array([r.data[1] for r in rows])
-    return eps, slots, [np.array(r.data[r.data_offset:]) for r in rows]
+    moves = None
+    if all(r.data_offset == 4 for r in rows):
+        moves = np.array([r.data[2:4] for r in rows]).reshape(-1, 2)
+    return eps, slots, [np.array(r.data[r.data_offset:]) for r in rows], moves
 
 
 def _events(path, td, ranks):
@@ -345,10 +354,11 @@ def _episodes(path, datas, truth):
     ranks = _ranks(datas)
     sort = np.argsort(ranks['uav/rss'], kind='stable')
     rss_rank = ranks['uav/rss'][sort]
-    eps, slots, values = _decode_rss(path, rss_td)
+    eps, slots, values, flown = _decode_rss(path, rss_td)
     eps = eps[sort].astype(np.int64)
     slots = slots[sort].astype(np.int64)
     values = values[sort] if isinstance(values, np.ndarray) else [values[i] for i in sort]
+    flown = None if flown is None else flown[sort]
     rss_log = rss_td.log_time[sort]
     # A repeated (episode, slot) is sim_node re-sending a slot nobody answered yet
     # (lockstep retransmit, kept by e.g. `ros2 bag record`): keep the first copy only.
@@ -357,6 +367,7 @@ def _episodes(path, datas, truth):
         eps, slots, rss_rank, rss_log = eps[keep], slots[keep], rss_rank[keep], rss_log[keep]
         values = (values[keep] if isinstance(values, np.ndarray)
                   else [v for v, k in zip(values, keep) if k])
+        flown = None if flown is None else flown[keep]
     n = len(rss_rank)
 
     reward_row = np.full(n, np.nan)
@@ -383,6 +394,11 @@ def _episodes(path, datas, truth):
         keep = _first_new_move(js, twist[:, [0, 5]], n)
         move_row[js[keep], 0] = twist[keep, 0]
         move_row[js[keep], 1] = twist[keep, 5]
+    if flown is not None:
+        # The move flown from a slot is the one the next slot's rss carries: by its stamp,
+        # where the Twists are matched by recording order (a lost one would shift them).
+        nxt = np.r_[(eps[1:] == eps[:-1]) & (slots[1:] == slots[:-1] + 1), False]
+        move_row[nxt] = flown[1:][nxt[:-1]]
 
     events = _events(path, datas.get('uav/episode'),
                      ranks.get('uav/episode', np.zeros(0, dtype=np.int64)))

@@ -28,13 +28,20 @@ import math
 import numpy as np
 
 __all__ = [
-    'RSS_OFFSET', 'THROTTLE_S', 'BadMessage', 'RssSample', 'parse_rss', 'rss_data',
+    'RSS_OFFSET', 'RSS_MOVE_OFFSET', 'THROTTLE_S', 'BadMessage', 'RssSample', 'parse_rss',
+    'rss_data',
     'parse_event', 'EpisodeStart', 'parse_episode_start', 'MAX_STEP_LIMIT', 'guarded',
     'LateCopies', 'bad_parameter',
 ]
 
 RSS_OFFSET = 2
-"""``layout.data_offset`` of /uav/rss: ``data = [episode, slot, rss_1 .. rss_K]``."""
+"""``layout.data_offset`` of a /uav/rss without the flown move: ``[episode, slot, rss_1 ..]``
+(older recordings, other publishers)."""
+RSS_MOVE_OFFSET = 4
+"""``layout.data_offset`` of sim_node's /uav/rss: ``[episode, slot, z, theta, rss_1 .. rss_K]``,
+where (z, theta) is the move flown into the slot ((0, 0) at slot 0). A /uav/cmd_move has no
+slot stamp, so a reader that pairs moves with slots by order is shifted by one lost move
+for the rest of its run; the move carried with the slot's own stamp cannot be."""
 THROTTLE_S = 5.0
 """A warning about one kind of bad input is logged at most once per this many seconds."""
 
@@ -59,6 +66,8 @@ class RssSample:
     slot: int
     rss_dbw: np.ndarray
     """(K,) float64; may hold NaN or inf (``finite`` says whether it does)."""
+    move: tuple | None = None
+    """(z, theta) flown into this slot, as sim_node sent it (RSS_MOVE_OFFSET); None: not sent."""
 
     @property
     def key(self) -> tuple:
@@ -82,20 +91,34 @@ def _stamp(value, name: str) -> int:
 
 def parse_rss(data, data_offset: int = RSS_OFFSET) -> RssSample:
     """Check a /uav/rss ``data`` array and its ``layout.data_offset``; raise BadMessage."""
-    if data_offset != RSS_OFFSET:
+    if data_offset not in (RSS_OFFSET, RSS_MOVE_OFFSET):
         raise BadMessage(f'/uav/rss layout.data_offset is {data_offset}, the contract '
-                         f'says {RSS_OFFSET} ([episode, slot] first)', 'layout')
+                         f'says {RSS_MOVE_OFFSET} ([episode, slot, z, theta] first) or '
+                         f'{RSS_OFFSET} ([episode, slot])', 'layout')
     values = np.asarray(data, dtype=float)
-    if values.ndim != 1 or values.shape[0] < RSS_OFFSET + 1:
-        raise BadMessage(f'/uav/rss carries {values.size} values, needs the 2 stamp values '
-                         'and at least one user', 'length')
+    if values.ndim != 1 or values.shape[0] < data_offset + 1:
+        raise BadMessage(f'/uav/rss carries {values.size} values, needs the {data_offset} '
+                         'leading values and at least one user', 'length')
+    move = None
+    if data_offset == RSS_MOVE_OFFSET:
+        z, theta = float(values[2]), float(values[3])
+        if not (math.isfinite(z) and math.isfinite(theta) and z >= 0):
+            raise BadMessage(f'/uav/rss move ({z!r}, {theta!r}) is not a finite step >= 0 '
+                             'and heading', 'move')
+        move = (z, theta)
     return RssSample(_stamp(values[0], 'episode'), _stamp(values[1], 'slot'),
-                     values[RSS_OFFSET:].copy())
+                     values[data_offset:].copy(), move)
 
 
-def rss_data(episode: int, slot: int, rss_dbw) -> list:
-    """Build the ``data`` field of a /uav/rss message, as plain floats."""
-    return [float(episode), float(slot)] + [float(v) for v in rss_dbw]
+def rss_data(episode: int, slot: int, rss_dbw, move=None) -> list:
+    """Build the ``data`` field of a /uav/rss message, as plain floats.
+
+    With ``move`` (z, theta), the layout is RSS_MOVE_OFFSET's, else RSS_OFFSET's.
+    """
+    head = [float(episode), float(slot)]
+    if move is not None:
+        head += [float(move[0]), float(move[1])]
+    return head + [float(v) for v in rss_dbw]
 
 
 def parse_event(text: str) -> dict:

@@ -192,8 +192,9 @@ class PolicyCore:
         self._older = None             # key of the last sample ignored as older
         self._window_ok = False        # the policy's window holds the previous slot
         self._base = 0                 # slot at which the window last started over
-        self._last_move = np.zeros(2)  # (dx, dy) last commanded, metres
-        self._position = np.zeros(2)   # running sum of commanded moves this episode
+        self._last_move = np.zeros(2)  # (dx, dy) last flown (or commanded), metres
+        self._position = np.zeros(2)   # running sum of those moves this episode
+        self._from = np.zeros(2)       # the position the last commanded move started from
         self._start = None             # q_0 from the episode start event, when it has one
         self._cache = None             # the Move of the newest slot answered
         self._reward = None            # newest /uav/reward not yet paired with an rss
@@ -406,6 +407,11 @@ class PolicyCore:
         if kind in ('start', 'join', 'restart'):
             self._position = np.zeros(2)
             self._last_move = np.zeros(2)
+        elif kind == 'next' and s.move is not None:
+            # The move sim_node says it flew into this slot (the commanded one in lockstep,
+            # bit for bit; in realtime a hover where the move came too late).
+            self._last_move = polar_to_xy(np.array(s.move[0]), np.array(s.move[1]))
+            self._position = self._from + self._last_move
         try:
             policy, rebuilt = self._ensure_policy(s.num_users)
             fresh = kind != 'next' or rebuilt
@@ -447,6 +453,7 @@ class PolicyCore:
         zs, ths = sanitize_move(np.array([z]), np.array([theta]), self.max_step)
         z, theta = float(zs[0]), float(ths[0])
         assert math.isfinite(z) and math.isfinite(theta) and 0.0 <= z <= self.max_step
+        self._from = self._position
         self._last_move = polar_to_xy(np.array(z), np.array(theta))
         self._position = self._position + self._last_move
         move = Move(z, theta, s.episode, s.slot)

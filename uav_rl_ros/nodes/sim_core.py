@@ -67,6 +67,8 @@ class Slot:
     """q_t (x, y), metres."""
     rss_dbw: list = field(repr=False)
     """Per-user RSS in dBW, K floats."""
+    move: tuple = (0.0, 0.0)
+    """(z, theta) flown from q_{t-1} to q_t, as check_move made it ((0, 0) at slot 0)."""
 
 
 @dataclass(frozen=True)
@@ -219,11 +221,11 @@ class SimCore:
         return (f'{text}, "users": [{", ".join(parts)}], '
                 f'"powers": {json.dumps(powers.tolist())}}}')
 
-    def _slot(self, rss_row, reward) -> Slot:
+    def _slot(self, rss_row, reward, move=(0.0, 0.0)) -> Slot:
         q = self._sim.q[self._row]
         s = Slot(self.episode, self._sim.t, self._index,
                  float(reward), (float(q[0]), float(q[1])),
-                 [float(v) for v in rss_row])
+                 [float(v) for v in rss_row], (float(move[0]), float(move[1])))
         self._index += 1
         self._last_slot = s
         return s
@@ -249,7 +251,7 @@ class SimCore:
         users = sim.user_positions()[self._row]
         if not np.array_equal(users, before):
             events.append(Event('markers', users.copy()))
-        events.append(Event('slot', self._slot(obs.rss_dbw[self._row], reward)))
+        events.append(Event('slot', self._slot(obs.rss_dbw[self._row], reward, (z, th))))
         if sim.done:
             self.in_episode = False
             self.returns.append(self._return)

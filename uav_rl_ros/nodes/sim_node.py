@@ -42,7 +42,7 @@ import math
 import sys
 import time
 
-from .common import guarded, LateCopies, rss_data, THROTTLE_S
+from .common import guarded, LateCopies, RSS_MOVE_OFFSET, rss_data, THROTTLE_S
 from .sim_core import SimCore
 from .. import transport
 from ..scenarios import load_scenario, ScenarioError
@@ -317,9 +317,9 @@ class SimNode:
         k = len(s.rss_dbw)
         layout = m['std_msgs/msg/MultiArrayLayout'](
             dim=[m['std_msgs/msg/MultiArrayDimension'](label='users', size=k, stride=k)],
-            data_offset=2)
+            data_offset=RSS_MOVE_OFFSET)
         self.pub_rss.publish(m['std_msgs/msg/Float64MultiArray'](
-            layout=layout, data=rss_data(s.episode, s.slot, s.rss_dbw)))
+            layout=layout, data=rss_data(s.episode, s.slot, s.rss_dbw, s.move)))
 
     def _markers(self, users):
         m = self.m

@@ -107,6 +107,7 @@ class TrainerCore:
         # state (and frame) wait for it, and so does turning a move heard meanwhile into u.
         self._rate_state = self.cfg.state in RATE_STATES
         self._early_move = None     # (z, theta) heard before the state it answers was built
+        self._echoes = False        # /uav/rss carries the move flown (RSS_MOVE_OFFSET)
         self.announced_updates = 0      # updates of the last policy announced
         self.flying_score = None        # validation score of the policy flying (None: unknown)
 
@@ -184,7 +185,11 @@ class TrainerCore:
             episode, slot = self._cur[:2]
             if s.episode != episode or s.slot != slot + 1:
                 self._drop(f'/uav/rss jumped from {(episode, slot)} to {s.key}')
-            elif self._need_reward or self._action is None:
+                self._forget(heard)
+                return
+            if s.move is not None:
+                self._flown(*s.move)
+            if self._need_reward or self._action is None:
                 # The move (from policy_node) or the reward of slot t may come after the
                 # rss of slot t+1 (another publisher, or a retransmission): wait for them.
                 self._waiting = (s, heard)
@@ -194,8 +199,24 @@ class TrainerCore:
                 return
         self._forget(heard)                         # its reward is of no use
 
+    def _flown(self, step: float, heading: float):
+        """Take the move sim_node flew from the current slot, carried by the next /uav/rss.
+
+        It is the move of that slot by its stamp, so a /uav/cmd_move that was lost, late or
+        answered an earlier copy cannot be paired with the wrong slot; /uav/cmd_move is
+        not used once such an rss has been heard.
+        """
+        self._echoes = True
+        self._action = self._early_move = None
+        if self._cur[3] is None:                    # its state waits for the slot's reward
+            self._early_move = (step, heading)
+        else:
+            self._set_action(step, heading)
+
     def on_move(self, step: float, heading: float):
         """Take the /uav/cmd_move answering the last /uav/rss (the first one counts)."""
+        if self._echoes:
+            return                                  # /uav/rss carries the moves flown
         if self.late.is_late_copy(step, heading):
             return                                  # answers a copy of an earlier rss
         if self._before_start is not None:
