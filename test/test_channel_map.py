@@ -58,3 +58,31 @@ def test_figures_of_your_own_scenario_draw_its_own_channel(tmp_path, monkeypatch
         "figures.json", "mine.png", "mine_rate.png", "mine_rss_map.png"]
     own = seen[-1]
     assert own.shadowing_std_db == 8.0 and own.los_model == "none"
+
+
+def test_figures_draw_the_episodes_own_start_the_whole_flight_and_honest_labels(tmp_path,
+                                                                                 monkeypatch):
+    """Found by a new user: `start: uniform` was drawn at the scenario's fixed start, a flight
+    from outside an unbounded area was cut off, users that keep moving were 'stage 1/2'."""
+    from uav_rl_ros import plots
+    from uav_rl_ros.figures import scenario_figures
+    from uav_rl_ros.scenarios import scenario_from_dict
+
+    drawn = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: drawn.append(fig) or path)
+    moving = scenario_from_dict({"name": "m", "start": "uniform", "horizon": 10,
+                                 "users": {"count": 4},
+                                 "mobility": {"model": "random_waypoint", "speed": 1.0}})
+    scenario_figures(tmp_path, moving, "m", "m", 1, policies=("es",))
+    ax = drawn[0].axes[0]
+    start = eval_users(moving, 1, 1).starts[0]
+    marker = [ln for ln in ax.lines if ln.get_label() == "start $q_0$"][0]
+    np.testing.assert_allclose(np.ravel(marker.get_xydata()), start)
+    labels = ax.get_legend_handles_labels()[1]
+    assert "users at slot 0" in labels and not any("stage" in t for t in labels)
+    outside = scenario_from_dict({"name": "o", "area": [[0, 50], [0, 50]], "start": [-50, -50],
+                                  "bounds": False, "horizon": 10,
+                                  "users": {"count": 3, "region": [[20, 40], [20, 40]]}})
+    scenario_figures(tmp_path, outside, "o", "o", 1, policies=("es",))
+    ax = drawn[-2].axes[0]
+    assert ax.get_xlim()[0] < -50 and ax.get_ylim()[0] < -50 and ax.get_xlim()[1] >= 50

@@ -307,6 +307,15 @@ BAD = [
     ("start: {uniform: false}", "start"),
     ("horizon: 1.0e+12", "horizon"),
     ("users: {count: 100000000}", "users.count"),
+    # found by a new user: each was run as if the field were not there (or a huge window
+    # was taken, and the first reset asked for 24 GB)
+    ("window: 100000000", "window"),
+    ("channel: []", "channel"),
+    ("channel: 0", "channel"),
+    ("mobility: false", "mobility"),
+    ("users: {cluster: 20, region: [[70, 90], [30, 50]]}", "users.region"),
+    ("users: {cluster: 20, uniform: true}", "users.uniform"),
+    ("users: {positions: [[1, 2], [3, 4]], count: '2'}", "users.count"),
 ]
 
 

@@ -275,9 +275,10 @@ def test_all_episodes_restart_together_or_not_at_all():
         env.step(np.zeros((3, 2), np.float32))
 
 
-@pytest.mark.parametrize("window", [0, -2, 2.5, "3", True])
+@pytest.mark.parametrize("window", [0, -2, 2.5, "3", True, 10**8])
 def test_invalid_window_is_refused_by_name(window):
-    with pytest.raises(ValueError, match=r"^window .*: must be an integer >= 1$"):
+    # (10**8 made the first reset ask for 24 GB of observations)
+    with pytest.raises(ValueError, match=r"^window .*: must be an integer in \[1, 1000\]$"):
         gym.make(ENV_ID, window=window)
     with pytest.raises(ValueError, match=r"^window "):
         UavTrackingVectorEnv(2, window=window)
@@ -308,11 +309,22 @@ def test_rgb_array_render_is_the_trajectory_plot():
     assert plain.render() is None
 
 
-def test_human_render_needs_a_display(monkeypatch):
+def test_human_render_without_a_display_warns_and_check_env_passes(monkeypatch):
+    """gymnasium's check_env makes the env in every mode of metadata['render_modes']; a
+    'human' env that refused to exist headless failed it on any server."""
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    with pytest.raises(ValueError, match="render_mode 'human' needs a display"):
-        gym.make(ENV_ID, render_mode="human")
+    env = gym.make(ENV_ID, render_mode="human")
+    env.reset(seed=0)
+    with pytest.warns(RuntimeWarning, match="no display"):
+        assert env.render() is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert env.render() is None                 # said once
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*Box observation space")
+        warnings.filterwarnings("ignore", message=r".*no display")
+        check_env(gym.make(ENV_ID, state="robust").unwrapped)     # the render check too
 
 
 def test_sb3_trains_on_the_batched_env():

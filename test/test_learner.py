@@ -224,6 +224,26 @@ def test_validation_over_several_scenarios(tmp_path):
     assert margin.val_score == pytest.approx(min(want))
 
 
+def test_the_initial_policy_is_kept_until_a_learned_one_scores_higher(tmp_path, monkeypatch):
+    """policy.safetensors is the best policy validated, the initialisation included: a run
+    whose first updates took validation from 0.99 to 0.20 shipped the 0.20 one."""
+    cfg = TrainConfig(hidden=[8], val_episodes=2, num_envs=2, critic_warmup=10)
+    t = Trainer(cfg, tmp_path, show_progress=False)
+    scores = iter([0.99, 0.20, 0.50, 0.995])
+
+    def validate():
+        t.val_score = next(scores)
+        return t.val_score, t.val_score
+
+    monkeypatch.setattr(t, "validate", validate)
+    for updates in (0, 100, 200, 300):
+        t.agent.updates = updates
+        t.checkpoint(0.0)
+        kept = json.loads(read_checkpoint(tmp_path / "policy.safetensors")[1]["progress"])
+        assert kept["updates"] == (0 if updates < 300 else 300), updates
+    assert t.best_at == {"episodes": 0, "updates": 300} and t.best_val == 0.995
+
+
 def _agent():
     torch.manual_seed(0)
     return DPGAgent(TrainConfig(hidden=[8, 8]), state_dim("pooled", 4, 15))

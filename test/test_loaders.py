@@ -19,7 +19,7 @@ import pytest
 import yaml
 
 from uav_rl_ros.learner.config import ConfigError, TrainConfig
-from uav_rl_ros.loaders import format_bytes, load_yaml, too_big
+from uav_rl_ros.loaders import format_bytes, load_yaml, parse_problem, too_big
 
 
 @pytest.mark.parametrize("text,value", [("1e-3", 1e-3), ("1E5", 1e5), ("-2.5e+2", -250.0), (".5", 0.5),
@@ -28,6 +28,18 @@ from uav_rl_ros.loaders import format_bytes, load_yaml, too_big
                                         ("e5", "e5"), ("true", True)])
 def test_yaml_1_2_numbers(text, value):
     assert load_yaml(f"x: {text}\n") == {"x": value}
+
+
+def test_a_key_given_twice_is_refused_naming_it_and_its_line():
+    """PyYAML keeps the last of two equal keys; a scenario with `horizon` twice ran on one
+    of them without a word."""
+    for text, line in [("horizon: 50\nhorizon: 60\n", 2), ("users:\n  count: 3\n  count: 4\n", 3)]:
+        with pytest.raises(yaml.YAMLError) as exc:
+            load_yaml(text)
+        assert parse_problem(exc.value).startswith(f"found duplicate key '{text.split()[-2][:-1]}' "
+                                                   f"at line {line}")
+    base = "a: &a {x: 1, y: 2}\nb:\n  <<: *a\n  x: 3\n"     # a merge is overridden by design
+    assert load_yaml(base)["b"] == {"x": 3, "y": 2}
 
 
 def test_the_loader_leaves_pyyaml_alone():

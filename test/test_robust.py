@@ -17,6 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import torch
 
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.evaluate import eval_users, rollout
@@ -294,9 +295,10 @@ def test_the_shipped_default_flies_the_same_j_on_every_symmetry_of_the_map(name)
         assert abs(j.mean() / ref.mean() - 1) < 0.01, sym
 
 
-def test_the_untrained_policy_is_never_kept_over_a_learned_one(tmp_path):
-    """Model selection keeps a learned policy: a validation before the actor's first update
-    (for the residual actor, es_filtered itself) writes policy.safetensors but sets no best."""
+def test_a_learned_policy_replaces_the_untrained_one_only_by_scoring_higher(tmp_path):
+    """Model selection compares every validated policy, the untrained one included (for the
+    residual actor, es_filtered itself, margin 0): a learned one is kept only by beating it.
+    (It used to be kept whatever it scored: a run that fell from 0.99 to 0.20 kept 0.20.)"""
     from uav_rl_ros.learner.train import POLICY, Trainer
 
     cfg = _robust_config(val_episodes=2, val_scenario="heterogeneous", val_select="margin_es",
@@ -304,11 +306,13 @@ def test_the_untrained_policy_is_never_kept_over_a_learned_one(tmp_path):
     tr = Trainer(cfg, tmp_path, log=lambda m: None, show_progress=False)
     tr.out.mkdir(parents=True, exist_ok=True)
     tr.checkpoint(0.0)
-    assert (tmp_path / POLICY).is_file() and tr.best_val == -np.inf
+    assert (tmp_path / POLICY).is_file() and tr.best_at == {"episodes": 0, "updates": 0}
     assert tr.val_score == pytest.approx(0.0, abs=1e-12)     # es_filtered against itself
-    tr.agent.updates = cfg.critic_warmup        # the critic has learned, the actor not yet
-    tr.checkpoint(0.0)
-    assert tr.best_val == -np.inf
+    assert tr.best_val == tr.val_score
+    torch.manual_seed(0)
+    with torch.no_grad():                        # a learned actor that flies worse
+        for p in tr.agent.actor.parameters():
+            p.add_(torch.randn_like(p))
     tr.agent.updates = cfg.critic_warmup + 1
     tr.checkpoint(0.0)
-    assert np.isfinite(tr.best_val)
+    assert tr.val_score < tr.best_val and tr.best_at["updates"] == 0

@@ -30,13 +30,15 @@ observation: J is a finite-horizon return, so nothing should be bootstrapped pas
 (`module:id` makes gymnasium import this module, which registers the id; gymnasium 1.x
 loads no plugins by entry point.) `render_mode="rgb_array"` returns the demo's trajectory
 plot (the UAV so far, the users, the start) as an (H, W, 3) uint8 array; `"human"` shows
-it in a window where a display exists. `to_sb3(vector_env)` hands the batched env to
+it in a window where a display exists (headless: a warning, and nothing is
+drawn). `to_sb3(vector_env)` hands the batched env to
 Stable-Baselines3 as its own VecEnv.
 """
 from __future__ import annotations
 
 import os
 import tempfile
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -45,7 +47,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from .features import STATES, DifferenceWindow, state_dim
 from .learner.networks import to_move
-from .scenarios import Scenario, draw_users, load_scenario
+from .scenarios import MAX_WINDOW, Scenario, draw_users, load_scenario
 from .sim import BatchedSim
 
 ENV_ID = "uav_rl_ros/Tracking-v0"
@@ -57,19 +59,22 @@ def _obs_space(state: str, window: int, k: int) -> spaces.Box:
     return spaces.Box(-np.inf, np.inf, (state_dim(state, window, k),), np.float32)
 
 
-def _check_int(name: str, value, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise ValueError(f"{name} {value!r}: must be an integer >= {low}")
+def _check_int(name: str, value, low: int, high: int | None = None) -> int:
+    if (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low
+            or (high is not None and value > high)):
+        span = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise ValueError(f"{name} {value!r}: must be an integer {span}")
     return int(value)
 
 
 def _check_render_mode(mode):
     if mode is not None and mode not in RENDER_MODES:
         raise ValueError(f"render_mode {mode!r}: must be one of {', '.join(RENDER_MODES)} or None")
-    if mode == "human" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise ValueError("render_mode 'human' needs a display (DISPLAY and WAYLAND_DISPLAY are "
-                         "unset); use render_mode='rgb_array'")
     return mode
+
+
+def _has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 class _Core:
@@ -84,11 +89,13 @@ class _Core:
                                    else load_scenario(scenario))
         self.num_envs = _check_int("num_envs", num_envs, 1)
         self.state, self.rss_unit = state, rss_unit
-        self.window = self.scenario.window if window is None else _check_int("window", window, 1)
+        self.window = (self.scenario.window if window is None
+                       else _check_int("window", window, 1, MAX_WINDOW))
         self.render_mode = _check_render_mode(render_mode)
         self.sim = BatchedSim(self.scenario, self.num_envs)
         self.win = DifferenceWindow(self.window)
         self._figure = None
+        self._warned_headless = False
 
     def reset(self, rng: np.random.Generator) -> np.ndarray:
         self.sim.rng = rng
@@ -116,6 +123,15 @@ class _Core:
         """Episode 0 so far, drawn as the demo draws a trajectory: (H, W, 3) uint8, or shown."""
         if self.render_mode is None:
             return None
+        if self.render_mode == "human" and not _has_display():
+            # Headless (a server, CI, gymnasium's check_env trying every mode): say so once
+            # and go on, rather than fail where nothing could be shown anyway.
+            if not self._warned_headless:
+                self._warned_headless = True
+                warnings.warn("render_mode 'human': no display (DISPLAY and WAYLAND_DISPLAY "
+                              "are unset), nothing is shown; use render_mode='rgb_array' for "
+                              "the frames", RuntimeWarning, stacklevel=3)
+            return None
         import matplotlib.image as mpimg
 
         from .plots import trajectory_figure
@@ -126,7 +142,9 @@ class _Core:
             png = trajectory_figure(os.path.join(tmp, "frame.png"),
                                     f"{scn.name}: slot {sim.t} of {scn.horizon}",
                                     {"uav": np.asarray(self.flown)}, tracks, tuple(self.start[0]),
-                                    scn.area)
+                                    scn.area, switch_slot=(scn.mobility.switch_slot
+                                                           if scn.mobility.model == "two_stage"
+                                                           else None))
             frame = (mpimg.imread(png)[..., :3] * 255).round().astype(np.uint8)
         if self.render_mode == "rgb_array":
             return frame

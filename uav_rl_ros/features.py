@@ -214,7 +214,10 @@ class DifferenceWindow:
                 setattr(self, k, np.where(mask, new, old))
             return
         heard_lr = np.log(np.maximum(reward, 1e-300))
-        e = 10.0 ** (np.clip(self.rss, -300.0, 300.0) / 10.0)          # this slot's RSS, W
+        # This slot's RSS in W. Clipped only where 10^(x/10) would leave the doubles: a
+        # link budget the scenario loader accepts reaches -1300 dBW, and a clip at -300 dBW
+        # made every RSS of a -340 dBW link equal, a flat map the mix then followed.
+        e = 10.0 ** (np.clip(self.rss, -3000.0, 3000.0) / 10.0)
         lr = self._rss_rate_mix(reward, heard_lr, e) if self.rss_rate else heard_lr
         had = self.rate_count > 0
         step = np.where(had, lr - self.log_rate[:, 0], 0.0)

@@ -49,8 +49,9 @@ def scenario_figures(out: Path, scenario_name: str, stem: str, title: str, seed:
         trajs[name], rates[name], returns[name] = (ro.trajectories[0], ro.rewards[0],
                                                    float(ro.returns[0]))
     switch = scn.mobility.switch_slot if scn.mobility.model == "two_stage" else None
+    start = scn.start if users.starts is None else users.starts[0]     # start: uniform draws it
     trajectory_figure(out / f"{stem}.png", f"{title} (seed {seed})", trajs, users.tracks[0],
-                      scn.start, scn.area, returns, switch)
+                      start, scn.area, returns, switch)
     rate_figure(out / f"{stem}_rate.png", f"{title}: per-slot sum rate", rates)
     return returns
 

@@ -29,7 +29,28 @@ import yaml
 
 
 class _Loader(yaml.SafeLoader):
-    """yaml.SafeLoader with YAML 1.2's floats: 1e-3, 1E+5, .5, 6.02e23."""
+    """yaml.SafeLoader with YAML 1.2's floats (1e-3, 1E+5, .5, 6.02e23) and no duplicate keys.
+
+    PyYAML keeps the last of two equal keys (`horizon: 50` then `horizon: 60` is 60); YAML
+    says keys are unique, and a second one is almost always an edit that went wrong.
+    """
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue            # `<<: *base`: later keys override merged ones by design
+            key = self.construct_object(key_node, deep=True)
+            try:
+                duplicate = key in seen
+                seen.add(key)
+            except TypeError:
+                continue            # an unhashable key: the base class says so
+            if duplicate:
+                raise yaml.constructor.ConstructorError(
+                    "while constructing a mapping", node.start_mark,
+                    f"found duplicate key {key!r}", key_node.start_mark)
+        return super().construct_mapping(node, deep=deep)
 
 
 _FLOAT = re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?

@@ -42,19 +42,29 @@ def trajectory_figure(path, title: str, trajectories: dict, users: np.ndarray, s
     fig, ax = plt.subplots(figsize=(5.6, 5.4), dpi=120)
     first, last = users[0], users[-1]
     moved = not np.allclose(first, last)
+    # Two groups: the two stages of a jump, else where users that keep moving began and ended.
+    labels = (("users (stage 1)", "users (stage 2)") if switch_slot is not None
+              else ("users at slot 0", f"users at slot {len(users) - 1}"))
     ax.scatter(first[:, 0], first[:, 1], marker="^", s=36, c="tab:red",
-               label="users" + (" (stage 1)" if moved else ""), zorder=3)
+               label=labels[0] if moved else "users", zorder=3)
     if moved:
         ax.scatter(last[:, 0], last[:, 1], marker="v", s=36, c="tab:purple",
-                   label="users (stage 2)", zorder=3)
+                   label=labels[1], zorder=3)
     for name, q in trajectories.items():
         lab = name if not returns else f"{name} (J = {returns[name]:.3f})"
         ax.plot(q[:, 0], q[:, 1], label=lab, **_style(name))
         if switch_slot is not None and moved and switch_slot < len(q):
             ax.plot(*q[switch_slot], marker="x", color=_style(name).get("color", "k"), ms=7)
     ax.plot(*start, marker="o", ms=9, mfc="white", mec="k", ls="", label="start $q_0$", zorder=4)
-    ax.set_xlim(*area[0])
-    ax.set_ylim(*area[1])
+    # The flight area, widened to what is drawn (a scenario with bounds: false may start or
+    # fly outside it).
+    pts = np.concatenate([np.asarray(q, float).reshape(-1, 2) for q in trajectories.values()]
+                         + [np.asarray(start, float).reshape(1, 2), first, last])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    for axis, (lo, hi), set_lim in ((0, area[0], ax.set_xlim), (1, area[1], ax.set_ylim)):
+        a, b = min(lo, pts[:, axis].min()), max(hi, pts[:, axis].max())
+        pad = 0.02 * (b - a) if (a < lo or b > hi) else 0.0
+        set_lim(a - pad, b + pad)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

@@ -40,6 +40,8 @@ _MOBILITY_USES = {"switch_slot": ("two_stage",), "region": ("two_stage",),
                   "speed": ("random_waypoint", "gauss_markov"), "pause": ("random_waypoint",),
                   "alpha": ("gauss_markov",)}
 """Which mobility models read each mobility field (any other is refused: it would do nothing)."""
+MAX_WINDOW = 1000
+"""Largest L (slots in the difference window): the state is L x K numbers per slot."""
 MAX_COORD_M = 1e7
 """Area coordinates and max_step beyond this (10,000 km) are refused: no real flight, and the
 optimum's arithmetic degenerates (an area of 1e200 m, a step of 1e300 m)."""
@@ -230,6 +232,16 @@ def _section(v, name, allowed, shape=""):
     return v
 
 
+def _given(data: dict, name: str):
+    """Return section ``name`` of ``data``: {} where absent or empty, else as written.
+
+    ``channel:`` with nothing after it is empty; a [] or false is a mistake for _section to
+    name, not an empty section.
+    """
+    v = data.get(name)
+    return {} if v is None else v
+
+
 def _choice(v, name, allowed):
     if v not in allowed:
         raise ScenarioError(f"scenario field {name!r}: expected one of {allowed}, got {v!r}")
@@ -265,7 +277,7 @@ def scenario_from_dict(data: dict) -> Scenario:
                                       ("max_step", 0, False, True)):
         if key in data:
             kw[key] = _num(data[key], key, lo=lo, integer=integer, lo_open=lo_open,
-                           hi=MAX_COORD_M if key == "max_step" else None)
+                           hi={"max_step": MAX_COORD_M, "window": MAX_WINDOW}.get(key))
     if "bounds" in data:
         if not isinstance(data["bounds"], bool):
             raise ScenarioError(f"scenario field 'bounds': expected true/false, "
@@ -279,7 +291,7 @@ def scenario_from_dict(data: dict) -> Scenario:
                         ("ref_gain_db", -300.0, 300.0), ("noise_power_db", -300.0, 300.0)):
         if key in data:
             ch[key] = _num(data[key], key, lo=lo, hi=hi)
-    chan = _section(data.get("channel") or {}, "channel", _CHANNEL_KEYS)
+    chan = _section(_given(data, "channel"), "channel", _CHANNEL_KEYS)
     for key in ("shadowing_std_db", "rss_noise_std_db", "rate_noise_std_rel"):
         if key in chan:
             ch[key] = _num(chan[key], f"channel.{key}", lo=0, hi=MAX_STD[key])
@@ -299,7 +311,7 @@ def scenario_from_dict(data: dict) -> Scenario:
                                 f"{' or '.join(uses)} (fading is {fading!r})")
     kw["channel"] = ChannelParams(**ch)
 
-    users = _section(data.get("users", {}), "users", _USER_KEYS)
+    users = _section(_given(data, "users"), "users", _USER_KEYS)
     if "positions" in users:
         pos = users["positions"]
         if not isinstance(pos, (list, tuple)) or not pos:
@@ -312,13 +324,18 @@ def scenario_from_dict(data: dict) -> Scenario:
         kw["positions"] = tuple(_point(p, f"users.positions[{i}]") for i, p in enumerate(pos))
         kw["placement"] = "explicit"
         kw["num_users"] = len(kw["positions"])
-        if "count" in users and users["count"] != len(pos):
+        if "count" in users and (_num(users["count"], "users.count", lo=1, integer=True)
+                                 != len(pos)):
             raise ScenarioError(f"scenario field 'users.count': {users['count']!r} does not match "
                                 f"{len(pos)} positions")
     else:
         if "count" in users:
             kw["num_users"] = _num(users["count"], "users.count", lo=1, integer=True)
         if "cluster" in users:
+            also = sorted({"region", "uniform"} & set(users))
+            if also:
+                raise ScenarioError(f"scenario field 'users.{also[0]}': cannot be combined with "
+                                    f"users.cluster (clusters are placed anywhere in the area)")
             kw["placement"] = "cluster"
             kw["cluster_size"] = _num(users["cluster"], "users.cluster", lo=0)
             if kw["cluster_size"] > min(a[1] - a[0] for a in area):
@@ -361,7 +378,7 @@ def scenario_from_dict(data: dict) -> Scenario:
         else:
             kw["powers"] = _num(p, "users.powers", lo=0, lo_open=True, hi=MAX_POWER_W)
 
-    mob = data.get("mobility") or {}
+    mob = _given(data, "mobility")
     if isinstance(mob, str):
         mob = {"model": mob}
     _section(mob, "mobility", _MOBILITY_KEYS)

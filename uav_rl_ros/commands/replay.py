@@ -344,7 +344,9 @@ def _plot(path, episodes, rows, index, bag_path) -> Path:
     switch = scn.mobility.switch_slot if scn.mobility.model == 'two_stage' else None
     title = (f'{Path(bag_path).name}: episode {ep.episode} (index {index}), '
              f'K = {ep.num_users}, T = {scn.horizon}')
-    return trajectory_figure(path, title, trajectories, tracks, scn.start, scn.area,
+    q0 = trajectories['recorded'][0]          # the episode's own start (start: uniform)
+    start = q0 if np.isfinite(q0).all() else scn.start
+    return trajectory_figure(path, title, trajectories, tracks, start, scn.area,
                              returns=returns, switch_slot=switch)
 
 

@@ -152,12 +152,12 @@ def _run_eval(args: argparse.Namespace) -> int:
           f"seed {args.seed}")
     print(f"{'episode':>8} {'J':>10} {'J optimal':>10} {'ratio':>7}")
     for i, ep in enumerate(summary["per_episode"]):
-        print(f"{i:>8} {ep['return']:>10.5f} {ep['optimal_return']:>10.5f} {ep['ratio']:>7.4f}")
+        print(f"{i:>8} {ep['return']:>10.6g} {ep['optimal_return']:>10.6g} {ep['ratio']:>7.4f}")
     print(f"ratio J / J optimal: mean {summary['mean_ratio']:.4f}  "
           f"median {summary['median_ratio']:.4f}  "
           f"p05 {summary['p05_ratio']:.4f}  min {summary['min_ratio']:.4f}")
-    print(f"mean J {summary['mean_return']:.5f}  "
-          f"mean J optimal {summary['mean_optimal_return']:.5f}")
+    print(f"mean J {summary['mean_return']:.6g}  "
+          f"mean J optimal {summary['mean_optimal_return']:.6g}")
     return 0
 
 

@@ -70,6 +70,12 @@ def _run(args: argparse.Namespace) -> int:
     print(f"trained {row['episodes']} episodes, {row['updates']} updates, "
           f"{row['wall_s']:.0f} s of training in all{resumed}; "
           f"validation ratio {row['val_mean_ratio']:.4f} (p05 {row['val_p05_ratio']:.4f})")
+    at = trainer.best_at
+    if at:
+        first = at.get("updates", 0) <= trainer.cfg.critic_warmup
+        print(f"kept: the policy of episode {at.get('episodes')} ({at.get('updates')} updates), "
+              f"validation score {trainer.best_val:.6g}"
+              + (" -- the initial policy: no learned one scored higher" if first else ""))
     print(f"policy: {out / 'policy.safetensors'}   curve: {out / 'curve.csv'}")
     return 0
 

@@ -23,6 +23,7 @@ import yaml
 
 from ..features import STATES, state_dim
 from ..loaders import load_yaml, parse_problem, too_big
+from ..scenarios import MAX_WINDOW
 
 
 MAX_WIDTH = 4096
@@ -222,8 +223,8 @@ class TrainConfig:
         # Sizes are bounded so that a hostile checkpoint cannot make us allocate gigabytes.
         if self.feature_dim > MAX_WIDTH:
             bad("feature_dim", f"must be <= {MAX_WIDTH}")
-        if self.window > 1000:
-            bad("window", "must be <= 1000")
+        if self.window > MAX_WINDOW:
+            bad("window", f"must be <= {MAX_WINDOW}")
         r = self.num_users_range
         if not (isinstance(r, list) and len(r) == 2
                 and all(isinstance(x, int) and x >= 1 for x in r) and r[0] <= r[1]):

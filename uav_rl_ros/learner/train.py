@@ -82,6 +82,7 @@ class Trainer:
         self.pending_updates = 0.0
         self.curve: list[dict] = []
         self.best_val = -np.inf
+        self.best_at: dict = {}     # episodes and updates of the policy in policy.safetensors
         self.progress: dict = {}
         """The progress record of the checkpoint this run resumed from (empty if none)."""
         names = cfg.val_scenario if isinstance(cfg.val_scenario, list) else [cfg.val_scenario]
@@ -119,6 +120,8 @@ class Trainer:
         self.wall_s = float(progress.get("wall_s", 0.0))
         self.batches = int(progress.get("batches", 0))
         self.best_val = float(progress.get("best_val_mean_ratio", -np.inf))
+        at = progress.get("best_at")
+        self.best_at = at if isinstance(at, dict) else {}
         self.rng = np.random.default_rng([self.cfg.seed, self.batches])
         self.curve = self._read_curve()
         self.log(f"resumed from {path} at episode {self.episodes} ({self.agent.updates} updates)")
@@ -281,18 +284,19 @@ class Trainer:
         progress = {"episodes": self.episodes, "updates": self.agent.updates,
                     "wall_s": self.wall_s, "batches": self.batches, "val_mean_ratio": vm,
                     "val_p05_ratio": vp}
-        # Model selection on the validation set: policy.safetensors is the best seen so far.
+        # Model selection on the validation set: policy.safetensors is the best seen so far,
+        # the initialisation included (before the actor's first update; for actor_base 'es'
+        # es_filtered itself). A learned policy replaces it only by scoring higher: a run
+        # that only made it worse (0.99 before the first update, 0.20 after) keeps the start.
         best = self.best_val if np.isfinite(self.best_val) else -np.inf
         score = self.val_score
         row["val_score"] = progress["val_score"] = score
-        if self.agent.updates <= self.cfg.critic_warmup:
-            # Until the actor's first update the policy is its initialisation (for actor_base 'es',
-            # es_filtered itself): written so a policy file exists, never kept over a learned one.
-            save_checkpoint(self.out / POLICY, self.agent, progress, full=False)
-        elif not np.isfinite(score) or score > best:
+        if not np.isfinite(score) or score > best or not (self.out / POLICY).exists():
             self.best_val = score
+            self.best_at = {"episodes": self.episodes, "updates": self.agent.updates}
             save_checkpoint(self.out / POLICY, self.agent, progress, full=False)
         progress["best_val_mean_ratio"] = self.best_val
+        progress["best_at"] = self.best_at
         self._last_progress = progress
         save_checkpoint(self.out / CHECKPOINT, self.agent, progress, full=True)
         self._write_curve()
@@ -302,7 +306,7 @@ class Trainer:
         """Write the resumable checkpoint between validations (the last validation's figures)."""
         progress = dict(self._last_progress, episodes=self.episodes,
                         updates=self.agent.updates, wall_s=self.wall_s, batches=self.batches,
-                        best_val_mean_ratio=self.best_val)
+                        best_val_mean_ratio=self.best_val, best_at=self.best_at)
         save_checkpoint(self.out / CHECKPOINT, self.agent, progress, full=True)
 
     def _write_curve(self) -> None:
