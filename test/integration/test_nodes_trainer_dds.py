@@ -172,3 +172,56 @@ def test_trainer_node_prefills_replay_from_recorded_runs(tmp_path):
         assert trainer.stop() == 0 and "Traceback" not in trainer.stderr
     finally:
         trainer.kill()
+
+
+def test_a_stop_takes_what_was_already_heard(tmp_path, monkeypatch):
+    """A lockstep sim flies on while trainer_node updates (or validates at a checkpoint),
+    so a SIGINT can find slots in its queues: they go into the buffer and the last
+    checkpoint, not away with the process."""
+    import json
+
+    from uav_rl_ros.nodes.sim_core import SimCore
+    from uav_rl_ros.scenarios import load_scenario
+    from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
+
+    from helpers.nodes import Wire, matched, wait_for
+
+    env = node_env()
+    monkeypatch.setenv("CYCLONEDDS_URI", LOOPBACK_CYCLONEDDS_URI)
+    w = Wire(int(env["ROS_DOMAIN_ID"]))
+    config = tmp_path / "train.yaml"
+    # Many updates per transition: the trainer is far slower than the burst below.
+    config.write_text(yaml.safe_dump(dict(hidden=[64, 64], learning_starts=2, batch_size=64,
+                                          buffer_size=1000, num_envs=1, updates_per_step=40.0,
+                                          critic_warmup=0, train_scenarios=["heterogeneous"],
+                                          val_episodes=2)))
+    writers = {"episode": w.writer("rt/uav/episode", "String", latched=True),
+               "rss": w.writer("rt/uav/rss", "F64Array"),
+               "reward": w.writer("rt/uav/reward", "Float64")}
+    out = tmp_path / "run"
+    trainer = NodeProc("trainer_node", ["--ros-args", "-p", f"config:={config}",
+                                        "-p", f"out_dir:={out}", "-p", "checkpoint_every_s:=600.0",
+                                        "-p", "flying_policy:=''"], env)
+    try:
+        trainer.wait_line("training config")
+        wait_for(lambda: all(matched(x) for x in writers.values()), what="trainer_node endpoints")
+        scn = load_scenario("heterogeneous")
+        sim = SimCore(scn.__class__(**{**scn.__dict__, "horizon": 10}), 0, 3)
+        events = sim.begin_episode()
+        while events:                     # three episodes at once, as fast as DDS takes them
+            for e in events:
+                if e.kind == "episode":
+                    writers["episode"].write(w.t["String"](data=json.dumps(e.payload)))
+                elif e.kind == "slot":
+                    s = e.payload
+                    writers["reward"].write(w.t["Float64"](data=s.reward))
+                    writers["rss"].write(w.rss(s.episode, s.slot, list(s.move) + s.rss_dbw, 4))
+            events = sim.step(1.5, 0.4) if sim.in_episode else []
+        time.sleep(0.5)
+        assert trainer.stop() == 0 and "Traceback" not in trainer.stderr
+        _, progress = load_agent(out / "policy.safetensors")
+        assert progress["transitions"] == 30 and progress["episodes"] == 3, trainer.stderr
+        assert "transitions heard before the stop" in trainer.stderr
+    finally:
+        trainer.kill()
+        w.close()

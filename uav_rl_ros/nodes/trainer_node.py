@@ -48,6 +48,9 @@ DEFAULTS = {
 
 QUEUE_DEPTH = 1000
 """History depth of the per-slot subscriptions: how far the trainer may fall behind."""
+DRAIN_S = 3.0
+"""At a stop, how long trainer_node may take the messages already received (ros2 launch
+sends SIGTERM 5 s after its SIGINT)."""
 
 
 def default_config() -> str:
@@ -112,7 +115,7 @@ class TrainerNode:
         n.create_subscription('std_msgs/msg/Float64', 'uav/reward', self.on_reward, deep)
         n.create_subscription('std_msgs/msg/String', 'uav/episode', self.on_episode,
                               transport.LATCHED)
-        n.create_timer(p['checkpoint_every_s'], self.on_timer)
+        self.timer = n.create_timer(p['checkpoint_every_s'], self.on_timer)
         policy = self.core.out / 'policy.safetensors'
         self.flying_policy = p['flying_policy'] or None
         if self.core.resumed and policy.is_file() and self.core.agent.updates > 0:
@@ -182,6 +185,15 @@ class TrainerNode:
 
     def shutdown(self):
         try:
+            # What the topics delivered before the stop is still in the queues (a validation
+            # at a checkpoint can keep the callbacks away for seconds while a lockstep sim
+            # flies on): take it into the buffer before the last checkpoint. No timer
+            # meanwhile: a checkpoint there would validate.
+            self.node.destroy_timer(self.timer)
+            before = self.core.transitions
+            if self.node.drain(DRAIN_S) and self.core.transitions > before:
+                self.logger.info(f'took {self.core.transitions - before} transitions heard '
+                                 'before the stop')
             if self.core.unsaved > 0:
                 self.save(announce=False)
         finally:

@@ -737,6 +737,19 @@ class DdsNode:
             if ran or (deadline is not None and time.monotonic_ns() >= deadline):
                 return
 
+    def drain(self, max_s: float) -> int:
+        """Run the callbacks of what is already received, also after SIGINT; return how many.
+
+        Stops when nothing is ready or after ``max_s``. Timers run too: destroy them first.
+        """
+        ran, deadline = 0, time.monotonic() + max_s
+        while self._alive and time.monotonic() < deadline:
+            n = self._run_once(0)
+            if not n:
+                break
+            ran += n
+        return ran
+
     def _run_once(self, max_wait_ns: int) -> int:
         wait_ns = max_wait_ns
         live_timers = [t for t in self._timers if not t._canceled]

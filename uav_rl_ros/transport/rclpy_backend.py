@@ -40,7 +40,8 @@ import time
 import rclpy
 import rclpy.utilities
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import (
+    ExternalShutdownException, ShutdownException, SingleThreadedExecutor, TimeoutException)
 import rclpy.impl.rcutils_logger as _rcutils_logger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -359,6 +360,29 @@ class RclpyNode:
 
     def spin_once(self, timeout_s: float | None = None):
         rclpy.spin_once(self._node, timeout_sec=timeout_s)
+
+    def drain(self, max_s: float) -> int:
+        """Run the callbacks of what is already received, also after SIGINT; return how many.
+
+        Stops when nothing is ready or after ``max_s``. Timers run too: destroy them first.
+        """
+        executor = SingleThreadedExecutor()
+        executor.add_node(self._node)
+        ran, deadline = 0, time.monotonic() + max_s
+        try:
+            while rclpy.ok() and time.monotonic() < deadline:
+                try:
+                    handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0.0)
+                except (TimeoutException, ShutdownException):
+                    break
+                handler()
+                if handler.exception() is not None:
+                    raise handler.exception()
+                ran += 1
+        finally:
+            executor.remove_node(self._node)
+            executor.shutdown(timeout_sec=0.0)
+        return ran
 
     def shutdown(self):
         if self._alive:
