@@ -16,6 +16,7 @@
 writes checkpoints that policy_node hot-reloads, and resumes from them."""
 from __future__ import annotations
 
+import importlib.util
 import re
 import time
 
@@ -174,7 +175,10 @@ def test_trainer_node_prefills_replay_from_recorded_runs(tmp_path):
         trainer.kill()
 
 
-def test_a_stop_takes_what_was_already_heard(tmp_path, monkeypatch):
+@pytest.mark.parametrize("backend", ["dds", pytest.param("rclpy", marks=pytest.mark.skipif(
+    importlib.util.find_spec("rclpy") is None, reason="rclpy is not importable (source a "
+    "ROS 2 Jazzy)"))])
+def test_a_stop_takes_what_was_already_heard(tmp_path, monkeypatch, backend):
     """A lockstep sim flies on while trainer_node updates (or validates at a checkpoint),
     so a SIGINT can find slots in its queues: they go into the buffer and the last
     checkpoint, not away with the process."""
@@ -186,13 +190,13 @@ def test_a_stop_takes_what_was_already_heard(tmp_path, monkeypatch):
 
     from helpers.nodes import Wire, matched, wait_for
 
-    env = node_env()
+    env = dict(node_env(), UAV_RL_TRANSPORT=backend, RMW_IMPLEMENTATION="rmw_cyclonedds_cpp")
     monkeypatch.setenv("CYCLONEDDS_URI", LOOPBACK_CYCLONEDDS_URI)
     w = Wire(int(env["ROS_DOMAIN_ID"]))
     config = tmp_path / "train.yaml"
     # Many updates per transition: the trainer is far slower than the burst below.
     config.write_text(yaml.safe_dump(dict(hidden=[64, 64], learning_starts=2, batch_size=64,
-                                          buffer_size=1000, num_envs=1, updates_per_step=40.0,
+                                          buffer_size=1000, num_envs=1, updates_per_step=15.0,
                                           critic_warmup=0, train_scenarios=["heterogeneous"],
                                           val_episodes=2)))
     writers = {"episode": w.writer("rt/uav/episode", "String", latched=True),
@@ -217,11 +221,12 @@ def test_a_stop_takes_what_was_already_heard(tmp_path, monkeypatch):
                     writers["reward"].write(w.t["Float64"](data=s.reward))
                     writers["rss"].write(w.rss(s.episode, s.slot, list(s.move) + s.rss_dbw, 4))
             events = sim.step(1.5, 0.4) if sim.in_episode else []
-        time.sleep(0.5)
+        time.sleep(0.1)
+        # (Without the drain at the stop this kept 11 of the 30 here.)
         assert trainer.stop() == 0 and "Traceback" not in trainer.stderr
         _, progress = load_agent(out / "policy.safetensors")
         assert progress["transitions"] == 30 and progress["episodes"] == 3, trainer.stderr
-        assert "transitions heard before the stop" in trainer.stderr
+        assert f"transport: {'rclpy' if backend == 'rclpy' else 'cyclonedds'}" in trainer.stderr
     finally:
         trainer.kill()
         w.close()

@@ -47,6 +47,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.signals import SignalHandlerOptions
 
 from .common import (
     LoggerBase, ParameterError, ParameterStore, QoS, TransportError,
@@ -63,6 +64,8 @@ _init_args: list[str] | None = None
 
 SPIN_POLL_S = 0.1
 """How often an idle spin looks at shutdown_event (a signal's exit is at most this late)."""
+DRAIN_POLL_S = 0.01
+"""drain() ends when nothing more has been ready for this long."""
 
 
 def message_class(ros_type: str) -> type:
@@ -214,7 +217,10 @@ class RclpyNode:
         if namespace:
             kwargs['namespace'] = namespace
         if not rclpy.ok():
-            rclpy.init(args=argv)  # Jazzy: returns None, not a context manager
+            # No rclpy signal handlers: run_node's own turn SIGINT/SIGTERM into a clean stop,
+            # and rclpy's would also shut the context down at once, before a node could take
+            # what it has already been sent (trainer_node's drain). Jazzy: returns None.
+            rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
             _init_args = argv
         elif argv != _init_args:
             kwargs['cli_args'] = argv
@@ -366,13 +372,17 @@ class RclpyNode:
 
         Stops when nothing is ready or after ``max_s``. Timers run too: destroy them first.
         """
+        if not rclpy.ok():
+            return 0        # the context is gone (an external shutdown): nothing to take
         executor = SingleThreadedExecutor()
         executor.add_node(self._node)
         ran, deadline = 0, time.monotonic() + max_s
         try:
             while rclpy.ok() and time.monotonic() < deadline:
                 try:
-                    handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0.0)
+                    # Not 0: with a zero timeout rclpy's wait reports a subscription ready
+                    # once and then never again, with 29 of 30 samples still queued.
+                    handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=DRAIN_POLL_S)
                 except (TimeoutException, ShutdownException):
                     break
                 handler()
