@@ -304,6 +304,53 @@ def test_the_position_follows_the_moves_sim_node_flew(flown):
         assert max(drift) > 1.0
 
 
+def _fly_with(scn, episodes, inject=None, reorder=False):
+    """Closed loop of SimCore and PolicyCore (es_filtered); ``inject(t)``: events to deliver
+    before slot t's messages; ``reorder``: a start event delivered before the rss it follows."""
+    sim = SimCore(scn, 1, episodes)
+    log = Log()
+    core = PolicyCore(PolicyFactory("es_filtered", start=scn.start, area=scn.area),
+                      warn=log.warn)
+    events, n, moves = sim.begin_episode(), 0, []
+    while events:
+        if reorder:             # each start event ahead of everything else of its batch
+            events = sorted(events, key=lambda e: not (e.kind == "episode"
+                                                       and e.payload["event"] == "start"))
+        move = None
+        for extra in (inject(n) if inject else []):
+            core.on_episode(extra)
+        for e in events:
+            if e.kind == "episode":
+                core.on_episode(e.payload)
+            elif e.kind == "slot":
+                core.on_reward(e.payload.reward)
+                got = core.on_rss(rss_data(e.payload.episode, e.payload.slot, e.payload.rss_dbw,
+                                           e.payload.move), RSS_MOVE_OFFSET)
+                move = got or move
+        n += 1
+        if move is None or not sim.in_episode:
+            break
+        moves.append((move.z, move.theta))
+        events = sim.step(move.z, move.theta)
+    return sim.returns, moves, log
+
+
+def test_a_start_event_of_another_episode_waits_for_that_episode():
+    """Found on the real Jazzy: a start event (`ros2 topic pub`) with horizon 10 in slot 62
+    made policy_node stop answering for good, and the lockstep sim_node re-published its rss
+    forever. Another episode's start applies from that episode's first rss."""
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=30)
+    want, moves, _ = _fly_with(scn, 2)
+    foreign = {"event": "start", "episode": 99, "horizon": 10, "num_users": 2, "max_step": 0,
+               "start": [1e308, 1e308]}
+    got, moves2, log = _fly_with(scn, 2, inject=lambda t: [foreign] if t == 20 else [])
+    assert got == want and moves2 == moves
+    assert "episode_event" in log.keys()
+    # sim_node's own next start, heard ahead of the last rss of the episode before it
+    got, moves3, _ = _fly_with(scn, 2, reorder=True)
+    assert got == want and moves3 == moves
+
+
 def test_a_lost_r0_is_flown_without_at_the_rss_re_publication():
     """R_0 goes out once, before policy_node may have matched sim_node: the re-published
     rss of slot 0 is answered without it (regression: the demo waited forever)."""

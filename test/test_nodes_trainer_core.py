@@ -185,6 +185,28 @@ def test_a_lost_move_shifts_no_later_slot_when_the_rss_carries_it(tmp_path, stat
         assert core.transitions == 18 and core.trainer.episodes == 3 and log.warnings == []
 
 
+def test_a_start_event_of_another_episode_changes_nothing_in_this_one(tmp_path):
+    """A start event of episode 99 (horizon 2) heard in slot 3 of episode 0 (a stray
+    publisher): taken at once it would end episode 0 early (a wrong terminal, its last
+    moves refused); it applies from episode 99's first rss, so the buffer is the clean one."""
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    moves = _moves(12, seed=2)
+    clean = TrainerCore(_cfg(), tmp_path / "clean", resume=False)
+    _fly(SimCore(scn, 1, 2), clean, moves, echo=True)
+    core = TrainerCore(_cfg(), tmp_path / "stray", resume=False)
+    sim = SimCore(scn, 1, 2)
+    _stream(sim, core, sim.begin_episode(), echo=True)
+    for i, move in enumerate(moves):
+        if i == 3:
+            core.on_episode({"event": "start", "episode": 99, "horizon": 2, "max_step": 0.5,
+                             "start": [50.0, 50.0]})
+        core.on_move(*move)
+        _stream(sim, core, sim.step(*move), echo=True)
+    for x, y in zip(_buffer(clean.buffer), _buffer(core.buffer)):
+        np.testing.assert_array_equal(x, y)
+    assert core.transitions == 12 and core.trainer.episodes == 2
+
+
 def test_late_copies_of_a_move_are_not_paired_with_the_next_slot(tmp_path):
     """Every rss comes twice (a retransmission) and policy_node answers both copies; the
     answer to the copy comes after the next rss: the buffer is the clean run's."""

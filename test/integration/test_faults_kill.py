@@ -291,13 +291,48 @@ def test_ctrl_c_during_start_up_is_a_quiet_exit_0(node):
     env = node_env()
     code = (f"import sys; sys.argv[0] = {node!r}; "
             f"from uav_rl_ros.nodes.entry import {node}; sys.exit({node}())")
-    for delay in (0.2, 0.5, 0.9):
+    # Across the start-up (a signal inside cyclonedds' imports once became a RuntimeError
+    # traceback: test_a_signal_inside_the_imports_is_a_clean_stop_not_an_exception).
+    for delay in (0.1, 0.3, 0.5, 0.7, 0.9, 1.1):
         proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
         assert proc.returncode == 0 and "Traceback" not in err, (delay, err)
+
+
+def test_a_signal_inside_the_imports_is_a_clean_stop_not_an_exception(monkeypatch):
+    """Found on the real Jazzy under `ros2 run`: a Ctrl-C while cyclonedds was setting up its
+    classes became 'RuntimeError: Error calling __set_name__' (the handler raised SystemExit
+    there, exit 1), or was swallowed and the node ran on. Here the signal comes at exactly
+    that point of an import: the node is asked to stop, nothing raises."""
+    import importlib
+    import os
+    import types
+
+    from uav_rl_ros.nodes import entry
+    from uav_rl_ros.transport.common import shutdown_event
+
+    class _Descriptor:
+        def __set_name__(self, owner, name):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)              # the handler runs within this call
+
+    def importing(name):
+        type("Model", (), {"field": _Descriptor()})     # as cyclonedds.idl does on import
+        return types.SimpleNamespace(main=lambda: "stopped" if shutdown_event.is_set()
+                                     else "flying")
+
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    monkeypatch.setattr(importlib, "import_module", importing)
+    monkeypatch.setattr(entry, "_signalled", False, raising=False)
+    try:
+        assert entry._run("policy_node") == "stopped"
+    finally:
+        shutdown_event.clear()
+        for s, h in saved.items():
+            signal.signal(s, h)
 
 
 @pytest.mark.parametrize("node,ready", [("sim_node", r"scenario \w+: K ="),

@@ -161,6 +161,8 @@ class EpisodeStart:
     max_step: float | None
     """V in metres per slot, 0 < V <= MAX_STEP_LIMIT."""
     bad: tuple = ()
+    episode: int | None = None
+    """The episode id the event starts (None: not a whole number >= 0)."""
 
 
 MAX_HORIZON = 10 ** 9
@@ -190,8 +192,12 @@ def parse_episode_start(event: dict):
     if max_step is not None and not (_number(max_step) and 0 < max_step <= MAX_STEP_LIMIT):
         bad.append(('max_step', max_step))
         max_step = None
+    episode = event.get('episode')
+    if not (isinstance(episode, int) and not isinstance(episode, bool) and 0 <= episode <= 2**53):
+        episode = None
     return EpisodeStart(None if start is None else (float(start[0]), float(start[1])),
-                        horizon, None if max_step is None else float(max_step), tuple(bad))
+                        horizon, None if max_step is None else float(max_step), tuple(bad),
+                        episode)
 
 
 class LateCopies:

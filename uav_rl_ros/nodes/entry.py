@@ -18,23 +18,35 @@ A node module imports numpy, torch or the middleware before its main can install
 signal handlers of `transport.run_node`; a Ctrl-C in that second used to end in a
 KeyboardInterrupt traceback and exit 130. Here the handlers come first, before any of
 those imports, so a SIGINT or SIGTERM at start-up is the same quiet exit 0 as later.
+
+The handler here only notes the signal. It used to raise SystemExit, which lands at any
+bytecode of those imports: inside cyclonedds' class set-up Python turned it into a
+RuntimeError traceback (exit 1), and where an import swallowed it the node went on
+running with Ctrl-C spent (both seen on the real Jazzy under `ros2 run`).
 """
 import importlib
 import signal
 
+_signalled = False
 
-def _leave(signum, frame):
-    # Ignore the second SIGINT that ros2 launch sends after the terminal's (see
-    # transport.common.ignore_exit_signals; importing transport here would defeat the point).
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, signal.SIG_IGN)
-    raise SystemExit(0)
+
+def _note(signum, frame):
+    global _signalled
+    _signalled = True
 
 
 def _run(module: str):
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, _leave)
-    return importlib.import_module(f'uav_rl_ros.nodes.{module}').main()
+        signal.signal(sig, _note)
+    node = importlib.import_module(f'uav_rl_ros.nodes.{module}')
+    from uav_rl_ros.transport.common import install_signal_handlers, shutdown_event
+
+    # From here a signal asks run_node for a clean stop, which it checks before it builds
+    # the node and before it spins; one that came during the imports does the same.
+    install_signal_handlers()
+    if _signalled:
+        shutdown_event.set()
+    return node.main()
 
 
 def sim_node():

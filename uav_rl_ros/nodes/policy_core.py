@@ -199,6 +199,7 @@ class PolicyCore:
         self._cache = None             # the Move of the newest slot answered
         self._reward = None            # newest /uav/reward not yet paired with an rss
         self._owed = 0                 # rewards still to come for slots taken without theirs
+        self._held = None              # a start event of another episode, for its first rss
         self._pending = None           # (rss, kind) waiting for its reward (rate-based policies)
         self._pending_since = 0.0      # time.monotonic() when it began to wait
         self._warned_wait = None       # key of the last sample check_waiting warned about
@@ -211,6 +212,21 @@ class PolicyCore:
         parsed = parse_episode_start(event)
         if parsed is None:
             return
+        if (parsed.episode is not None and self.last_key is not None
+                and parsed.episode != self.last_key[0] and self.last_key[1] < self.horizon):
+            # Another episode's start, in the middle of this one (another publisher, or its
+            # start ahead of this episode's last rss): it applies from that episode's first
+            # rss. Taken at once, a T below the current slot stopped every answer for good,
+            # and a lockstep sim_node waited for a move forever.
+            if self._held is None or self._held.episode != parsed.episode:
+                self.warn('episode_event', f'/uav/episode start of episode {parsed.episode} '
+                          f'during episode {self.last_key[0]} (slot {self.last_key[1]}): kept '
+                          'for its first /uav/rss')
+            self._held = parsed
+            return
+        self._apply_start(parsed)
+
+    def _apply_start(self, parsed):
         # a random start per episode, when the event names it
         self._start = None if parsed.start is None else np.array(parsed.start)
         bad = dict(parsed.bad)
@@ -289,13 +305,20 @@ class PolicyCore:
             self.warn('rss_users', f'/uav/rss now has {sample.num_users} users, had '
                       f'{self.num_users}: treated as a new episode')
             kind = 'start'
+        if self._held is not None and kind != 'next' and sample.episode == self._held.episode:
+            held, self._held = self._held, None
+            self._apply_start(held)
         self.last_key = sample.key
         self._older = None
         self._pending = None
         reward, self._reward = self._reward, None
         if kind in ('join', 'restart'):
             self._owed = 0             # another run: what the old one owed will not come
-        if sample.slot >= self.horizon:
+        if sample.slot > self.horizon:
+            # No start event of this run matched it: answering keeps the loop flying.
+            self.warn('rss_horizon', f'/uav/rss {sample.key} is beyond the horizon '
+                      f'T = {self.horizon} of the last start event: answering it')
+        elif sample.slot == self.horizon:
             self._window_ok = False    # the episode is over: nothing to answer
             self._owe(reward)
             return None

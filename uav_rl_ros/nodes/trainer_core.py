@@ -108,6 +108,7 @@ class TrainerCore:
         self._rate_state = self.cfg.state in RATE_STATES
         self._early_move = None     # (z, theta) heard before the state it answers was built
         self._echoes = False        # /uav/rss carries the move flown (RSS_MOVE_OFFSET)
+        self._held = None           # a start event of another episode, for its first rss
         self.announced_updates = 0      # updates of the last policy announced
         self.flying_score = None        # validation score of the policy flying (None: unknown)
 
@@ -125,6 +126,15 @@ class TrainerCore:
         parsed = parse_episode_start(event)
         if parsed is None:
             return
+        if (parsed.episode is not None and self._cur is not None
+                and parsed.episode != self._cur[0]):
+            # Another episode's start in the middle of this one: it applies from that
+            # episode's first rss (as in policy_node), not to this episode's last slots.
+            self._held = parsed
+            return
+        self._apply_start(parsed)
+
+    def _apply_start(self, parsed):
         if parsed.start is not None:
             self.start = np.array(parsed.start)    # where the UAV begins: its first probe
         if parsed.horizon is not None:
@@ -295,6 +305,10 @@ class TrainerCore:
             self._take(*self._deferred.popleft())
 
     def _start(self, s: RssSample, heard: int):
+        if self._held is not None and self._held.episode == s.episode:
+            held, self._held = self._held, None
+            self._cur = None
+            self._apply_start(held)
         self._cur = self._action = self._open = None
         self._need_reward = False
         # R_0 is the newest reward heard before this rss; older ones are leftovers.

@@ -184,6 +184,9 @@ def run_node(main_fn, args: list[str] | None = None) -> int:
     restore = install_signal_handlers()
     node = None
     exit_exceptions = (KeyboardInterrupt,)
+    if shutdown_event.is_set():
+        restore()
+        return 0                # stopped while it was starting (nodes.entry): nothing to build
     try:
         built = main_fn(args)
         node = built if hasattr(built, 'spin') else getattr(built, 'node', None)
