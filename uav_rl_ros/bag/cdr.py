@@ -157,10 +157,10 @@ def encode_rss(episode, slot, rss_db, move=None) -> bytes:
     arr = rss_db if isinstance(rss_db, np.ndarray) else np.asarray(rss_db, dtype='<f8')
     if arr.dtype != np.float64 or arr.ndim != 1:
         arr = np.asarray(arr, dtype='<f8').reshape(-1)
-    if move is None:
-        return _rss_prefix_bytes(arr.shape[0]) + _DD.pack(episode, slot) + arr.tobytes()
-    return (_rss_prefix_bytes(arr.shape[0], 4) + _DD.pack(episode, slot)
-            + _DD.pack(float(move[0]), float(move[1])) + arr.tobytes())
+    head = _DD.pack(episode, slot)
+    if move is not None:
+        head += _DD.pack(float(move[0]), float(move[1]))
+    return _rss_prefix_bytes(arr.shape[0], 2 if move is None else 4) + head + arr.tobytes()
 
 
 def encode_point_stamped(x, y, z, *, stamp_ns=0, frame_id='map') -> bytes:

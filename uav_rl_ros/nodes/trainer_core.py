@@ -307,7 +307,6 @@ class TrainerCore:
     def _start(self, s: RssSample, heard: int):
         if self._held is not None and self._held.episode == s.episode:
             held, self._held = self._held, None
-            self._cur = None
             self._apply_start(held)
         self._cur = self._action = self._open = None
         self._need_reward = False
