@@ -22,7 +22,7 @@ import sys
 import pytest
 import yaml
 
-from uav_rl_ros.nodes import policy_node, sim_node, trainer_node
+from uav_rl_ros.nodes import policy_node, recorder_node, replay_node, sim_node, trainer_node
 from uav_rl_ros.scenarios import config_dir
 
 from helpers.nodes import REPO, node_env
@@ -37,6 +37,26 @@ def test_params_file_mirrors_the_declared_defaults(node):
     params = data[f"/**/{node}"]["ros__parameters"]
     assert params == MODULES[node].DEFAULTS
     assert MODULES[node].check_parameters(dict(MODULES[node].DEFAULTS)) is None
+
+
+EVERY_NODE = {**MODULES, "recorder_node": recorder_node, "replay_node": replay_node}
+
+
+def _documented(node: str) -> list[str]:
+    """The parameter names of the node's table in msg_docs/nodes.md, in order."""
+    text = (REPO / "msg_docs" / "nodes.md").read_text()
+    section = text.split(f"\n## {node}\n", 1)[1].split("\n## ", 1)[0]
+    return [line.split("`")[1] for line in section.splitlines() if line.startswith("| `")]
+
+
+@pytest.mark.parametrize("node", sorted(EVERY_NODE))
+def test_every_parameter_is_described_and_documented(node):
+    # `ros2 param describe` shows DESCRIPTIONS; msg_docs/nodes.md lists the same names.
+    mod = EVERY_NODE[node]
+    assert list(mod.DESCRIPTIONS) == list(mod.DEFAULTS)
+    for name, text in mod.DESCRIPTIONS.items():
+        assert text.strip() and "\n" not in text and len(text) <= 100, name
+    assert _documented(node) == list(mod.DEFAULTS)
 
 
 @pytest.mark.parametrize("node, args, fragments", [

@@ -28,6 +28,7 @@ import time
 
 import pytest
 
+from uav_rl_ros.nodes import sim_node
 from uav_rl_ros.wire import cdr, msgs
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
 
@@ -145,6 +146,7 @@ def test_parameter_services_read_only_live_and_typed(wire):
     assert (described["slot_rate"].type, described["slot_rate"].read_only) == (3, True)
     assert (described["retransmit_s"].type, described["retransmit_s"].read_only) == (3, False)
     assert described["scenario"].type == 4
+    assert described["slot_rate"].description == sim_node.DESCRIPTIONS["slot_rate"]
     assert list(client.call("GetParameterTypes", names=["seed", "frame_id"]).types) == [2, 4]
 
     refused = client.set("slot_rate", 2.0)

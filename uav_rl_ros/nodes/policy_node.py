@@ -31,7 +31,7 @@ from .common import bad_parameter, guarded, parse_event, THROTTLE_S
 from .policy_core import POLICIES, PolicyCore, PolicyError, PolicyFactory
 from .. import transport
 
-__all__ = ['DEFAULTS', 'PolicyNode', 'check_parameters', 'main']
+__all__ = ['DEFAULTS', 'DESCRIPTIONS', 'PolicyNode', 'check_parameters', 'main']
 
 DEFAULTS = {
     'policy': 'dpg',
@@ -43,6 +43,17 @@ DEFAULTS = {
     'area': [0.0, 100.0, 0.0, 100.0],
     'horizon': 75,
 }
+DESCRIPTIONS = {
+    'policy': 'dpg (learned), es, es_filtered, hover or random',
+    'checkpoint': "dpg checkpoint file; '' = the shipped default; or a shipped policy's name",
+    'exploration_noise': 'Gaussian std in the normalised action space, for data collection',
+    'seed': "seed of the policy's own randomness (noise, random moves)",
+    'max_step': 'V in metres (the episode start event overrides it)',
+    'start': 'q_0 [x, y], where the UAV takes off',
+    'area': '[xmin, xmax, ymin, ymax] the UAV flies in',
+    'horizon': 'T (the episode start event overrides it)',
+}
+"""What ``ros2 param describe`` says of each parameter (msg_docs/nodes.md says more)."""
 
 
 def check_parameters(v: dict):
@@ -79,7 +90,8 @@ class PolicyNode:
     def __init__(self, args=None):
         self.node = transport.create_node('policy_node', args)
         self.logger = self.node.logger
-        p = self.node.declare_parameters(DEFAULTS, validate=check_parameters)
+        p = self.node.declare_parameters(DEFAULTS, validate=check_parameters,
+                                         descriptions=DESCRIPTIONS)
         area = p['area']
         with bad_parameter('checkpoint', p['checkpoint'], PolicyError):
             factory = PolicyFactory(p['policy'], p['checkpoint'], p['seed'],

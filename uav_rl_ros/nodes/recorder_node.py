@@ -96,6 +96,17 @@ DEFAULTS = {
     'flush_interval_s': 0.5,
     'drop_repeats': True,
 }
+DESCRIPTIONS = {
+    'output': "the file (or bag directory); '' = tracking_<date>_<time>.mcap",
+    'bag_dir': 'write a bag directory with metadata.yaml, as ros2 bag record',
+    'record_path': 'also record /uav/path',
+    'record_markers': 'also record /users/markers',
+    'overwrite': 'replace an existing file',
+    'compression': 'chunk compression: zstd, lz4 or none',
+    'flush_interval_s': 'a chunk is written at the latest this long after its first message',
+    'drop_repeats': 'leave out a /uav/rss identical to the one before (a retransmission)',
+}
+"""What ``ros2 param describe`` says of each parameter (msg_docs/nodes.md says more)."""
 
 
 def _check(values):
@@ -195,7 +206,7 @@ class RecorderNode:
     def __init__(self, args=None):
         self.node = transport.create_node('recorder_node', args)
         self.logger = self.node.logger
-        p = self.node.declare_parameters(DEFAULTS, validate=_check)
+        p = self.node.declare_parameters(DEFAULTS, validate=_check, descriptions=DESCRIPTIONS)
         wanted = [t for t in TOPICS
                   if not (t[0] == 'uav/path' and not p['record_path'])
                   and not (t[0] == 'users/markers' and not p['record_markers'])]

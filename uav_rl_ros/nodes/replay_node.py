@@ -52,6 +52,15 @@ __all__ = ['ReplayNode', 'main', 'publisher_qos']
 
 DEFAULTS = {'bag': '', 'rate': 1.0, 'loop': False, 'delay': 1.0, 'wait_subscribers': 0,
             'topics': ['']}
+DESCRIPTIONS = {
+    'bag': 'a .mcap file or a bag directory (required)',
+    'rate': 'playback speed (0 = as fast as possible)',
+    'loop': 'start again at the end',
+    'delay': 'seconds before the first message',
+    'wait_subscribers': 'also wait until every topic has this many subscribers',
+    'topics': "replay only these recorded topic names ([''] = all)",
+}
+"""What ``ros2 param describe`` says of each parameter (msg_docs/nodes.md says more)."""
 # Played as fast as possible, a reliable keep-last-10 writer overwrites samples a
 # subscriber has not acknowledged yet; a deeper writer history loses none of them.
 # (History depth takes no part in QoS matching.)
@@ -105,7 +114,7 @@ class ReplayNode:
     def __init__(self, args=None):
         self.node = transport.create_node('replay_node', args)
         self.logger = self.node.logger
-        p = self.node.declare_parameters(DEFAULTS, validate=_check)
+        p = self.node.declare_parameters(DEFAULTS, validate=_check, descriptions=DESCRIPTIONS)
         self.rate, self.loop, self.delay = p['rate'], p['loop'], p['delay']
         self.wait_subscribers = p['wait_subscribers']
         with bad_parameter('bag', p['bag'], BagError):

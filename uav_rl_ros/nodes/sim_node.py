@@ -47,7 +47,7 @@ from .sim_core import SimCore
 from .. import transport
 from ..scenarios import load_scenario, ScenarioError
 
-__all__ = ['DEFAULTS', 'SimNode', 'check_parameters', 'main']
+__all__ = ['DEFAULTS', 'DESCRIPTIONS', 'SimNode', 'check_parameters', 'main']
 
 DEFAULTS = {
     'scenario': 'heterogeneous',
@@ -70,6 +70,17 @@ A node's endpoints match one by one, and slot 0's /uav/reward (R_0, published on
 to a policy whose reward reader is not matched yet (not every policy has one to wait for)."""
 EXIT_DELAY_S = 0.5
 """exit_when_done waits this long so the last samples reach their readers."""
+DESCRIPTIONS = {
+    'scenario': 'built-in scenario name or a scenario YAML/JSON file',
+    'seed': 'seed of the user draws and the channel, as uav-rl eval --seed',
+    'episodes': 'episodes to fly; 0 = forever',
+    'clock': 'lockstep (a slot per move) or realtime (a timer at slot_rate)',
+    'slot_rate': 'Hz; lockstep: a cap (0 = as fast as moves come); realtime: the tick rate',
+    'retransmit_s': 'lockstep: re-publish the waiting /uav/rss after this long (0 = never)',
+    'frame_id': 'frame of /uav/pose, /uav/path and /users/markers',
+    'exit_when_done': 'exit once the episodes are flown, instead of idling',
+}
+"""What ``ros2 param describe`` says of each parameter (msg_docs/nodes.md says more)."""
 LIVE = ('frame_id', 'retransmit_s', 'exit_when_done')
 """Parameters ``ros2 param set`` changes while sim_node runs; the rest are read-only."""
 CLOCK_SOURCE = ('sim_node is the simulation clock (it publishes /clock); set use_sim_time '
@@ -114,7 +125,8 @@ class SimNode:
         self.logger = self.node.logger
         self.node.refuse_sim_time(CLOCK_SOURCE)
         p = self.node.declare_parameters(DEFAULTS, validate=check_parameters, live=LIVE,
-                                         on_change=self._on_parameters)
+                                         on_change=self._on_parameters,
+                                         descriptions=DESCRIPTIONS)
         self.params = p
         scn = load_scenario(p['scenario'])
         self.scenario = scn

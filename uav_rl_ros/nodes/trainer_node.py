@@ -34,7 +34,7 @@ from .common import bad_parameter, guarded, parse_event, THROTTLE_S
 from .. import transport
 from ..scenarios import config_dir
 
-__all__ = ['DEFAULTS', 'TrainerNode', 'check_parameters', 'main']
+__all__ = ['DEFAULTS', 'DESCRIPTIONS', 'TrainerNode', 'check_parameters', 'main']
 
 DEFAULTS = {
     'config': '',
@@ -44,6 +44,15 @@ DEFAULTS = {
     'resume': True,
     'flying_policy': 'dpg',
 }
+DESCRIPTIONS = {
+    'config': "TrainConfig YAML; '' = the package's config/train_default.yaml",
+    'out_dir': 'where checkpoint.safetensors and policy.safetensors go',
+    'checkpoint_every_s': 'write both files and announce the policy this often, and at exit',
+    'logs_dir': 'MCAP tracking runs to pre-fill the replay buffer from',
+    'resume': 'continue from out_dir/checkpoint.safetensors if present',
+    'flying_policy': "the policy flown before the first announcement (dpg, dpg:FILE or '')",
+}
+"""What ``ros2 param describe`` says of each parameter (msg_docs/nodes.md says more)."""
 
 
 QUEUE_DEPTH = 1000
@@ -94,7 +103,8 @@ class TrainerNode:
 
         self.node = transport.create_node('trainer_node', args)
         self.logger = self.node.logger
-        p = self.node.declare_parameters(DEFAULTS, validate=check_parameters)
+        p = self.node.declare_parameters(DEFAULTS, validate=check_parameters,
+                                         descriptions=DESCRIPTIONS)
         config = p['config'] or default_config()
         with bad_parameter('config', config, ConfigError):
             cfg = TrainConfig.from_yaml(config)
