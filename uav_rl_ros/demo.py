@@ -74,11 +74,28 @@ def _exited_early(name: str, rc: int, log: Path) -> CliError:
                     f"(log: {log})", code=2 if rc == 2 else 1)
 
 
+def output_stems(scenarios: list[str]) -> list[str]:
+    """Return the file name (no suffix) of each scenario's outputs in the output folder.
+
+    A built-in's name, a scenario file's stem: a file path as given would put the outputs
+    next to the scenario file, not in --out. Repeated stems get -2, -3, ...
+    """
+    stems: list[str] = []
+    for s in scenarios:
+        base = Path(s).stem
+        name, i = base, 2
+        while name in stems:
+            name, i = f"{base}-{i}", i + 1
+        stems.append(name)
+    return stems
+
+
 def fly_recorded_episode(out: Path, scenario: str, seed: int, checkpoint: str, env: dict,
-                         timeout: float) -> Path:
+                         timeout: float, stem: str | None = None) -> Path:
     """Run recorder, policy and sim nodes for one episode; returns the MCAP path."""
-    bag = out / f"{scenario}.mcap"
-    logs = {name: open(out / f"{scenario}.{name}.log", "w")
+    stem = stem or output_stems([scenario])[0]
+    bag = out / f"{stem}.mcap"
+    logs = {name: open(out / f"{stem}.{name}.log", "w")
             for name in ("recorder", "policy", "sim")}
     procs = {}
     try:
@@ -105,17 +122,17 @@ def fly_recorded_episode(out: Path, scenario: str, seed: int, checkpoint: str, e
             for name in ("policy", "recorder"):   # a helper that died cannot be waited out
                 if procs[name].poll() is not None:
                     raise _exited_early(name, procs[name].returncode,
-                                        out / f"{scenario}.{name}.log")
+                                        out / f"{stem}.{name}.log")
             if time.monotonic() > deadline:
                 raise CliError(f"demo: the {scenario} episode did not finish within {timeout:g} s "
                                f"(logs in {out})", code=1)
             time.sleep(0.05)
         for name in ("policy", "recorder"):
             if procs[name].poll() is not None:
-                raise _exited_early(name, procs[name].returncode, out / f"{scenario}.{name}.log")
+                raise _exited_early(name, procs[name].returncode, out / f"{stem}.{name}.log")
         if rc != 0:
             raise CliError(f"demo: sim_node failed with exit code {rc} "
-                           f"(see {out / f'{scenario}.sim.log'})", code=1)
+                           f"(see {out / f'{stem}.sim.log'})", code=1)
     finally:
         for p in procs.values():
             _stop(p)
@@ -124,39 +141,66 @@ def fly_recorded_episode(out: Path, scenario: str, seed: int, checkpoint: str, e
     return bag
 
 
-def analyse_bag(bag: Path, scenario: str, seed: int, out: Path) -> dict:
-    """J, trajectory and per-slot rates from the bag; optimal and es on the recorded truth."""
+def analyse_bag(bag: Path, scenario: str, seed: int, out: Path, stem: str | None = None) -> dict:
+    """J, trajectory and per-slot rates from the bag; optimal and es on the recorded truth.
+
+    Scored as `uav-rl replay` scores the bag (and `uav-rl eval` the seed): the episode's own
+    start, its large-scale channel rebuilt from the truth's draw record, and J the
+    large-scale rate summed (the end event's return where the readings are noisy).
+    """
     from .bag.tracking import read_tracking_run
     from .baselines import make_baseline
-    from .evaluate import OptimalReplay, eval_users, optimal_episode, rollout
+    from .commands.replay import episode_draw, episode_optimum, episode_return, truth_arrays
+    from .evaluate import OptimalReplay, eval_users, rollout
     from .plots import rate_figure, trajectory_figure
     from .scenarios import UserDraw, load_scenario
 
+    stem = stem or output_stems([scenario])[0]
     episodes = [e for e in read_tracking_run(bag) if e.complete]
     if not episodes:
         raise CliError(f"demo: {bag} holds no complete episode", code=1)
     ep = episodes[0]
-    truth = ep.truth
-    scn = load_scenario(scenario)
-    tracks, powers = np.asarray(truth["users"], float), np.asarray(truth["powers"], float)
-    users = UserDraw(tracks[None], powers[None])
-    expected = eval_users(scn, 1, seed)
-    same_users = bool(np.allclose(expected.tracks, users.tracks)
-                      and np.allclose(expected.powers, users.powers))
-    j_opt, q_opt = optimal_episode(scn, tracks, powers)
+    got = truth_arrays(ep)
+    if got is None:
+        raise CliError(f"demo: {bag} holds no usable truth record for its episode", code=1)
+    scn, tracks, powers = got          # the recorded scenario, with the episode's start
+    one = episode_draw(ep.truth, scn)  # its users, start and channel draw, from the seed
+    if isinstance(one, str):
+        # No draw record (nothing is drawn per episode on this channel): the users are the
+        # recorded ones; they should be those of the seed.
+        if scn.channel.needs_episode_draw:
+            raise CliError(f"demo: {bag}: the episode's channel cannot be rebuilt ({one})",
+                           code=1)
+        expected = eval_users(load_scenario(scenario), 1, seed)
+        # The start given, not left to the scenario: a recorded 'start: uniform' would draw
+        # another one in the sim.
+        one = UserDraw(tracks[None], powers[None], starts=np.asarray(scn.start, float)[None])
+        same_users = bool(np.allclose(expected.tracks, one.tracks)
+                          and np.allclose(expected.powers, one.powers)
+                          and np.allclose(expected.start_points(load_scenario(scenario)),
+                                          one.start_points(scn)))
+    else:
+        same_users = True
+    users = one
+    start = users.start_points(scn)[0]
+    j_opt, q_opt, _, _ = episode_optimum(ep, scn, tracks, powers)
     opt = rollout(OptimalReplay(q_opt[None], scn.max_step), scn, users, seed)
     es = rollout(make_baseline("es", scn, seed), scn, users, seed)
-    pose = np.vstack([np.asarray(scn.start, float), ep.pose[1:]])
-    rewards = {"dpg": ep.reward, "es": es.rewards[0], "optimal": opt.rewards[0]}
-    j = {"dpg": float(np.sum(ep.reward)), "es": float(es.returns[0]), "optimal": float(j_opt)}
+    pose = np.vstack([start, ep.pose[1:]])
+    # The per-slot rate J sums: the readings where they are exact, else the flown path's
+    # large-scale rate (noisy readings are not what J counts).
+    flown = rollout(OptimalReplay(pose[None], scn.max_step), scn, users, seed).rewards[0]
+    dpg_rate = ep.reward if scn.channel.is_deterministic else flown
+    rewards = {"dpg": dpg_rate, "es": es.rewards[0], "optimal": opt.rewards[0]}
+    j = {"dpg": float(episode_return(ep)), "es": float(es.returns[0]), "optimal": float(j_opt)}
     title = {"heterogeneous": "Fig. 4: heterogeneous users",
              "two-stage": "Fig. 5: two-stage mobile users",
              "homogeneous": "Fig. 3: homogeneous users"}.get(scenario, scenario)
     switch = scn.mobility.switch_slot if scn.mobility.model == "two_stage" else None
-    traj_png = trajectory_figure(out / f"{scenario}.png", f"{title}, flown over DDS (seed {seed})",
+    traj_png = trajectory_figure(out / f"{stem}.png", f"{title}, flown over DDS (seed {seed})",
                                  {"optimal": q_opt, "dpg": pose, "es": es.trajectories[0]}, tracks,
-                                 scn.start, scn.area, j, switch)
-    rate_png = rate_figure(out / f"{scenario}_rate.png", f"{title}: per-slot sum rate", rewards)
+                                 start, scn.area, j, switch)
+    rate_png = rate_figure(out / f"{stem}_rate.png", f"{title}: per-slot sum rate", rewards)
     return {"scenario": scenario, "seed": seed, "bag": str(bag), "slots": int(len(ep.slot) - 1),
             "users_match_eval_seed": same_users, "end_event_return": ep.ret,
             "policies": {name: {"return": j[name], "ratio": j[name] / j["optimal"]} for name in j},
@@ -208,14 +252,14 @@ def _run(args) -> int:
     env.setdefault("UAV_RL_PROGRESS", "0")
     results = []
     t0 = time.monotonic()
-    for s in scenarios:
+    for s, stem in zip(scenarios, output_stems(scenarios)):
         own = None if path else scenario_policy_path(s)   # the policy trained on this scenario
         ckpt = os.path.abspath(path) if path else str(own or "")
         which = Path(ckpt).name if ckpt else "default.safetensors"
         print(f"flying {s} with {which} (sim_node + policy_node + recorder_node over DDS) ...",
               file=sys.stderr, flush=True)
-        bag = fly_recorded_episode(out, s, args.seed, ckpt, env, args.timeout)
-        results.append(analyse_bag(bag, s, args.seed, out))
+        bag = fly_recorded_episode(out, s, args.seed, ckpt, env, args.timeout, stem)
+        results.append(analyse_bag(bag, s, args.seed, out, stem))
     summary = {"seed": args.seed, "policy": args.policy, "wall_s": round(time.monotonic() - t0, 1),
                "results": results}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))

@@ -84,6 +84,57 @@ def test_demo_default_two_scenarios(tmp_path):
     _check(out, stdout, ["heterogeneous", "two-stage"])
 
 
+SCENARIO_FILES = {
+    # a channel drawn per episode: the truth's draw record rebuilds it
+    "shadowed": """\
+name: uni_shadow
+area: [[0, 100], [0, 100]]
+start: uniform
+horizon: 30
+users: {count: 6, region: [[20, 80], [20, 80]], powers: 1.0}
+channel: {shadowing: {model: correlated, std_db: 4, decorrelation_m: 50}, rate_noise_std_rel: 0.03}
+""",
+    # nothing drawn per episode, but a drawn start and noisy readings
+    "faded": """\
+name: uni_fading
+area: [[0, 100], [0, 100]]
+start: uniform
+horizon: 30
+users: {count: 6, region: [[20, 80], [20, 80]], powers: 1.0}
+channel: {fading: rayleigh, fading_samples: 100, rss_noise_std_db: 1, rate_noise_std_rel: 0.03}
+""",
+}
+
+
+@pytest.mark.parametrize("case", sorted(SCENARIO_FILES))
+def test_demo_scores_its_episode_as_eval_does(tmp_path, case):
+    # A drawn start, a channel drawn per episode (correlated shadowing) and a noisy rate: the
+    # demo crashed on the draw, scored es and the optimum from the scenario's default start
+    # and summed the noisy readings for dpg; and a scenario file given by its path put every
+    # output next to that file instead of in --out.
+    from uav_rl_ros.baselines import make_baseline
+    from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
+    from uav_rl_ros.policy_registry import make_policy
+    from uav_rl_ros.scenarios import load_scenario
+
+    path = tmp_path / "uni.yaml"
+    path.write_text(SCENARIO_FILES[case])
+    out, _ = _run_demo(tmp_path, "--scenario", str(path), "--seed", "2")
+    (r,) = json.loads((out / "summary.json").read_text())["results"]
+    scn = load_scenario(str(path))
+    users = eval_users(scn, 1, 2)
+    got = {p: v["return"] for p, v in r["policies"].items()}
+    assert r["users_match_eval_seed"]
+    assert got["optimal"] == pytest.approx(optimal_returns(scn, users)[0][0], rel=1e-9)
+    assert got["es"] == pytest.approx(rollout(make_baseline("es", scn, 2), scn, users, 2)
+                                      .returns[0], rel=1e-9)
+    assert got["dpg"] == pytest.approx(r["end_event_return"], rel=1e-9)
+    assert got["dpg"] == pytest.approx(rollout(make_policy("dpg", scn, 0), scn, users, 2)
+                                       .returns[0], rel=1e-6)
+    assert {f.name for f in out.iterdir()} >= {"uni.mcap", "uni.png", "uni_rate.png"}
+    assert not list(tmp_path.glob("uni.yaml.*"))
+
+
 def test_demo_bad_policy_is_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "demo", "--policy", "dpg:/no/such.safetensors",
                         "--out", str(tmp_path / "d")], capture_output=True, text=True, timeout=60)

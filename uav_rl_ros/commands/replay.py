@@ -88,7 +88,7 @@ def truth_scenario(truth: dict):
     return scn
 
 
-def _truth_arrays(ep):
+def truth_arrays(ep):
     """(scenario, tracks (T+1, K, 2), powers (K,)) of an episode, or None."""
     truth = ep.truth
     if not truth:
@@ -218,7 +218,7 @@ def _noisy_readings(ep) -> bool:
     return scn is not None and not scn.channel.is_deterministic
 
 
-def _episode_return(ep):
+def episode_return(ep):
     """J: the recorded rewards summed, or the end event's return where they are noisy.
 
     Where the readings carry fading or noise, their sum is not J: the end event's return
@@ -253,10 +253,10 @@ def analyse(episodes, *, optimum: bool = True, bar=None) -> list[dict]:
     for ep in episodes:
         row = {'episode': ep.episode, 'slots': max(len(ep.slot) - 1, 0),
                'horizon': ep.horizon, 'num_users': ep.num_users, 'complete': bool(ep.complete),
-               'return': _episode_return(ep), 'end_return': ep.ret,
+               'return': episode_return(ep), 'end_return': ep.ret,
                'optimal_return': None, 'ratio': None, 'truth': ep.truth_record is not None,
                'yardstick': None, 'flown_return': None}
-        got = _truth_arrays(ep) if ep.complete and optimum else None
+        got = truth_arrays(ep) if ep.complete and optimum else None
         if got is not None:
             scn, tracks, powers = got
             j_opt, _, row['yardstick'], draw = episode_optimum(ep, scn, tracks, powers, blocks)
@@ -330,7 +330,7 @@ def _plot(path, episodes, rows, index, bag_path) -> Path:
     if not 0 <= index < len(episodes):
         raise CliError(f'--episode {index}: the run has episodes 0..{len(episodes) - 1}')
     ep, row = episodes[index], rows[index]
-    got = _truth_arrays(ep)
+    got = truth_arrays(ep)
     if got is None:
         raise CliError(f'--plot: episode index {index} (id {ep.episode}) has no recorded truth '
                        f'(users and scenario) to draw')
