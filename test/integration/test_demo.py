@@ -84,29 +84,24 @@ def test_demo_default_two_scenarios(tmp_path):
     _check(out, stdout, ["heterogeneous", "two-stage"])
 
 
-SCENARIO_FILES = {
+SCENARIO_FILE = """\
+name: uniform_start
+area: [[0, 100], [0, 100]]
+start: uniform
+horizon: 30
+users: {count: 6, region: [[20, 80], [20, 80]], powers: 1.0}
+"""
+CHANNELS = {
     # a channel drawn per episode: the truth's draw record rebuilds it
-    "shadowed": """\
-name: uni_shadow
-area: [[0, 100], [0, 100]]
-start: uniform
-horizon: 30
-users: {count: 6, region: [[20, 80], [20, 80]], powers: 1.0}
-channel: {shadowing: {model: correlated, std_db: 4, decorrelation_m: 50}, rate_noise_std_rel: 0.03}
-""",
-    # nothing drawn per episode, but a drawn start and noisy readings
-    "faded": """\
-name: uni_fading
-area: [[0, 100], [0, 100]]
-start: uniform
-horizon: 30
-users: {count: 6, region: [[20, 80], [20, 80]], powers: 1.0}
-channel: {fading: rayleigh, fading_samples: 100, rss_noise_std_db: 1, rate_noise_std_rel: 0.03}
-""",
+    "shadowed": "{shadowing: {model: correlated, std_db: 4, decorrelation_m: 50}, "
+                "rate_noise_std_rel: 0.03}",
+    # nothing drawn per episode, but noisy readings
+    "faded": "{fading: rayleigh, fading_samples: 100, rss_noise_std_db: 1, "
+             "rate_noise_std_rel: 0.03}",
 }
 
 
-@pytest.mark.parametrize("case", sorted(SCENARIO_FILES))
+@pytest.mark.parametrize("case", sorted(CHANNELS))
 def test_demo_scores_its_episode_as_eval_does(tmp_path, case):
     # A drawn start, a channel drawn per episode (correlated shadowing) and a noisy rate: the
     # demo crashed on the draw, scored es and the optimum from the scenario's default start
@@ -118,7 +113,7 @@ def test_demo_scores_its_episode_as_eval_does(tmp_path, case):
     from uav_rl_ros.scenarios import load_scenario
 
     path = tmp_path / "uni.yaml"
-    path.write_text(SCENARIO_FILES[case])
+    path.write_text(SCENARIO_FILE + f"channel: {CHANNELS[case]}\n")
     out, _ = _run_demo(tmp_path, "--scenario", str(path), "--seed", "2")
     (r,) = json.loads((out / "summary.json").read_text())["results"]
     scn = load_scenario(str(path))
