@@ -68,6 +68,22 @@ def main(argv=None) -> int:
     p.add_argument("--state", default="pooled")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
+    from uav_rl_ros.features import STATES
+    from uav_rl_ros.scenarios import ScenarioError, load_scenario
+    try:
+        load_scenario(args.scenario)
+        why = None
+    except ScenarioError as exc:
+        why = f"--scenario {args.scenario!r}: {exc}"
+    small = [n for n in args.num_envs if n < 1]
+    why = why or (f"--num-envs {small[0]}: need at least 1" if small else
+                  f"--steps {args.steps}: need at least 1" if args.steps < 1 else
+                  f"--repeats {args.repeats}: need at least 1" if args.repeats < 1 else
+                  f"--state {args.state!r}: one of {', '.join(STATES)}"
+                  if args.state not in STATES else None)
+    if why:
+        print(f"bench_env: {why}", file=sys.stderr)
+        return 2
     rows = []
     for n in args.num_envs:
         row = {"num_envs": n}

@@ -26,6 +26,7 @@ problem for that T (the first-call time is printed separately).
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import numpy as np
@@ -80,12 +81,24 @@ def main():
     ap.add_argument("--solvers", default="CLARABEL,SCS")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    for solver in args.solvers.split(","):
+    import cvxpy as cp
+    solvers = args.solvers.split(",")
+    unknown = [s for s in solvers if s not in cp.installed_solvers()]
+    why = (f"--draws {args.draws}: need at least 1" if args.draws < 1 else
+           f"--large-draws {args.large_draws}: need at least 1" if args.large_draws < 1 else
+           f"--seed {args.seed}: must be >= 0" if args.seed < 0 else
+           f"--solvers: {unknown[0]!r} is not installed ({', '.join(cp.installed_solvers())})"
+           if unknown else None)
+    if why:
+        print(f"bench_optimal: {why}", file=sys.stderr)
+        return 2
+    for solver in solvers:
         run("T=75 K=15 paper", paper_draw, args.draws, solver, args.seed)
         run("T=75 K=15 wide b=3", wide_draw, args.draws, solver, args.seed)
         run("T=300 K=100 paper", large_paper_draw, args.large_draws, solver, args.seed)
         run("T=300 K=100 wide", large_spread_draw, args.large_draws, solver, args.seed)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

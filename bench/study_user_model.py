@@ -230,25 +230,35 @@ def held_out() -> list[dict]:
     ]
 
 
+DEFAULT_CASES = ("fading_M100,fading_M10,rate_noise5pct,rss_noise1.0dB,homogeneous/identity,"
+                 "heterogeneous/identity,two-stage/identity,shadow4dB_50m,"
+                 "fading_M100_pathloss3,fading_M100_altitude60")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--cases", default="fading_M100,fading_M10,rate_noise5pct,rss_noise1.0dB,"
-                    "homogeneous/identity,heterogeneous/identity,two-stage/identity,"
-                    "shadow4dB_50m,fading_M100_pathloss3,fading_M100_altitude60")
-    ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--cases", default=DEFAULT_CASES,
+                    help="comma-separated case names: any of bench_robust.py's suite but "
+                         "K_varies, and " + ", ".join(c["name"] for c in held_out())
+                         + f" (default: {DEFAULT_CASES})")
+    ap.add_argument("--episodes", type=int, default=20,
+                    help="seeded episodes per case (default 20)")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the episodes (default 1)")
     ap.add_argument("--known-exponent", action="store_true",
                     help="give the model the scenario's path-loss exponent")
     ap.add_argument("--always", action="store_true", help="fly the model from three points on")
     a = ap.parse_args(argv)
-    if a.episodes < 2:
-        print(f"study_user_model: --episodes {a.episodes}: need at least 2", file=sys.stderr)
+    why = (f"--episodes {a.episodes}: need at least 2" if a.episodes < 2 else
+           f"--seed {a.seed}: must be >= 0" if a.seed < 0 else None)
+    if why:
+        print(f"study_user_model: {why}", file=sys.stderr)
         return 2
-    wanted = a.cases.split(",")
+    wanted = [n for n in a.cases.split(",") if n.strip()]
     known = {c["name"]: c for c in suite() + held_out() if not c["counts"]}
-    bad = [n for n in wanted if n not in known]
+    bad = [n for n in wanted if n not in known] or ([] if wanted else [a.cases])
     if bad:
-        print(f"study_user_model: --cases: no case {bad[0]!r}", file=sys.stderr)
+        print(f"study_user_model: --cases: no case {bad[0]!r}; the cases: {', '.join(known)}",
+              file=sys.stderr)
         return 2
     print("| case | es_filtered | user model | difference (s.e.) | slots on the model |")
     print("|---|---|---|---|---|")

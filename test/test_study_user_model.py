@@ -51,7 +51,9 @@ def test_clean_rss_localises_every_user_and_the_exponent(study, exponent):
 
 
 @pytest.mark.parametrize("args, word", [(["--cases", "nope"], "'nope'"),
-                                        (["--episodes", "1"], "--episodes 1")])
+                                        (["--cases", ","], "','"),
+                                        (["--episodes", "1"], "--episodes 1"),
+                                        (["--seed", "-1"], "--seed -1")])
 def test_bad_arguments_get_one_line_and_exit_2(args, word):
     proc = subprocess.run([sys.executable, str(STUDY), *args], capture_output=True, text=True,
                           timeout=120)
