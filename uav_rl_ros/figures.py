@@ -50,8 +50,12 @@ def scenario_figures(out: Path, scenario_name: str, stem: str, title: str, seed:
                                                    float(ro.returns[0]))
     switch = scn.mobility.switch_slot if scn.mobility.model == "two_stage" else None
     start = scn.start if users.starts is None else users.starts[0]     # start: uniform draws it
-    trajectory_figure(out / f"{stem}.png", f"{title} (seed {seed})", trajs, users.tracks[0],
-                      start, scn.area, returns, switch)
+    # Name a policy flown under another spec than its label (dpg:two-stage on two-stage).
+    other = [f"{n} = {spec}" for n in policies
+             if (spec := (policy_specs or {}).get(n, n)) != n]
+    label = f"{title} (seed {seed}{''.join('; ' + o for o in other)})"
+    trajectory_figure(out / f"{stem}.png", label, trajs, users.tracks[0], start, scn.area,
+                      returns, switch)
     rate_figure(out / f"{stem}_rate.png", f"{title}: per-slot sum rate", rates)
     return returns
 
@@ -128,7 +132,7 @@ def _run(args) -> int:
     except OSError as e:
         raise CliError(f"--out {str(out)!r}: cannot create the folder: "
                        f"{e.strerror or e}") from None
-    summary = {}
+    summary, flown = {}, {}     # flown: scenario -> the dpg spec flown, where not plain dpg
     try:
         from .learner.agent import scenario_policy_path
     except ImportError:
@@ -140,6 +144,8 @@ def _run(args) -> int:
             stem = _stem(own.name)
             summary[own.name] = scenario_figures(out, own, stem, own.name, args.seed,
                                                  policy_specs={"dpg": args.policy})
+            if args.policy != "dpg":
+                flown[own.name] = args.policy
             # Its own large-scale channel beside the paper's path loss.
             rss_map_figure(out / f"{stem}_rss_map.png", own, args.seed, channel_params={})
     else:
@@ -149,6 +155,8 @@ def _run(args) -> int:
                     else args.policy)
             summary[scn] = scenario_figures(out, scn, stem, title, args.seed,
                                             policy_specs={"dpg": spec})
+            if spec != "dpg":
+                flown[scn] = spec
         # A non-default channel, as the UAV meets it: the RSS map of one episode.
         rss_map_figure(out / "rss_map_correlated_shadowing.png", "heterogeneous", args.seed)
     curves, margins = {}, {}
@@ -168,7 +176,9 @@ def _run(args) -> int:
     (out / "figures.json").write_text(json.dumps(summary, indent=1))
     for scn, js in summary.items():
         opt = js["optimal"]
-        print(f"{scn:14s} " + "  ".join(f"{k} J={v:.4f} ({v / opt:.3f})" for k, v in js.items()))
+        label = {"dpg": flown[scn]} if scn in flown else {}
+        print(f"{scn:14s} " + "  ".join(f"{label.get(k, k)} J={v:.4f} ({v / opt:.3f})"
+                                        for k, v in js.items()))
     print(f"figures in {out}/")
     return 0
 

@@ -156,3 +156,6 @@ def test_figures_fly_the_shipped_policy_of_each_scenario(tmp_path):
     want = {spec: rollout(make_policy(spec, scn, 2), scn, users, 2).returns[0] for spec in ("dpg:two-stage", "dpg")}
     assert js["two-stage"]["dpg"] == pytest.approx(want["dpg:two-stage"], rel=1e-9)
     assert want["dpg:two-stage"] != pytest.approx(want["dpg"], rel=1e-6)
+    # ... and says so: the printed row names the policy flown, the others fly plain dpg.
+    rows = {line.split()[0]: line for line in r.stdout.splitlines() if " J=" in line}
+    assert " dpg:two-stage J=" in rows["two-stage"] and " dpg J=" in rows["heterogeneous"]
