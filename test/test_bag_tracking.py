@@ -296,3 +296,30 @@ def test_moves_carried_by_the_rss_survive_a_lost_twist(tmp_path):
             if conn.topic == '/uav/rss':
                 msg = store.deserialize_cdr(raw, conn.msgtype)
                 assert msg.layout.data_offset == 4 and len(msg.data) == 4 + 15
+
+
+@pytest.mark.parametrize('stray', [
+    cdr.encode_float64_multiarray([]),                       # ros2 topic pub ... '{}'
+    cdr.encode_float64_multiarray([1.0, 2.0, 3.0]),          # no [episode, slot] prefix
+    cdr.encode_float64_multiarray([float('nan'), 0.0, -80.0], data_offset=2),
+    b'\x00\x01\x00\x00garbage',                              # not CDR of the type at all
+])
+@pytest.mark.parametrize('first', [False, True])
+def test_a_stray_rss_message_is_skipped_not_fatal(tmp_path, caplog, stray, first):
+    # One malformed /uav/rss (a stray `ros2 topic pub`) made the whole bag unreadable: an
+    # IndexError from uav-rl replay and trainer_node's logs_dir; first in the bag, its
+    # layout decided how every other message was read.
+    path = tmp_path / 'run.mcap'
+    with _our_bag(path) as w:
+        run = Run(w.write)
+        if first:
+            run.send('uav/rss', stray)
+        run.episode(0, metadata=w.add_metadata)
+        run.send('uav/rss', stray)
+        run.episode(1, metadata=w.add_metadata)
+    with caplog.at_level('WARNING', logger='uav_rl_ros.bag'):
+        episodes = read_tracking_run(path)
+    assert [e.episode for e in episodes] == [0, 1] and all(e.complete for e in episodes)
+    for ep, truth in zip(episodes, run.episodes):
+        _check(ep, truth)
+    assert 'skipped' in caplog.text and '/uav/rss' in caplog.text

@@ -409,7 +409,9 @@ def test_hot_reload_switches_and_a_bad_file_keeps_the_old_policy(ckpts, tmp_path
     junk = tmp_path / "junk.safetensors"
     junk.write_bytes(b"not a checkpoint")
     assert not core.reload(str(junk)) and not core.reload(str(tmp_path / "missing"))
-    assert log.keys() == ["reload", "reload"] and core.factory.checkpoint == str(ckpts[0])
+    # One warning key per path: a throttle on one key hid a second failure's line.
+    assert log.keys() == [f"reload:{junk}", f"reload:{tmp_path / 'missing'}"]
+    assert core.factory.checkpoint == str(ckpts[0])
     assert _zt(_feed(core, 0, [3], rows[3:])) == _zt(_feed(plain, 0, [3], rows[3:]))
     assert core.reload(str(ckpts[1])) and "loaded checkpoint" in log.infos[-1]
     assert core.policy.window.slot == 3          # the window carried over, no restart
@@ -506,3 +508,18 @@ def test_the_last_reward_of_an_episode_is_not_the_next_episodes_r0(name):
             break
         events = sim.step(move.z, move.theta)
     assert js == pytest.approx(list(want), rel=1e-9)
+
+
+def test_an_empty_or_unreadable_announcement_keeps_the_policy_flown(ckpts, tmp_path):
+    # An empty path loaded the shipped default in place of -p checkpoint (silently: the log
+    # named a blank path); a 5000-character one raised an OSError the callback's guard
+    # reported with the whole path.
+    core, log = _core("dpg", ckpts[0])
+    assert not core.reload("") and not core.reload("  ")
+    assert core.factory.checkpoint == str(ckpts[0]) and not log.infos
+    assert all("empty path" in text for _, text in log.warnings)
+    long = "/tmp/" + "x" * 5000 + ".safetensors"
+    assert not core.reload(long)
+    (key, text), = log.warnings[2:]
+    assert "cannot be read" in text and len(text) < 400 and len(key) < 200
+    assert core.factory.checkpoint == str(ckpts[0])

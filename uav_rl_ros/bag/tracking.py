@@ -217,31 +217,45 @@ def _rows_of(payloads):
 
 
 def _decode_rss(path, td):
-    """-> (episode ids, slots, list/array of rss rows, moves flown (n, 2) or None).
+    """-> (episode ids, slots, rss rows, moves flown (n, 2) or None, usable (n,) bool).
 
     The moves are there where the layout carries them (data_offset 4: [episode, slot, z,
-    theta], sim_node's); with data_offset 2 ([episode, slot], older recordings) None.
+    theta], sim_node's); with data_offset 2 ([episode, slot], older recordings) None. A
+    message that is no such row (another publisher's, a stray `ros2 topic pub`) is not
+    usable: its entries are NaN and the caller leaves it out, as the nodes do live.
     """
     first = td.payloads[0]
     first = first.tobytes() if isinstance(first, np.ndarray) else first
-    layout = decode_float64_multiarray(first)
-    if layout.data_offset < 2:
-        raise BagError(f'{path}: /uav/rss has data_offset {layout.data_offset}, expected 4 or '
-                       f'2 ([episode, slot] first)')
-    flown = layout.data_offset == 4
     try:
-        data = decode_float64_multiarray_rows(td.payloads)
-        return (data[:, 0], data[:, 1], data[:, layout.data_offset:],
-                data[:, 2:4] if flown else None)
+        offset = decode_float64_multiarray(first).data_offset
+        data = decode_float64_multiarray_rows(td.payloads) if offset in (2, 4) else None
     except CdrError:
-        pass
-    rows = [decode_float64_multiarray(p) for p in _rows_of(td.payloads)]
-    eps = np.array([r.data[0] for r in rows])
-    slots = np.array([r.data[1] for r in rows])
+        data = None
+    if data is not None and data.shape[1] >= offset:      # every row alike: one block
+        return (data[:, 0], data[:, 1], data[:, offset:],
+                data[:, 2:4] if offset == 4 else None, np.isfinite(data[:, :2]).all(axis=1))
+    rows = []
+    for payload in _rows_of(td.payloads):
+        try:
+            r = decode_float64_multiarray(payload)
+        except CdrError:
+            r = None
+        rows.append(r if r is not None and r.data_offset in (2, 4)
+                    and r.data.size >= r.data_offset and np.isfinite(r.data[:2]).all()
+                    else None)
+    usable = np.array([r is not None for r in rows])
+    if not usable.any():
+        raise BagError(f'{path}: no /uav/rss message is an [episode, slot, ...] row '
+                       f'(data_offset 4 or 2)')
+    good = [r for r in rows if r is not None]
+    eps = np.array([r.data[0] if r is not None else np.nan for r in rows])
+    slots = np.array([r.data[1] if r is not None else np.nan for r in rows])
     moves = None
-    if all(r.data_offset == 4 for r in rows):
-        moves = np.array([r.data[2:4] for r in rows]).reshape(-1, 2)
-    return eps, slots, [np.array(r.data[r.data_offset:]) for r in rows], moves
+    if all(r.data_offset == 4 for r in good):
+        moves = np.array([r.data[2:4] if r is not None else (np.nan, np.nan) for r in rows],
+                         float).reshape(-1, 2)
+    return (eps, slots, [np.array(r.data[r.data_offset:]) if r is not None else np.zeros(0)
+                         for r in rows], moves, usable)
 
 
 def _events(path, td, ranks):
@@ -354,7 +368,12 @@ def _episodes(path, datas, truth):
     ranks = _ranks(datas)
     sort = np.argsort(ranks['uav/rss'], kind='stable')
     rss_rank = ranks['uav/rss'][sort]
-    eps, slots, values, flown = _decode_rss(path, rss_td)
+    eps, slots, values, flown, usable = _decode_rss(path, rss_td)
+    if not usable.all():
+        log.warning('%s: skipped %d /uav/rss message(s) that are no [episode, slot, ...] row',
+                    path, int((~usable).sum()))
+        sort = sort[usable[sort]]
+        rss_rank = ranks['uav/rss'][sort]
     eps = eps[sort].astype(np.int64)
     slots = slots[sort].astype(np.int64)
     values = values[sort] if isinstance(values, np.ndarray) else [values[i] for i in sort]

@@ -170,6 +170,14 @@ def _ignore(*_args):
     return None
 
 
+SHOWN_PATH = 120
+"""Characters of an announced path a log line shows (a 5000-character one was echoed whole)."""
+
+
+def _short(path: str) -> str:
+    return path if len(path) <= SHOWN_PATH else f'{path[:80]}...{path[-30:]}'
+
+
 MAX_OWED = 1
 """Most rewards owed to slots already taken: R_T of the episode that just ended."""
 
@@ -360,22 +368,38 @@ class PolicyCore:
                       '(remapped, or left out of a bag played in)?')
 
     def reload(self, path: str) -> bool:
-        """Switch to the DPG checkpoint at ``path``; on failure warn and keep the old one."""
+        """Switch to the DPG checkpoint at ``path``; on failure warn and keep the old one.
+
+        Each announcement gets its line (throttled per path, not per kind: one failed
+        reload must not hide the next one's). An empty path is no checkpoint: load('')
+        would mean the shipped default, replacing the one flown without a word.
+        """
+        shown = _short(path)
         if self.factory.name != 'dpg':
-            self.info(f'checkpoint {path!r} announced; policy {self.factory.name!r} does not '
+            self.info(f'checkpoint {shown!r} announced; policy {self.factory.name!r} does not '
                       'load checkpoints')
             return False
         old_agent, old_path = self.factory.agent, self.factory.checkpoint
+        if not path.strip():
+            self.warn(f'reload:{shown}', f'/trainer/checkpoint announced an empty path; '
+                      f'keeping {old_path!r}')
+            return False
         old_progress = self.factory.progress
         try:
-            self.factory.load(path)
+            try:
+                self.factory.load(path)
+            except OSError as exc:       # a name the file system refuses (too long, ...)
+                raise PolicyError(f'checkpoint {shown!r}: cannot be read: '
+                                  f'{exc.strerror or exc}') from None
             policy = None
             if self._built_for is not None:
                 policy = self.factory.build(*self._built_for)
         except PolicyError as exc:
             self.factory.agent, self.factory.checkpoint = old_agent, old_path
             self.factory.progress = old_progress
-            self.warn('reload', f'checkpoint reload failed, keeping {old_path!r}: {exc}')
+            why = str(exc).replace(repr(path), repr(shown)) if shown != path else str(exc)
+            self.warn(f'reload:{shown}', f'checkpoint reload failed, keeping {old_path!r}: '
+                      f'{why}')
             return False
         if policy is not None:
             old = self.policy
@@ -388,7 +412,7 @@ class PolicyCore:
                 self._window_ok = False
             self.policy = policy
         p = self.factory.progress
-        self.info(f'loaded checkpoint {path} ({p.get("episodes", "?")} episodes, '
+        self.info(f'loaded checkpoint {shown} ({p.get("episodes", "?")} episodes, '
                   f'{p.get("updates", "?")} updates)')
         return True
 
