@@ -171,14 +171,14 @@ def analyse_bag(bag: Path, scenario: str, seed: int, out: Path, stem: str | None
         if scn.channel.needs_episode_draw:
             raise CliError(f"demo: {bag}: the episode's channel cannot be rebuilt ({one})",
                            code=1)
-        expected = eval_users(load_scenario(scenario), 1, seed)
+        given = load_scenario(scenario)
+        expected = eval_users(given, 1, seed)
         # The start given, not left to the scenario: a recorded 'start: uniform' would draw
         # another one in the sim.
         one = UserDraw(tracks[None], powers[None], starts=np.asarray(scn.start, float)[None])
         same_users = bool(np.allclose(expected.tracks, one.tracks)
                           and np.allclose(expected.powers, one.powers)
-                          and np.allclose(expected.start_points(load_scenario(scenario)),
-                                          one.start_points(scn)))
+                          and np.allclose(expected.start_points(given), one.starts))
     else:
         same_users = True
     users = one
@@ -189,8 +189,8 @@ def analyse_bag(bag: Path, scenario: str, seed: int, out: Path, stem: str | None
     pose = np.vstack([start, ep.pose[1:]])
     # The per-slot rate J sums: the readings where they are exact, else the flown path's
     # large-scale rate (noisy readings are not what J counts).
-    flown = rollout(OptimalReplay(pose[None], scn.max_step), scn, users, seed).rewards[0]
-    dpg_rate = ep.reward if scn.channel.is_deterministic else flown
+    dpg_rate = (ep.reward if scn.channel.is_deterministic else
+                rollout(OptimalReplay(pose[None], scn.max_step), scn, users, seed).rewards[0])
     rewards = {"dpg": dpg_rate, "es": es.rewards[0], "optimal": opt.rewards[0]}
     j = {"dpg": float(episode_return(ep)), "es": float(es.returns[0]), "optimal": float(j_opt)}
     title = {"heterogeneous": "Fig. 4: heterogeneous users",
