@@ -43,16 +43,16 @@ def scenario_figures(out: Path, scenario_name: str, stem: str, title: str, seed:
     from .evaluate import OptimalReplay
     ro = rollout(OptimalReplay(opt_q, scn.max_step), scn, users, seed)
     rates["optimal"] = ro.rewards[0]
+    other = []     # policies flown under another spec than their label (dpg:two-stage)
     for name in policies:
         spec = (policy_specs or {}).get(name, name)
+        if spec != name:
+            other.append(f"{name} = {spec}")
         ro = rollout(make_policy(spec, scn, seed), scn, users, seed)
         trajs[name], rates[name], returns[name] = (ro.trajectories[0], ro.rewards[0],
                                                    float(ro.returns[0]))
     switch = scn.mobility.switch_slot if scn.mobility.model == "two_stage" else None
     start = scn.start if users.starts is None else users.starts[0]     # start: uniform draws it
-    # Name a policy flown under another spec than its label (dpg:two-stage on two-stage).
-    other = [f"{n} = {spec}" for n in policies
-             if (spec := (policy_specs or {}).get(n, n)) != n]
     label = f"{title} (seed {seed}{''.join('; ' + o for o in other)})"
     trajectory_figure(out / f"{stem}.png", label, trajs, users.tracks[0], start, scn.area,
                       returns, switch)
