@@ -1,7 +1,6 @@
 # The paper's configuration, as faithfully as the text allows (Section IV, Algorithm 1).
 name: paper
 train_scenarios: [homogeneous]      # users uniform in [80,100]^2, the paper's training episodes
-num_users_range: [15, 15]
 val_scenario: heterogeneous
 state: paper                        # S_t = RSS temporal differences over L slots only
 window: 3                           # L = 3

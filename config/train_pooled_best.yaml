@@ -1,7 +1,6 @@
 # The default shipped before the robust one (pooled_best state, trained on anywhere + spread); kept to reproduce docs/research_notes.md.
 name: pooled-best
 train_scenarios: [anywhere, spread]  # 20 m clusters anywhere, and users all over the area
-num_users_range: [15, 15]
 relocate_prob: 0.3                   # 30% of the batches see the users jump mid-episode
 val_scenario: [homogeneous, heterogeneous, anywhere]   # one fixed set of 32 episodes each
 val_select: margin_es                # keep the policy whose worst margin over es is best

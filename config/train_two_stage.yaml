@@ -1,7 +1,6 @@
 # A policy for the two-stage scenario alone (as the paper trains its Fig. 5): it may learn when and where the users go.
 name: two-stage
 train_scenarios: [two-stage]           # the paper trains each mobility scenario on its own
-num_users_range: [15, 15]
 relocate_prob: 0.0
 val_scenario: two-stage
 val_episodes: 32

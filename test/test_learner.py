@@ -344,11 +344,54 @@ def test_train_cli_smoke_resume_and_eval(tmp_path):
     assert all(isinstance(row["episodes"], int) and isinstance(row["updates"], int) for row in curve)
     assert all(".0," not in line.split(",", 3)[1] + "," for line in
                (out / "curve.csv").read_text().splitlines()[1:])
+    # Once more with the same budget: nothing is left to train, and it says so.
+    r = subprocess.run(cmd + ["--episodes", "64"], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0 and "already complete" in r.stdout and "-0 s" not in r.stdout
     r = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "eval", "--policy", f"dpg:{out / 'policy.safetensors'}",
                         "--scenario", "heterogeneous", "--episodes", "2", "--seed", "1", "--json"],
                        capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["policy"].startswith("dpg")
+
+
+SEVEN = ("area: [[0, 100], [0, 100]]\nstart: [10, 10]\n"
+         "users: {count: 7, region: [[60, 90], [30, 60]], powers: %s}\n")
+
+
+@pytest.mark.parametrize("powers", ["[1, 0.5, 0.2, 1, 1, 0.1, 2]", "1.0"])
+def test_a_users_own_scenario_trains_with_its_own_k(tmp_path, powers):
+    """Left out, num_users_range keeps each scenario's K (a copied config once forced 15)."""
+    scn = tmp_path / "seven.yaml"
+    scn.write_text(SEVEN % powers)
+    t = Trainer(TrainConfig(train_scenarios=[str(scn)], val_scenario=str(scn), **TINY),
+                tmp_path / "a", show_progress=False)
+    s, users = t._batch_scenario()
+    assert s.num_users == 7 and users.powers.shape == (TINY["num_envs"], 7) and not t.notices
+    if powers != "1.0":
+        assert users.powers[0].tolist() == [1, 0.5, 0.2, 1, 1, 0.1, 2]
+
+
+def test_a_range_that_excludes_a_fixed_k_is_refused_and_a_redrawn_k_is_announced(tmp_path):
+    scn = tmp_path / "seven.yaml"
+    scn.write_text(SEVEN % "[1, 0.5, 0.2, 1, 1, 0.1, 2]")
+    cfg = TrainConfig(train_scenarios=[str(scn)], num_users_range=[15, 15], **TINY)
+    with pytest.raises(ConfigError, match=r"'num_users_range'.*K = 7.*one power per user"):
+        Trainer(cfg, tmp_path / "a", show_progress=False)
+    # K inside the range: the listed powers are kept, K is not redrawn.
+    t = Trainer(replace(cfg, num_users_range=[5, 9]), tmp_path / "b", show_progress=False)
+    assert all(t._batch_scenario()[0].num_users == 7 for _ in range(4)) and not t.notices
+    scn.write_text(SEVEN % "1.0")
+    t = Trainer(cfg, tmp_path / "c", show_progress=False)
+    assert t._batch_scenario()[0].num_users == 15
+    assert len(t.notices) == 1 and "K = 7" in t.notices[0] and "[15, 15]" in t.notices[0]
+    # From the command line: one line, exit 2.
+    scn.write_text(SEVEN % "[1, 0.5, 0.2, 1, 1, 0.1, 2]")
+    c = tmp_path / "c.yaml"
+    c.write_text(json.dumps({**TINY, "train_scenarios": [str(scn)], "num_users_range": [15, 15]}))
+    r = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "train", "--config", str(c), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "num_users_range" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
 
 
 def test_train_cli_bad_config_is_one_line(tmp_path):
@@ -387,7 +430,7 @@ def test_a_kill_between_validations_loses_at_most_checkpoint_every_s(tmp_path, m
     def spy():
         real()
         progress = json.loads(read_checkpoint(tmp_path / "checkpoint.safetensors")[1]["progress"])
-        seen.append((progress["episodes"], t.episodes, progress["best_val_mean_ratio"]))
+        seen.append((progress["episodes"], t.episodes, progress["best_val_score"]))
 
     monkeypatch.setattr(t, "save_between", spy)
     t.train()

@@ -64,7 +64,7 @@ def test_a_buffer_that_cannot_fit_is_refused_naming_the_field_and_the_memory(tmp
         TrainConfig.from_yaml(p)
     msg = str(exc.value)
     assert "'buffer_size'" in msg and "TiB of memory" in msg and "\n" not in msg
-    assert TrainConfig().buffer_bytes() < 1 << 30
+    assert TrainConfig().buffer_bytes(15) < 1 << 30
 
 
 def test_memory_helpers():

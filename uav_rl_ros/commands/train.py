@@ -57,6 +57,8 @@ def _run(args: argparse.Namespace) -> int:
         quiet = not sys.stderr.isatty()
         trainer = Trainer(cfg, args.out,
                           log=(lambda m: print(m, file=sys.stderr)) if quiet else (lambda m: None))
+        for m in trainer.notices:
+            print(f"uav-rl train: {m}", file=sys.stderr)
         if args.from_logs:
             from ..learner.logs import fill_buffer_from_logs
             n = fill_buffer_from_logs(trainer, args.from_logs)
@@ -66,7 +68,11 @@ def _run(args: argparse.Namespace) -> int:
         raise CliError(str(e)) from None
     out = Path(args.out)
     this_run = row['wall_s'] - trainer.start_wall_s
-    resumed = f" ({this_run:.0f} s this run)" if trainer.start_wall_s > 0 else ""
+    resumed = ""
+    if trainer.start_wall_s > 0:
+        # A run that had reached its budget trains nothing more ("-0 s" read as a bug).
+        resumed = (f" ({this_run:.0f} s this run)" if this_run >= 0.5
+                   else " (already complete: nothing more to train)")
     print(f"trained {row['episodes']} episodes, {row['updates']} updates, "
           f"{row['wall_s']:.0f} s of training in all{resumed}; "
           f"validation ratio {row['val_mean_ratio']:.4f} (p05 {row['val_p05_ratio']:.4f})")

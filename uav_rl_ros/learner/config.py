@@ -43,9 +43,10 @@ class TrainConfig:
     # -- what is learned on
     train_scenarios: list = field(default_factory=lambda: ["anywhere"])
     """Scenarios (built-in names or files) episodes are drawn from, round-robin per batch."""
-    num_users_range: list = field(default_factory=lambda: [15, 15])
-    """K is drawn uniformly from [min, max] per batch of episodes (the pooled state allows any
-    K)."""
+    num_users_range: list | None = None
+    """K is drawn uniformly from [min, max] per batch of episodes (the pooled and robust states
+    allow any K); left out (null), each scenario keeps its own K. A scenario whose K is fixed
+    (explicit positions, one power per user) must lie inside the range."""
     scenario_family: str = "none"
     """'none' (train on train_scenarios as they are) or 'robust' (each batch's scenario is drawn
     from the class of learner/family.py -- start, layout, K, powers, altitude, path loss,
@@ -226,14 +227,15 @@ class TrainConfig:
         if self.window > MAX_WINDOW:
             bad("window", f"must be <= {MAX_WINDOW}")
         r = self.num_users_range
-        if not (isinstance(r, list) and len(r) == 2
-                and all(isinstance(x, int) and x >= 1 for x in r) and r[0] <= r[1]):
-            bad("num_users_range", "must be [min, max] with 1 <= min <= max")
+        if r is not None and not (isinstance(r, list) and len(r) == 2
+                                  and all(isinstance(x, int) and not isinstance(x, bool)
+                                          and x >= 1 for x in r) and r[0] <= r[1]):
+            bad("num_users_range", "must be [min, max] with 1 <= min <= max, or left out")
         if self.actor_base == "es" and (self.state != "robust" or self.action != "disc"):
             bad("actor_base", "'es' needs state 'robust' and action 'disc'")
         if not (isinstance(self.val_family, int) and 0 <= self.val_family <= 64):
             bad("val_family", "must be an integer in [0, 64]")
-        if self.state == "paper" and r[0] != r[1]:
+        if self.state == "paper" and r is not None and r[0] != r[1]:
             bad("num_users_range", "the paper state has a fixed K")
         for name in ("exploration_noise", "target_noise", "target_noise_clip", "grad_clip",
                      "time_budget_min", "learning_starts", "updates_per_step", "val_every_s",
@@ -243,18 +245,18 @@ class TrainConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(name, "must be a finite number >= 0")
-        why = too_big(self.buffer_bytes())
+        why = too_big(self.buffer_bytes(15 if r is None else r[1]))
         if why:
             bad("buffer_size", f"the replay buffer {why}")
         return self
 
-    def buffer_bytes(self) -> int:
-        """Memory of the replay buffer in bytes, at the largest K of num_users_range.
+    def buffer_bytes(self, k_max: int) -> int:
+        """Memory of the replay buffer in bytes, at the largest K trained on.
 
         learner/buffer.py holds a float32 state, next state, action, reward and terminal
         per transition.
         """
-        dim = state_dim(self.state, self.window, max(self.num_users_range))
+        dim = state_dim(self.state, self.window, k_max)
         return 4 * self.buffer_size * (2 * dim + 2 + 1 + 1)
 
     @classmethod

@@ -31,13 +31,14 @@ import torch
 
 from ..evaluate import eval_users, optimal_returns, rollout
 from ..features import DifferenceWindow, state_dim
+from ..loaders import too_big
 from ..scenarios import Scenario, UserDraw, draw_users, load_scenario
 from ..sim import BatchedSim
 from .agent import DpgPolicy, build_state
 from .buffer import ReplayBuffer
 from .checkpoint import (CheckpointError, atomic_write, checkpoint_config, load_into,
                          read_checkpoint, save_checkpoint)
-from .config import TrainConfig
+from .config import ConfigError, TrainConfig
 from .dpg import DPGAgent, learning_reward
 from .family import draw_family_scenario
 from .networks import to_move
@@ -62,6 +63,13 @@ def _relocate(users: UserDraw, scn: Scenario, rng: np.random.Generator) -> UserD
     return replace(users, tracks=tracks)         # keeps the starts and the channel draw
 
 
+def _fixed_k(scn: Scenario) -> bool:
+    """Tell whether the scenario's K is fixed: its users are listed, or their powers."""
+    p = scn.powers
+    per_user = isinstance(p, tuple) and not (p and p[0] == "db_range")
+    return scn.placement == "explicit" or per_user
+
+
 class Trainer:
     def __init__(self, cfg: TrainConfig, out_dir, log=print, show_progress: bool | None = None):
         self.cfg = cfg.validate()
@@ -72,7 +80,9 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
         self.scenarios = [load_scenario(s) for s in cfg.train_scenarios]
-        k_max = cfg.num_users_range[1]
+        self.notices: list[str] = []
+        """What the caller should tell the user before training (a scenario's K overridden)."""
+        k_max = self._check_num_users()
         self.state_dim = state_dim(cfg.state, cfg.window, k_max)
         self.agent = DPGAgent(cfg, self.state_dim)
         self.buffer = ReplayBuffer(cfg.buffer_size, self.state_dim, seed=cfg.seed)
@@ -97,6 +107,32 @@ class Trainer:
         self.start_wall_s = 0.0         # training time of earlier runs of this --out
         self._last_progress: dict = {}  # the last validation's figures, for save_between
 
+    def _check_num_users(self) -> int:
+        """Return the largest K trained on; refuse a num_users_range a scenario cannot take."""
+        cfg, r = self.cfg, self.cfg.num_users_range
+        if cfg.scenario_family == "robust":
+            return r[1] if r else 15          # the family draws K itself; only 'paper' sizes by K
+        for name, scn in zip(cfg.train_scenarios, self.scenarios):
+            if r is None or r[0] <= scn.num_users <= r[1]:
+                continue
+            if _fixed_k(scn):
+                why = "explicit positions" if scn.placement == "explicit" else "one power per user"
+                raise ConfigError(f"config field 'num_users_range': {r} excludes K = "
+                                  f"{scn.num_users} of {name!r}, fixed by its {why}; "
+                                  f"leave num_users_range out to train on each scenario's own K")
+            self.notices.append(f"num_users_range {r}: {name!r} has K = {scn.num_users}, each "
+                                f"batch draws K in [{r[0]}, {r[1]}] instead (leave "
+                                f"num_users_range out to keep each scenario's own K)")
+        ks = {s.num_users for s in self.scenarios}
+        if r is None and cfg.state == "paper" and len(ks) > 1:
+            raise ConfigError(f"config field 'train_scenarios': the paper state has a fixed K, "
+                              f"these scenarios have K = {sorted(ks)}")
+        k_max = max(ks) if r is None else r[1]
+        why = too_big(cfg.buffer_bytes(k_max))
+        if why:
+            raise ConfigError(f"config field 'buffer_size': the replay buffer {why}")
+        return k_max
+
     # ------------------------------------------------------------------ resume
 
     def try_resume(self) -> bool:
@@ -119,7 +155,10 @@ class Trainer:
         self.episodes = int(progress.get("episodes", 0))
         self.wall_s = float(progress.get("wall_s", 0.0))
         self.batches = int(progress.get("batches", 0))
-        self.best_val = float(progress.get("best_val_mean_ratio", -np.inf))
+        # best_val_score: the kept policy's validation score (val_select); runs written
+        # before it was named so call it best_val_mean_ratio.
+        self.best_val = float(progress.get("best_val_score",
+                                           progress.get("best_val_mean_ratio", -np.inf)))
         at = progress.get("best_at")
         self.best_at = at if isinstance(at, dict) else {}
         self.rng = np.random.default_rng([self.cfg.seed, self.batches])
@@ -158,10 +197,11 @@ class Trainer:
             scn = draw_family_scenario(self.rng)      # K, layout, channel: all drawn with it
         else:
             scn = self.scenarios[self.batches % len(self.scenarios)]
-            lo, hi = cfg.num_users_range
-            k = int(self.rng.integers(lo, hi + 1))
-            if k != scn.num_users and scn.placement != "explicit":
-                scn = replace(scn, num_users=k)
+            if cfg.num_users_range is not None:
+                lo, hi = cfg.num_users_range
+                k = int(self.rng.integers(lo, hi + 1))
+                if k != scn.num_users and not _fixed_k(scn):
+                    scn = replace(scn, num_users=k)
         users = draw_users(scn, cfg.num_envs, self.rng)
         if cfg.relocate_prob > 0 and self.rng.random() < cfg.relocate_prob:
             users = _relocate(users, scn, self.rng)
@@ -295,7 +335,7 @@ class Trainer:
             self.best_val = score
             self.best_at = {"episodes": self.episodes, "updates": self.agent.updates}
             save_checkpoint(self.out / POLICY, self.agent, progress, full=False)
-        progress["best_val_mean_ratio"] = self.best_val
+        progress["best_val_score"] = self.best_val
         progress["best_at"] = self.best_at
         self._last_progress = progress
         save_checkpoint(self.out / CHECKPOINT, self.agent, progress, full=True)
@@ -306,7 +346,7 @@ class Trainer:
         """Write the resumable checkpoint between validations (the last validation's figures)."""
         progress = dict(self._last_progress, episodes=self.episodes,
                         updates=self.agent.updates, wall_s=self.wall_s, batches=self.batches,
-                        best_val_mean_ratio=self.best_val, best_at=self.best_at)
+                        best_val_score=self.best_val, best_at=self.best_at)
         save_checkpoint(self.out / CHECKPOINT, self.agent, progress, full=True)
 
     def _write_curve(self) -> None:

@@ -71,6 +71,8 @@ class TrainerCore:
         self.log = log or _ignore
         self.warn = warn or _ignore
         self.trainer = Trainer(cfg, out_dir, log=self.log, show_progress=False)
+        for m in self.trainer.notices:
+            self.warn(m)
         self.cfg = self.trainer.cfg
         self.out = Path(out_dir)
         self.resumed = self.trainer.try_resume() if resume else False
