@@ -86,3 +86,47 @@ def test_figures_draw_the_episodes_own_start_the_whole_flight_and_honest_labels(
     scenario_figures(tmp_path, outside, "o", "o", 1, policies=("es",))
     ax = drawn[-2].axes[0]
     assert ax.get_xlim()[0] < -50 and ax.get_ylim()[0] < -50 and ax.get_xlim()[1] >= 50
+
+
+def test_figures_keep_every_run_of_one_config_apart(tmp_path, monkeypatch):
+    """Two seeds of one config share its name: both curves are drawn, each named by its folder
+    (the second used to overwrite the first, in the learning curve and the margin figure)."""
+    import json
+    from uav_rl_ros import cli, plots
+    seen = {}
+    monkeypatch.setattr(plots, "learning_curve_figure",
+                        lambda path, curves: seen.update(curves=curves) or path)
+    monkeypatch.setattr(plots, "margin_curve_figure",
+                        lambda path, rows, label: seen.setdefault("margins", []).append(
+                            (path.name, label)) or path)
+    runs = []
+    for seed, ratio in ((5, 0.97), (9, 0.98)):
+        run = tmp_path / f"seed{seed}"
+        run.mkdir()
+        rows = [{"episodes": e, "wall_s": e, "val_mean_ratio": ratio, "val_score": 0.0}
+                for e in (64, 128)]
+        (run / "curve.json").write_text(json.dumps(
+            {"config": {"name": "default", "val_select": "margin_es"}, "curve": rows}))
+        runs += ["--run", str(run)]
+    monkeypatch.setattr("uav_rl_ros.figures.FIGURES", [])
+    monkeypatch.setattr("uav_rl_ros.channel_map.rss_map_figure", lambda *a, **k: None)
+    assert cli.main(["figures", "--out", str(tmp_path / "figs")] + runs) == 0
+    ratios = sorted(rows[0]["val_mean_ratio"] for rows in seen["curves"].values())
+    assert ratios == [0.97, 0.98]
+    assert all("seed5" in k or "seed9" in k for k in seen["curves"])
+    assert len({name for name, _ in seen["margins"]}) == 2
+
+
+def test_a_margin_figure_of_a_tie_is_drawn_as_a_tie():
+    # Scores of 1e-13 (a run that ties its baseline) are not drawn on a 1e-13 axis.
+    from uav_rl_ros import plots
+    seen = []
+    real = plots._save
+    try:
+        plots._save = lambda fig, path: seen.append(fig) or path
+        plots.margin_curve_figure("m.png", [{"episodes": e, "val_score": s} for e, s in
+                                            ((1, -1e-13), (2, 2e-13))], "default")
+    finally:
+        plots._save = real
+    lo, hi = seen[0].axes[0].get_ylim()
+    assert hi - lo >= 2 * plots.MIN_MARGIN_SPAN * 0.99

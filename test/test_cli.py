@@ -125,7 +125,7 @@ def test_optimal_human_output(run_cli):
     j = json.loads(run_cli("optimal", "--scenario", "two-stage", "--seed", "1", "--json").stdout)
     for word in ("J", "iterations", "status", "solve time", "hover point"):
         assert word in proc.stdout
-    assert f"{j['objective']:.6f}" in proc.stdout
+    assert f"{j['objective']:.6g}" in proc.stdout
     assert f"({j['hover_point'][0]:.2f}, {j['hover_point'][1]:.2f})" in proc.stdout
 
 
@@ -329,3 +329,16 @@ def test_progress_is_quiet_off_a_terminal_and_draws_on_one(monkeypatch):
     assert "solves" in buf.getvalue() and "/5" in buf.getvalue()
     monkeypatch.setenv("UAV_RL_PROGRESS", "1")
     assert progress_enabled(io.StringIO())
+
+
+def test_optimal_on_a_map_too_far_to_reach_says_so(run_cli, tmp_path):
+    # Users 21 km away: J is tiny but not 0.000000, and the UAV never reaches a hover point.
+    f = tmp_path / "far.yaml"
+    f.write_text("name: far\narea: [[0, 20000], [0, 20000]]\nstart: [10, 10]\nhorizon: 20\n"
+                 "users: {count: 3, region: [[15000, 15100], [15000, 15100]], powers: 1.0}\n")
+    proc = run_cli("optimal", "--scenario", str(f), "--seed", "1")
+    assert proc.returncode == 0, proc.stderr
+    j = json.loads(run_cli("optimal", "--scenario", str(f), "--seed", "1", "--json").stdout)
+    assert 0 < j["objective"] < 1e-3 and f"{j['objective']:.6g}" in proc.stdout
+    assert "0.000000" not in proc.stdout
+    assert "reached at slot" not in proc.stdout and "still flying at slot 20" in proc.stdout

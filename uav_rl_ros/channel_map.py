@@ -87,7 +87,7 @@ def rss_map_figure(path, scenario: str | Scenario = "heterogeneous", seed: int =
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("x (m)")
     axes[0].set_ylabel("y (m)")
-    axes[0].legend(fontsize=7.5, loc="upper left")
+    axes[0].legend(fontsize=7.5, loc="best", framealpha=0.7)
     fig.colorbar(im, ax=axes, label=f"total received power at H = {ch.altitude:g} m (dBW)",
                  shrink=0.85)
     fig.suptitle(f"RSS map of one episode: {base.name}, seed {seed}", fontsize=10)

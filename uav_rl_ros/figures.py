@@ -160,19 +160,24 @@ def _run(args) -> int:
         # A non-default channel, as the UAV meets it: the RSS map of one episode.
         rss_map_figure(out / "rss_map_correlated_shadowing.png", "heterogeneous", args.seed)
     curves, margins = {}, {}
+    names = [cfg["name"] for _, (cfg, _) in runs]
     for run, (cfg, rows) in runs:
+        # Runs of one config (seeds, ablations) share its name: each is then named by its
+        # folder, as given, so that none overwrites another in the figures.
+        name = cfg["name"] if names.count(cfg["name"]) == 1 else f'{cfg["name"]} [{run}]'
+
         val = cfg.get("val_scenario", "?")
         val = "+".join(map(str, val)) if isinstance(val, list) else val
         family = cfg.get("val_family", 0)
         if isinstance(family, int) and family > 0:
             val += f"+{family} drawn"     # scenarios drawn from the training class
-        curves[f'{cfg["name"]} ({val})'] = rows
+        curves[f'{name} ({val})'] = rows
         if cfg.get("val_select") == "margin_es" and all("val_score" in r for r in rows):
-            margins[cfg["name"]] = rows
+            margins[name] = rows
     if curves:
         learning_curve_figure(out / "learning_curve.png", curves)
     for label, rows in margins.items():     # runs selected by their margin over a baseline
-        margin_curve_figure(out / f"margin_{label}.png", rows, label)
+        margin_curve_figure(out / f"margin_{_stem(label)}.png", rows, label)
     (out / "figures.json").write_text(json.dumps(summary, indent=1))
     for scn, js in summary.items():
         opt = js["optimal"]

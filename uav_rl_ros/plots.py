@@ -32,6 +32,10 @@ STYLE = {"optimal": dict(color="k", ls="--", lw=1.6), "dpg": dict(color="tab:blu
          "hover": dict(color="tab:gray", lw=1.0), "random": dict(color="tab:gray", lw=0.8)}
 
 
+MIN_MARGIN_SPAN = 1e-5
+"""Half the smallest y-range of the margin figure: a validation margin below it is a tie."""
+
+
 def _style(name: str) -> dict:
     return STYLE.get(name.split(":")[0], dict(lw=1.4))
 
@@ -50,11 +54,15 @@ def trajectory_figure(path, title: str, trajectories: dict, users: np.ndarray, s
     if moved:
         ax.scatter(last[:, 0], last[:, 1], marker="v", s=36, c="tab:purple",
                    label=labels[1], zorder=3)
+    marked = False
     for name, q in trajectories.items():
-        lab = name if not returns else f"{name} (J = {returns[name]:.3f})"
+        # Four significant digits: a far map's J of 0.006 would read the same for everyone.
+        lab = name if not returns else f"{name} (J = {returns[name]:.4g})"
         ax.plot(q[:, 0], q[:, 1], label=lab, **_style(name))
         if switch_slot is not None and moved and switch_slot < len(q):
-            ax.plot(*q[switch_slot], marker="x", color=_style(name).get("color", "k"), ms=7)
+            ax.plot(*q[switch_slot], marker="x", color=_style(name).get("color", "k"), ms=7,
+                    ls="", label=None if marked else f"where each is at slot {switch_slot}")
+            marked = True
     ax.plot(*start, marker="o", ms=9, mfc="white", mec="k", ls="", label="start $q_0$", zorder=4)
     # The flight area, widened to what is drawn (a scenario with bounds: false may start or
     # fly outside it).
@@ -70,7 +78,7 @@ def trajectory_figure(path, title: str, trajectories: dict, users: np.ndarray, s
     ax.set_ylabel("y (m)")
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7.5, loc="upper left")
+    ax.legend(fontsize=7.5, loc="best", framealpha=0.7)
     fig.tight_layout()
     return _save(fig, path)
 
@@ -103,7 +111,7 @@ def learning_curve_figure(path, curves: dict) -> Path:
     for ax in axes:
         ax.set_ylabel("validation J / J optimal")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="best", framealpha=0.7)
     fig.suptitle("DPG learning curves (each run on its own validation set, in brackets)",
                  fontsize=10)
     fig.tight_layout()
@@ -117,8 +125,15 @@ def margin_curve_figure(path, rows: list, label: str) -> Path:
     """
     fig, ax = plt.subplots(figsize=(5.0, 3.4), dpi=120)
     ep = [r["episodes"] for r in rows]
-    ax.plot(ep, [r["val_score"] for r in rows], marker=".", label=label)
+    score = np.array([r["val_score"] for r in rows], float)
+    ax.plot(ep, score, marker=".", label=label)
     ax.axhline(0.0, color="k", lw=0.8)
+    # A run that ties its baseline has scores of ~1e-13 (rounding): drawn at that scale they
+    # look like a signal. Below 1e-5 (0.001 % of the optimum) it is a tie; show it as one.
+    fin = score[np.isfinite(score)]
+    if fin.size and max(fin.max(), 0.0) - min(fin.min(), 0.0) < MIN_MARGIN_SPAN:
+        mid = 0.5 * (max(fin.max(), 0.0) + min(fin.min(), 0.0))
+        ax.set_ylim(mid - MIN_MARGIN_SPAN, mid + MIN_MARGIN_SPAN)
     # Margins of a tiny run are ~1e-16: an offset label would sit on the title.
     ax.ticklabel_format(axis="y", useOffset=False)
     ax.set_xlabel("training episodes")

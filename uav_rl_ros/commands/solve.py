@@ -89,17 +89,22 @@ def _run_optimal(args: argparse.Namespace) -> int:
         return 0
     print(f"optimal trajectory, scenario {scn.name}, seed {args.seed} "
           f"(K = {powers.size} users, T = {scn.horizon}, V = {scn.max_step:g} m)")
-    print(f"  J           {objective:.6f} bit/s/Hz summed over {scn.horizon} slots"
+    # Six significant digits, not places: a far map's J of 6e-17 is not 0.000000.
+    print(f"  J           {objective:.6g} bit/s/Hz summed over {scn.horizon} slots"
           + ("" if ch.is_paper_large_scale
              else " (on the episode's true channel; see docs/channels.md)"))
     if source == "best_hover":
         print("  trajectory  the best hover point of the true map, flown straight to (it beats "
               "the path-loss SCA's trajectory on this channel)")
+    where = ("hover point", f"({hover[0]:.2f}, {hover[1]:.2f}) m, reached at slot "
+                            f"{out['hover_slot']}")
+    if out["hover_slot"] >= len(traj) - 1 and len(traj) > 1:
+        # Still flying when the horizon ends (users too far to reach in T slots).
+        where = ("end point", f"({hover[0]:.2f}, {hover[1]:.2f}) m, still flying at slot "
+                              f"{scn.horizon}: no hover point within the horizon")
     for label, value in (
             ("iterations", res.iterations), ("status", res.status),
-            ("solve time", f"{res.solve_time_s:.3f} s"),
-            ("hover point", f"({hover[0]:.2f}, {hover[1]:.2f}) m, reached at slot "
-                            f"{out['hover_slot']}")):
+            ("solve time", f"{res.solve_time_s:.3f} s"), where):
         print(f"  {label:<11} {value}")
     return 0
 
