@@ -47,13 +47,36 @@ import yaml
 NODES = ('sim_node', 'policy_node', 'trainer_node')
 
 
+class BadParamsFile(RuntimeError):
+    """A <node>_params file that cannot be read as ROS parameters: the launch ends (exit 1)."""
+
+
+def read_params_file(argument, path):
+    """Return the mapping in a parameters file; raise BadParamsFile (one line) otherwise."""
+    try:
+        with open(path) as f:
+            data = yaml.safe_load(f)
+    except OSError as e:
+        raise BadParamsFile(f'{argument}:={path}: cannot read it: {e.strerror or e}') from None
+    except yaml.YAMLError as e:
+        where = getattr(e, 'problem_mark', None)
+        at = f' (line {where.line + 1})' if where is not None else ''
+        raise BadParamsFile(f'{argument}:={path}: not YAML{at}') from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        # Taken as empty, it started the node on its defaults without a word.
+        raise BadParamsFile(f'{argument}:={path}: holds a {type(data).__name__}, not a '
+                            'mapping of node names to ros__parameters')
+    return data
+
+
 def _parameters(name, namespace, context):
-    path = LaunchConfiguration(f'{name}_params').perform(context)
-    with open(path) as f:
-        data = yaml.safe_load(f) or {}
+    argument = f'{name}_params'
+    data = read_params_file(argument, LaunchConfiguration(argument).perform(context))
     fqn = f'/{namespace.strip("/")}/{name}' if namespace.strip('/') else f'/{name}'
     # its full name and its bare name: a /sim_node: file still applies under namespace:=/uav2
-    return [params_for_node(data if isinstance(data, dict) else {}, fqn, f'/{name}')]
+    return [params_for_node(data, fqn, f'/{name}')]
 
 
 def _nodes(context):

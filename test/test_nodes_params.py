@@ -67,6 +67,7 @@ def test_every_parameter_is_described_and_documented(node):
     ("sim_node", ["-p", "episodes:=-3"], ["'episodes'", "-3"]),
     ("sim_node", ["-p", "retransmit_s:=nan"], ["'retransmit_s'"]),
     ("sim_node", ["-p", "seed:=zero"], ["'seed'", "'zero'"]),
+    ("sim_node", ["-p", "frame_id:=/map"], ["'frame_id' = '/map'", "leading '/'"]),
     ("policy_node", ["-p", "checkpoint:=/nonexistent"], ["'checkpoint'", "/nonexistent"]),
     ("policy_node", ["-p", "policy:=oracle"], ["'oracle'", "truth"]),
     ("policy_node", ["-p", "exploration_noise:=-0.1"], ["'exploration_noise'"]),

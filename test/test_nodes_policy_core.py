@@ -214,11 +214,11 @@ def test_no_move_after_the_horizon_and_event_sets_t_and_v(ckpts):
         moves += _feed(core, 0, [s], rows[s:])
     assert moves[-1] is None and all(0 <= m.z <= 1.5 for m in moves[:-1])
     core.on_episode({"event": "start", "horizon": "many", "max_step": -1})
-    assert (core.horizon, core.max_step) == (3, 1.5) and log.keys() == ["episode_event"] * 2
+    assert (core.horizon, core.max_step) == (3, 1.5) and log.keys() == ["episode_horizon", "episode_max_step"]
     # A JSON integer has no bound: T = 10**400 made every later /uav/rss fail to compare.
     core.on_episode({"event": "start", "episode": 1, "slot": 0, "horizon": 10 ** 400,
                      "num_users": 15, "max_step": 1.5})
-    assert core.horizon == 3 and log.keys()[-1] == "episode_event"
+    assert core.horizon == 3 and log.keys()[-1] == "episode_horizon"
     assert _feed(core, 1, [0], rows)[0] is not None
 
 
@@ -345,7 +345,7 @@ def test_a_start_event_of_another_episode_waits_for_that_episode():
                "start": [1e308, 1e308]}
     got, moves2, log = _fly_with(scn, 2, inject=lambda t: [foreign] if t == 20 else [])
     assert got == want and moves2 == moves
-    assert "episode_event" in log.keys()
+    assert "episode_overlap" in log.keys()
     # sim_node's own next start, heard ahead of the last rss of the episode before it
     got, moves3, _ = _fly_with(scn, 2, reorder=True)
     assert got == want and moves3 == moves

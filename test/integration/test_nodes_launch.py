@@ -173,6 +173,24 @@ def test_a_failing_policy_or_trainer_node_fails_the_ros_launch():
     assert module._sim_node_exited(SimpleNamespace(returncode=1), stopping) is None
 
 
+def test_a_params_file_that_is_not_parameters_is_refused(tmp_path):
+    """Found on the real Jazzy: a sim_node_params file holding a YAML list was taken as
+    empty, and sim_node started on its defaults without a word."""
+    module = _launch_module()
+    listed = tmp_path / "list.yaml"
+    listed.write_text("- scenario: anywhere\n")
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("/sim_node: {ros__parameters: [\n")
+    for path, needle in ((listed, "holds a list, not a mapping"), (broken, "not YAML (line"),
+                         (tmp_path / "none.yaml", "cannot read it")):
+        with pytest.raises(module.BadParamsFile, match=re.escape(needle)) as e:
+            module.read_params_file("sim_node_params", str(path))
+        assert str(e.value).startswith(f"sim_node_params:={path}: ")
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    assert module.read_params_file("sim_node_params", str(empty)) == {}
+
+
 def _sourced_workspace():
     import shutil
 

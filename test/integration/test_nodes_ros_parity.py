@@ -174,6 +174,29 @@ def test_parameter_services_read_only_live_and_typed(wire):
     assert sim.stop() == 0 and "Traceback" not in sim.stderr, sim.stderr
 
 
+def test_a_live_frame_id_reaches_the_latched_path_and_markers(wire):
+    """Found on the real Jazzy: `ros2 param set /sim_node frame_id odom` on a sim that
+    had finished its episode left /uav/path and /users/markers latched in the old frame
+    (RViz kept drawing them in map). The latched topics are re-published in the new one."""
+    w, env, procs = wire
+    policy = NodeProc("policy_node", ["--ros-args", "-p", "policy:=hover"], env)
+    procs.append(policy)
+    sim = _sim(wire, "-p", "slot_rate:=0.0")
+    sim.wait_line("all 1 episodes done", timeout=120)
+    assert ParamClient(w, "/sim_node").set("frame_id", "odom").successful
+    sim.wait_line(r"parameters set: frame_id = 'odom'")
+    # readers that join now get what is latched: the last path and markers
+    path = w.reader("rt/uav/path", "Path", latched=True)
+    markers = w.reader("rt/users/markers", "MarkerArray", latched=True)
+    got = wait_for(lambda: [p for p in take(path) if p.header.frame_id == "odom"],
+                   what="/uav/path in frame odom")[-1]
+    assert len(got.poses) == 76 and {p.header.frame_id for p in got.poses} == {"odom"}
+    wait_for(lambda: [m for m in take(markers)
+                      if [x.header.frame_id for x in m.markers] == ["odom"]],
+             what="/users/markers in frame odom")
+    assert sim.stop() == 0 and "Traceback" not in sim.stderr, sim.stderr
+
+
 def test_rosout_carries_the_log_lines(wire):
     """/rosout (transient local, as rcl's) holds the node's log lines with level, logger
     name and the call site."""

@@ -230,3 +230,18 @@ def test_a_stop_takes_what_was_already_heard(tmp_path, monkeypatch, backend):
     finally:
         trainer.kill()
         w.close()
+
+
+def test_the_default_out_dir_is_per_namespace(tmp_path):
+    """Found on the real Jazzy: two UAVs' trainer_nodes (-r __ns:=/uav1, /uav2) both wrote
+    and resumed runs/trainer_node. The default takes the namespace; an explicit one stays."""
+    env = node_env()
+    trainer = NodeProc("trainer_node", ["--ros-args", "-r", "__ns:=/uav2",
+                                        "-p", "flying_policy:=''"], env, cwd=tmp_path)
+    try:
+        trainer.wait_line(r"out_dir runs/trainer_node/uav2 \(the default, under namespace "
+                          r"/uav2\)", timeout=120)
+        trainer.wait_line(r"training config .* into runs/trainer_node/uav2 ", timeout=120)
+        assert trainer.stop() == 0 and "Traceback" not in trainer.stderr, trainer.stderr
+    finally:
+        trainer.kill()

@@ -183,7 +183,8 @@ def _namespace(bag, namespace):
                               f'topics: {_topic_summary(bag)}')
     if len(found) > 1:
         raise BagError(f'{bag.path}: several tracking runs (namespaces '
-                       f'{", ".join(repr(n) for n in found)}); pass namespace=')
+                       f'{", ".join(repr(n) for n in found)}); choose one with --namespace '
+                       '(namespace= in Python)')
     return found[0]
 
 

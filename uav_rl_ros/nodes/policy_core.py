@@ -227,7 +227,7 @@ class PolicyCore:
             # rss. Taken at once, a T below the current slot stopped every answer for good,
             # and a lockstep sim_node waited for a move forever.
             if self._held is None or self._held.episode != parsed.episode:
-                self.warn('episode_event', f'/uav/episode start of episode {parsed.episode} '
+                self.warn('episode_overlap', f'/uav/episode start of episode {parsed.episode} '
                           f'during episode {self.last_key[0]} (slot {self.last_key[1]}): kept '
                           'for its first /uav/rss')
             self._held = parsed
@@ -241,14 +241,14 @@ class PolicyCore:
         if parsed.horizon is not None:
             self.horizon = parsed.horizon
         else:
-            self.warn('episode_event', f'/uav/episode start without a valid horizon '
+            self.warn('episode_horizon', f'/uav/episode start without a valid horizon '
                       f'({bad.get("horizon")!r}); keeping T = {self.horizon}')
         if parsed.max_step is not None:
             if parsed.max_step != self.max_step:
                 self.info(f'max_step V = {parsed.max_step:g} m from the episode start event')
             self.max_step = parsed.max_step
         elif 'max_step' in bad:
-            self.warn('episode_event', f'/uav/episode start with a bad max_step '
+            self.warn('episode_max_step', f'/uav/episode start with a bad max_step '
                       f'{bad["max_step"]!r}; keeping V = {self.max_step:g}')
 
     def on_reward(self, reward: float):

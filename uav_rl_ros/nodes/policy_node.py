@@ -110,7 +110,7 @@ class PolicyNode:
             n.create_subscription('std_msgs/msg/Float64', 'uav/reward', self.on_reward,
                                   transport.RELIABLE)
             # An rss held for its reward says so, instead of a silent node.
-            n.create_timer(1.0, self.core.check_waiting)
+            n.create_timer(1.0, self.core.check_waiting, steady=True)
         n.create_subscription('std_msgs/msg/String', 'uav/episode', self.on_episode,
                               transport.LATCHED)
         n.create_subscription('std_msgs/msg/String', 'trainer/checkpoint', self.on_checkpoint,

@@ -110,6 +110,10 @@ def check_parameters(v: dict):
         return f"parameter 'seed' = {v['seed']}: must be >= 0"
     if not v['frame_id'].strip():
         return "parameter 'frame_id' = '': must name a frame"
+    if v['frame_id'].startswith('/') or any(c.isspace() for c in v['frame_id']):
+        # tf2 drops such a frame ("frame_id should not start with a /") and RViz draws nothing
+        return (f"parameter 'frame_id' = {v['frame_id']!r}: a tf2 frame has no leading '/' "
+                'and no spaces')
     try:
         load_scenario(v['scenario'])
     except ScenarioError as exc:
@@ -170,6 +174,7 @@ class SimNode:
         self.sub_move = n.create_subscription('geometry_msgs/msg/Twist', 'uav/cmd_move',
                                               self.on_move, transport.RELIABLE)
         self._poses = []
+        self._users = None           # the users of the newest /users/markers
         self._latest = None          # realtime: newest move since the last tick
         self._pending = None         # lockstep with a rate cap: the move for the next tick
         self._started = False
@@ -194,7 +199,10 @@ class SimNode:
 
     def _on_parameters(self, changed: dict):
         """``ros2 param set`` of a live parameter (already typed and validated)."""
-        self.frame_id = changed.get('frame_id', self.frame_id)
+        new_frame = changed.get('frame_id', self.frame_id)
+        if new_frame != self.frame_id:
+            self.frame_id = new_frame
+            self._republish_in_frame()
         self.retransmit_s = changed.get('retransmit_s', self.retransmit_s)
         self.exit_when_done = changed.get('exit_when_done', self.exit_when_done)
         said = ', '.join(f'{k} = {v!r}' for k, v in changed.items())
@@ -292,6 +300,20 @@ class SimNode:
             return transport.stamp(self.t0_ns + slot.index * self.period_ns)
         return transport.stamp(self.node.now_ns())
 
+    def _republish_in_frame(self):
+        # /uav/path and /users/markers are latched: a viewer that joins later (or an idle
+        # sim between episodes) would keep showing them in the old frame.
+        m = self.m
+        self._poses = [m['geometry_msgs/msg/PoseStamped'](
+            header=m['std_msgs/msg/Header'](stamp=p.header.stamp, frame_id=self.frame_id),
+            pose=p.pose) for p in self._poses]
+        if self._poses:
+            header = m['std_msgs/msg/Header'](stamp=self._poses[-1].header.stamp,
+                                              frame_id=self.frame_id)
+            self.pub_path.publish(m['nav_msgs/msg/Path'](header=header, poses=list(self._poses)))
+        if self._users is not None:
+            self.pub_markers.publish(self._markers(self._users))
+
     def _publish(self, events):
         m = self.m
         for event in events:
@@ -304,6 +326,7 @@ class SimNode:
             elif event.kind == 'truth':
                 self.pub_truth.publish(m['std_msgs/msg/String'](data=event.payload))
             elif event.kind == 'markers':
+                self._users = event.payload
                 self.pub_markers.publish(self._markers(event.payload))
 
     def _publish_slot(self, s):

@@ -46,7 +46,7 @@ DEFAULTS = {
 }
 DESCRIPTIONS = {
     'config': "TrainConfig YAML; '' = the package's config/train_default.yaml",
-    'out_dir': 'where checkpoint.safetensors and policy.safetensors go',
+    'out_dir': 'where checkpoint.safetensors and policy.safetensors go (default: + namespace)',
     'checkpoint_every_s': 'write both files and announce the policy this often, and at exit',
     'logs_dir': 'MCAP tracking runs to pre-fill the replay buffer from',
     'resume': 'continue from out_dir/checkpoint.safetensors if present',
@@ -106,11 +106,18 @@ class TrainerNode:
         p = self.node.declare_parameters(DEFAULTS, validate=check_parameters,
                                          descriptions=DESCRIPTIONS)
         config = p['config'] or default_config()
+        out_dir = p['out_dir']
+        if out_dir == DEFAULTS['out_dir'] and self.node.namespace.strip('/'):
+            # Two UAVs' trainers, each under its namespace, must not resume each other.
+            out_dir = os.path.join(out_dir, *self.node.namespace.strip('/').split('/'))
+            self.logger.info(f'out_dir {out_dir} (the default, under namespace '
+                             f'{self.node.namespace})')
         with bad_parameter('config', config, ConfigError):
             cfg = TrainConfig.from_yaml(config)
-        with bad_parameter('out_dir', p['out_dir'], CheckpointError):
-            self.core = TrainerCore(cfg, p['out_dir'], log=self.logger.info, warn=self._warn,
-                                    resume=p['resume'])
+            # The config's scenarios are loaded here: a K they cannot take is the config's fault.
+            with bad_parameter('out_dir', out_dir, CheckpointError):
+                self.core = TrainerCore(cfg, out_dir, log=self.logger.info,
+                                        warn=self._warn, resume=p['resume'])
         if p['logs_dir']:
             self._fill_from_logs(p['logs_dir'])
         n = self.node
@@ -125,7 +132,7 @@ class TrainerNode:
         n.create_subscription('std_msgs/msg/Float64', 'uav/reward', self.on_reward, deep)
         n.create_subscription('std_msgs/msg/String', 'uav/episode', self.on_episode,
                               transport.LATCHED)
-        self.timer = n.create_timer(p['checkpoint_every_s'], self.on_timer)
+        self.timer = n.create_timer(p['checkpoint_every_s'], self.on_timer, steady=True)
         policy = self.core.out / 'policy.safetensors'
         self.flying_policy = p['flying_policy'] or None
         if self.core.resumed and policy.is_file() and self.core.agent.updates > 0:

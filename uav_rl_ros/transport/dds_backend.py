@@ -700,7 +700,8 @@ class DdsNode:
         self._part.announce()
         return sub
 
-    def create_timer(self, period_s: float, callback) -> DdsTimer:
+    def create_timer(self, period_s: float, callback, steady: bool = False) -> DdsTimer:
+        # (every timer here runs on time.monotonic: there is no sim time on this transport)
         self._check_alive()
         timer = DdsTimer(period_s, callback)
         self._timers.append(timer)

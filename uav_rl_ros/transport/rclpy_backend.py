@@ -335,7 +335,13 @@ class RclpyNode:
                             raw: bool = False, stamped: bool = False) -> RclpySubscription:
         return RclpySubscription(self, ros_type, topic, callback, qos, raw, stamped)
 
-    def create_timer(self, period_s: float, callback):
+    def create_timer(self, period_s: float, callback, steady: bool = False):
+        # steady: wall time even under use_sim_time (a watchdog, a checkpoint against kill -9;
+        # on the ROS clock it would never fire while no /clock comes).
+        if steady:
+            from rclpy.clock import Clock, ClockType
+            return self._node.create_timer(period_s, callback,
+                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         return self._node.create_timer(period_s, callback)
 
     def destroy_timer(self, timer):
