@@ -22,19 +22,25 @@ learner's clock stops while it is validated), nor is building the networks or so
 optima of the validation set.
 
 Rows:
-- ours (forward init): `learner.train.Trainer` with config/train_default.yaml, whose actor
+- ours (forward init): `learner.train.Trainer` with --config (config/train_pooled_best.yaml, the
+  earlier default: a plain MLP actor, as SB3's; the shipped default's actor is a residual on
+  es_filtered and flies 0.99 before it learns anything), whose actor
   starts out climbing the fitted RSS gradient, so it may clear 0.95 before learning anything;
 - ours (random init): the same with actor_init='random' (what a learner has to learn from);
 - sb3 TD3 defaults: TD3('MlpPolicy', env) with every SB3 default (no action noise, 400-300 nets);
-- sb3 TD3 matched: our hidden sizes, batch, learning rates (actor and critic apart), gamma, tau,
-  policy delay, target noise, learning_starts, Gaussian exploration std, reward scale and
-  updates per transition;
+- sb3 TD3 matched: what our learner is given -- num_envs episodes at once
+  (`env.UavTrackingVectorEnv` through `env.to_sb3`), its reward transform (log_diff x
+  reward_scale, `dpg.learning_reward`), hidden sizes, batch, learning rates (actor and critic
+  apart), gamma, tau, policy delay, target noise, learning_starts, Gaussian exploration std
+  and updates per batched step;
 - paper (--paper): config/train_paper.yaml for its full episode budget (or --paper-budget).
 
-The SB3 learners train on `env.UavTrackingEnv(<train scenario>, state=<the config's>,
-window=L)`, one episode at a time; ours flies num_envs episodes at once (and sees K drawn from
-num_users_range and the mid-episode relocations of relocate_prob, which the gymnasium env does
-not offer).
+The SB3 learners train on `<train scenario>` (the config's first train_scenarios entry) with the
+config's state and window; sb3 TD3 defaults on `env.UavTrackingEnv`, one episode at a time and
+the raw sum rate as reward, as a user would start. Ours trains on its scenario family or list
+(and sees what the gymnasium env does not offer: K drawn per batch, the mid-episode
+relocations of relocate_prob). Until this bench gave SB3 the learner's reward and batching, the
+matched row learnt from the raw rate, one episode at a time, which made ours look >= 10x faster.
 Budgets are not stopped mid-step: ours checks its clock after each batch of episodes.
 
     .venv/bin/python bench/bench_train.py --budget-min 10 [--seed 0] [--only ours,sb3] [--paper]
@@ -56,11 +62,12 @@ import numpy as np
 import torch
 
 from uav_rl_ros.baselines import Policy
-from uav_rl_ros.env import UavTrackingEnv
+from uav_rl_ros.env import UavTrackingEnv, UavTrackingVectorEnv, to_sb3
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.features import DifferenceWindow
 from uav_rl_ros.learner.agent import DpgPolicy
 from uav_rl_ros.learner.config import ConfigError, TrainConfig
+from uav_rl_ros.learner.dpg import learning_reward
 from uav_rl_ros.learner.networks import to_move
 from uav_rl_ros.learner.train import VAL_SEED, Trainer
 from uav_rl_ros.scenarios import load_scenario
@@ -177,17 +184,20 @@ class Sb3Policy(Policy):
 
     name = "sb3"
 
-    def __init__(self, model, state: str, window: int, horizon: int, max_step: float):
-        super().__init__(max_step)
-        self.model, self.state, self.horizon = model, state, horizon
+    def __init__(self, model, state: str, window: int, scenario):
+        super().__init__(scenario.max_step)
+        self.model, self.state, self.horizon = model, state, scenario.horizon
+        self.area = scenario.area
         self.win = DifferenceWindow(window)
 
     def act(self, obs, truth=None):
+        # As env._Core.observe builds it (the 'robust' state needs the rate and the start).
         if obs.slot == 0:
-            self.win.reset(obs.rss_dbw)
+            self.win.reset(obs.rss_dbw, obs.reward)
         else:
-            self.win.push(obs.rss_dbw, obs.last_move)
-        s, frame = self.win.state(self.state, self.horizon, self.max_step)
+            self.win.push(obs.rss_dbw, obs.last_move, obs.reward)
+        s, frame = self.win.state(self.state, self.horizon, self.max_step, "db",
+                                  start=obs.start, area=self.area)
         u, _ = self.model.predict(s.astype(np.float32), deterministic=True)
         # The env's action mapping: point in the unit disc, heading read in the egocentric frame.
         u = np.nan_to_num(np.asarray(u, float).reshape(-1, 2), nan=0.0, posinf=1.0, neginf=-1.0)
@@ -195,14 +205,36 @@ class Sb3Policy(Policy):
         return np.asarray(z, float), np.mod(th + frame, 2 * np.pi)
 
 
+class LearnerReward:
+    """The batched env with the reward our learner stores (`dpg.learning_reward`)."""
+
+    def __init__(self, env: UavTrackingVectorEnv, cfg: TrainConfig):
+        self.env, self.cfg = env, cfg
+        self.num_envs = env.num_envs
+        self.single_observation_space = env.single_observation_space
+        self.single_action_space = env.single_action_space
+
+    def reset(self, seed=None):
+        return self.env.reset(seed=seed)
+
+    def step(self, actions):
+        prev = self.env.core.last_reward.copy()      # R_t (R_0 after a reset)
+        obs, reward, term, trunc, info = self.env.step(actions)
+        return obs, learning_reward(self.cfg, reward, prev), term, trunc, info
+
+    def close(self):
+        self.env.close()
+
+
 def sb3_matched_kwargs(cfg: TrainConfig) -> dict:
     from stable_baselines3.common.noise import NormalActionNoise
 
-    # Ours makes updates_per_step updates per batched step of num_envs transitions.
-    train_freq = max(1, round(cfg.num_envs / cfg.updates_per_step))
+    # Ours makes updates_per_step updates per batched step of num_envs transitions; SB3's
+    # train_freq counts vectorised steps (num_envs transitions each).
     return {"learning_rate": cfg.critic_lr, "buffer_size": cfg.buffer_size,
             "learning_starts": cfg.learning_starts, "batch_size": cfg.batch_size, "tau": cfg.tau,
-            "gamma": cfg.gamma, "train_freq": train_freq, "gradient_steps": 1,
+            "gamma": cfg.gamma, "train_freq": 1,
+            "gradient_steps": max(1, round(cfg.updates_per_step)),
             "policy_delay": cfg.policy_delay, "target_policy_noise": cfg.target_noise,
             "target_noise_clip": cfg.target_noise_clip,
             "action_noise": NormalActionNoise(np.zeros(2), np.full(2, cfg.exploration_noise)),
@@ -211,7 +243,6 @@ def sb3_matched_kwargs(cfg: TrainConfig) -> dict:
 
 def run_sb3(label: str, cfg: TrainConfig, matched: bool, seed: int, budget_s: float,
             val_every_s: float, validator: Validator) -> dict:
-    import gymnasium as gym
     from stable_baselines3 import TD3
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.utils import update_learning_rate
@@ -246,16 +277,19 @@ def run_sb3(label: str, cfg: TrainConfig, matched: bool, seed: int, budget_s: fl
 
     torch.set_num_threads(THREADS)
     scn_name = cfg.train_scenarios[0]
-    env = UavTrackingEnv(scn_name, state=cfg.state, window=cfg.window)
     if matched:
-        # Ours multiplies rewards by reward_scale inside the learner; here the env does it.
-        env = gym.wrappers.TransformReward(env, lambda r: cfg.reward_scale * r)
+        # The learner's own inputs: its num_envs episodes at once, and its reward transform
+        # (log_diff: log R_{t+1} - log R_t, times reward_scale) in place of the raw rate.
+        env = LearnerReward(UavTrackingVectorEnv(cfg.num_envs, scn_name, state=cfg.state,
+                                                 window=cfg.window), cfg)
+        env = to_sb3(env)
         kw = sb3_matched_kwargs(cfg)
         model = SplitLrTD3("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kw)
         model.actor_lr = cfg.actor_lr
         hp = {k: (repr(v) if k == "action_noise" else v) for k, v in kw.items()}
         hp.update(actor_lr=cfg.actor_lr, critic_lr=cfg.critic_lr, reward_scale=cfg.reward_scale)
     else:
+        env = UavTrackingEnv(scn_name, state=cfg.state, window=cfg.window)
         model = TD3("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
         hp = {"defaults": True, "learning_rate": model.learning_rate,
               "batch_size": model.batch_size, "gamma": model.gamma, "tau": model.tau,
@@ -263,11 +297,11 @@ def run_sb3(label: str, cfg: TrainConfig, matched: bool, seed: int, budget_s: fl
               "train_freq": f"{model.train_freq.frequency} {model.train_freq.unit.value}",
               "net_arch": model.policy.net_arch, "action_noise": None}
     torch.set_num_threads(THREADS)
-    scn = env.unwrapped.core.scenario
+    scn = load_scenario(scn_name)
     vscn = validator.scenario
 
     def validate():
-        return validator(Sb3Policy(model, cfg.state, cfg.window, vscn.horizon, vscn.max_step))
+        return validator(Sb3Policy(model, cfg.state, cfg.window, vscn))
 
     curve = Curve(label)
     curve.add(0.0, 0, 0, validate)
@@ -331,7 +365,9 @@ def main(argv=None) -> int:
                     help="minutes for --paper (default 0: its full episode budget)")
     ap.add_argument("--val-every-s", type=float, default=30.0,
                     help="seconds of training between validations")
-    ap.add_argument("--config", default=str(REPO / "config" / "train_default.yaml"))
+    # Not the shipped default: its actor is a residual on es_filtered (0.99 before it learns
+    # anything), which an SB3 actor is not given; train_pooled_best's is a plain MLP.
+    ap.add_argument("--config", default=str(REPO / "config" / "train_pooled_best.yaml"))
     ap.add_argument("--paper-config", default=str(REPO / "config" / "train_paper.yaml"))
     ap.add_argument("--out", default="bench_train.json")
     a = ap.parse_args(argv)
@@ -354,7 +390,7 @@ def main(argv=None) -> int:
     try:
         base = TrainConfig.from_yaml(a.config)
         # The yardstick is heterogeneous whatever the config validates on for its model selection.
-        base = replace(base, val_scenario=BENCH_SCENARIO, val_select="mean")
+        base = replace(base, val_scenario=BENCH_SCENARIO, val_select="mean", val_family=0)
         paper = TrainConfig.from_yaml(a.paper_config) if "paper" in chosen else None
     except ConfigError as e:
         fail(str(e))

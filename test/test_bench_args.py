@@ -37,3 +37,41 @@ def test_bad_argument_is_one_line_and_exit_2(script, args, word):
                           text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr
     assert word in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_bench_train_gives_sb3_the_learners_reward(monkeypatch):
+    """The SB3 row "given our inputs" learns from the learner's reward: log_diff x scale,
+    whose sum over an episode telescopes to scale * (log R_T - log R_0)."""
+    import numpy as np
+
+    pytest.importorskip("stable_baselines3")
+    monkeypatch.syspath_prepend(str(BENCH))
+    import bench_train
+    from uav_rl_ros.env import UavTrackingVectorEnv, to_sb3
+    from uav_rl_ros.learner.config import TrainConfig
+
+    cfg = TrainConfig.from_yaml(BENCH.parent / "config" / "train_pooled_best.yaml")
+    assert cfg.reward_transform == "log_diff"
+
+    def shaped_env():
+        return bench_train.LearnerReward(
+            UavTrackingVectorEnv(3, "heterogeneous", state=cfg.state, window=cfg.window), cfg)
+
+    env = shaped_env()
+    env.reset(seed=5)
+    core = env.env.core
+    r0, total, actions = core.last_reward.copy(), np.zeros(3), []
+    for _ in range(core.scenario.horizon):
+        actions.append(np.random.default_rng(len(actions)).uniform(-1, 1, (3, 2)))
+        _, shaped, done, _, _ = env.step(actions[-1])
+        total += shaped
+    assert done.all()
+    want = cfg.reward_scale * (np.log(core.last_reward) - np.log(r0))
+    np.testing.assert_allclose(total, want, rtol=1e-9, atol=1e-12)
+    assert np.all(np.abs(total) > 1e-3)
+    # through to_sb3, SB3 gets the same rewards, and a fresh episode after the last
+    venv = to_sb3(shaped_env())
+    venv.seed(5)
+    venv.reset()
+    got = sum(venv.step(a.astype(np.float32))[1] for a in actions)
+    np.testing.assert_allclose(got, total, rtol=1e-5)

@@ -21,6 +21,8 @@ atan2(u_y, u_x) (no 0/2pi seam), measured in the state's egocentric frame (featu
 for the pooled and robust states. The reward is the slot's observed sum rate R_t. The
 horizon T ends an episode with `terminated=True`, because time is part of the
 observation: J is a finite-horizon return, so nothing should be bootstrapped past slot T.
+`info` is empty but on that last step, where `info["position"]` is the UAV's final position
+(metres, world frame): a TimeLimit shorter than T truncates an episode without it.
 
     import gymnasium as gym
     env = gym.make("uav_rl_ros.env:uav_rl_ros/Tracking-v0", scenario="heterogeneous")
@@ -102,6 +104,7 @@ class _Core:
         obs = self.sim.reset(draw_users(self.scenario, self.num_envs, rng))
         self.start = obs.start
         self.win.reset(obs.rss_dbw, obs.reward)
+        self.last_reward = obs.reward    # R_t of the newest slot (R_0 here), for reward shaping
         self.flown = [self.sim.q[0].copy()]   # episode 0's positions, for render()
         return self.observe()
 
@@ -116,6 +119,7 @@ class _Core:
         z, th = to_move(np.clip(u, -1.0, 1.0), "disc", self.scenario.max_step)
         obs = self.sim.step(z, th + self.frame)
         self.win.push(obs.rss_dbw, obs.last_move, obs.reward)
+        self.last_reward = obs.reward
         self.flown.append(self.sim.q[0].copy())
         return self.observe(), obs.reward.astype(np.float64), self.sim.done
 
