@@ -12,7 +12,9 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The user files that broke the earlier default (issue 11's table), flown by today's policies.
+"""Fly the user files that broke the earlier default, and the ones found since.
+
+Issue 11's table and the maps found after it, flown by today's policies.
 
     python bench/bench_breakers.py [--policy dpg:PATH]
 
@@ -44,6 +46,10 @@ cases = {
     "3 dB RSS noise": replace(h, channel=replace(ch, rss_noise_std_db=3.0)),
     "4 dB i.i.d. per-slot shadowing": replace(h, channel=replace(ch, shadowing_std_db=4.0)),
     "Rayleigh fading, one sample per slot": replace(h, channel=replace(ch, fading="rayleigh")),
+    # Found since, off the suite (its altitudes are 50 and 100 m): a map steep enough that
+    # one move changes log R by more than es_filtered's level-change detector allows.
+    "found since: altitude 5 m": replace(h, channel=replace(ch, altitude=5.0)),
+    "found since: altitude 10 m": replace(h, channel=replace(ch, altitude=10.0)),
 }
 print("| case (50 episodes, seed 1) | dpg (new default) | es | es_filtered | oracle |")
 print("|---|---|---|---|---|")
