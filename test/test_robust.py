@@ -96,6 +96,25 @@ def test_a_small_level_change_on_a_clean_map_shifts_the_history_but_noise_does_n
     assert np.array_equal(w.log_rate[0, 1:], before[:-1])
 
 
+def test_a_steep_smooth_map_is_a_slope_not_a_level_change():
+    """Found off the suite: at 5 m altitude every move near a user changes log R by more
+    than SHIFT_FLOOR; taken for level changes, the slope was shifted out of the history at
+    every step (es_filtered 0.78 of the optimum, plain es 0.92). Steps like their neighbours
+    are a slope; a level change stands out from them."""
+    grad = np.array([0.12, 0.0])           # 0.18 in log R per 1.5 m move, clean
+    w = DifferenceWindow(4, rss_rate=False)
+    _walk(w, grad, 0.0, 10, np.random.default_rng(0))
+    assert np.all(np.abs(w.d_log_rate[0]) > 0.1) and np.all(w.shift[0] == 0.0)
+    g, _, _, _, valid = w.rate_fit()
+    assert valid[0] and np.allclose(g[0], grad, atol=1e-6)
+    # the same map and a level change of 0.5 on top of a move: still shifted
+    pos = w.position[0] + [1.5, 0.0]
+    w.push(np.zeros((1, 1)), np.array([[1.5, 0.0]]), np.exp([0.5 + 0.5 + grad @ pos]))
+    assert np.any(w.shift[0] != 0.0)
+    g, _, _, _, valid = w.rate_fit()
+    assert valid[0] and np.allclose(g[0], grad, atol=1e-6)
+
+
 def _shannon_walk(window, rng, steps=14, rate_noise=0.0, rss_noise_db=0.0, sigma_db=10.0,
                   rss_offset_m=0.0):
     """Fly a zig-zag past three users under the paper's channel (RSS and rate of eq. 2).

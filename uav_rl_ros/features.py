@@ -63,6 +63,11 @@ JUMP_LOG = float(np.log(2.0))   # log R changed by more than any V-metre move ca
 # level change (a link turned LoS/NLoS), not a slope: see _push_rate.
 SHIFT_FLOOR = 0.1
 SHIFT_NOISE_K = 12.0
+# ... and above SHIFT_STEEP_K x the median |change| of the last SHIFT_STEEP_N slots that were
+# not level changes: near a user at a low altitude every move changes log R by more than
+# SHIFT_FLOOR, and a level change is what stands out from its neighbours (5 m: 0.78 -> 0.88).
+SHIFT_STEEP_K = 1.5
+SHIFT_STEEP_N = 8
 # Newton-like step V-capped: z = gain * |grad log R| (settles near the peak)
 ES_GAIN = 400.0
 # rad, alternating either side of the ascent direction (keeps the fit 2-D; plain es's 0.2
@@ -89,9 +94,19 @@ def total_power_db(rss_dbw: np.ndarray) -> np.ndarray:
                                        keepdims=True)))[..., 0]
 
 
+def _median_seen(x: np.ndarray) -> np.ndarray:
+    """Row medians over the finite entries of (N, M) `x`; 0 where a row has none."""
+    c = np.isfinite(x).sum(axis=1)
+    v = np.sort(np.where(np.isfinite(x), x, np.inf), axis=1)
+    top = x.shape[1] - 1
+    lo = np.take_along_axis(v, np.clip((c - 1) // 2, 0, top)[:, None], axis=1)[:, 0]
+    hi = np.take_along_axis(v, np.clip(c // 2, 0, top)[:, None], axis=1)[:, 0]
+    return np.where(c > 0, 0.5 * (lo + hi), 0.0)
+
+
 _RATE_FIELDS = ("rate_pos", "log_rate", "rate_count", "d_log_rate", "best_log_rate",
                 "best_rate_pos", "pred_err", "obs_log_rate", "rss_w", "shift", "noise_sums",
-                "sigma_sums", "rss_mix")
+                "sigma_sums", "rss_mix", "smooth_step")
 """The rate memory of DifferenceWindow (what `_push_rate` changes)."""
 
 
@@ -179,6 +194,7 @@ class DifferenceWindow:
         self.log_rate = np.zeros((n, FIT_MEMORY))
         self.rate_count = np.zeros(n, int)
         self.d_log_rate = np.zeros((n, self.window))
+        self.smooth_step = np.full((n, SHIFT_STEEP_N), np.nan)   # |change|, non-jump slots
         self.best_log_rate = np.full(n, -np.inf)
         self.best_rate_pos = np.zeros((n, 2))
         self.pred_err = np.zeros((n, 2))            # running squared errors: short fit, long fit
@@ -229,8 +245,9 @@ class DifferenceWindow:
         # 0.903 -> 0.960 (es_filtered, 100 episodes); fading within 0.005.
         jumped = had & (np.abs(step) > SHIFT_FLOOR)
         if jumped.any():       # (most slots: no change that large, no noise estimate needed)
+            floor = np.maximum(SHIFT_FLOOR, SHIFT_STEEP_K * _median_seen(self.smooth_step))
             limit = np.where(self.rate_count >= 5,    # rate_noise needs five points
-                             np.maximum(SHIFT_FLOOR, SHIFT_NOISE_K * self.rate_noise()),
+                             np.maximum(floor, SHIFT_NOISE_K * self.rate_noise()),
                              JUMP_LOG)
             jumped &= np.abs(step) > np.minimum(limit, JUMP_LOG)
         # A users-moved jump says nothing about either fit; a smaller level change still counts
@@ -250,6 +267,9 @@ class DifferenceWindow:
             self.shift += delta
         self.d_log_rate = np.roll(self.d_log_rate, 1, axis=1)
         self.d_log_rate[:, 0] = np.clip(step, -JUMP_LOG, JUMP_LOG)
+        smooth = (had & ~jumped)[:, None]
+        self.smooth_step = np.where(smooth, np.concatenate(
+            [np.abs(step)[:, None], self.smooth_step[:, :-1]], axis=1), self.smooth_step)
         self.rate_pos = np.roll(self.rate_pos, 1, axis=1)
         self.log_rate = np.roll(self.log_rate, 1, axis=1)
         self.rate_pos[:, 0] = self.position
