@@ -145,6 +145,24 @@ def test_names_remaps_and_namespace(nodes):
     assert node.non_ros_args == ['test']
 
 
+def test_log_lines_name_a_remapped_topic_as_the_user_named_it(nodes, capsys):
+    """The cores' lines say the contract's names (/uav/rss ... holds NaN); under a remap or a
+    namespace the user would look for /uav/rss in vain: the line says where it really is."""
+    node = nodes('policy_node', ['--ros-args', '-r', '__ns:=/uav2', '-r', 'uav/rss:=measured'])
+    node.create_subscription('std_msgs/msg/Float64MultiArray', 'uav/rss', lambda m: None,
+                             tp.RELIABLE)
+    node.create_publisher('geometry_msgs/msg/Twist', 'uav/cmd_move', tp.RELIABLE)
+    node.create_publisher('std_msgs/msg/String', '/trainer/checkpoint', tp.RELIABLE)
+    capsys.readouterr()
+    node.logger.warning('/uav/rss (0, 3) holds NaN or inf: hovering')
+    node.logger.warn_throttled('k', 60.0, '/uav/cmd_move: a bad move; /trainer/checkpoint, '
+                               '/uav/rss_raw and /uav2/uav/rss are left as they are')
+    err = capsys.readouterr().err
+    assert '[uav2.policy_node]: /uav2/measured (0, 3) holds NaN or inf' in err
+    assert ('/uav2/uav/cmd_move: a bad move; /trainer/checkpoint, /uav/rss_raw and '
+            '/uav2/uav/rss are left') in err
+
+
 def test_parameters_from_command_line(nodes, tmp_path):
     f = tmp_path / 'p.yaml'
     f.write_text('/uav2/sim_node:\n  ros__parameters:\n    horizon: 30\n    users: [1, 2]\n')

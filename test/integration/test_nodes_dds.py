@@ -199,6 +199,25 @@ def test_hostile_rss_never_gets_a_bad_move_out_of_policy_node(wire, tmp_path):
     assert policy.stop() == 0 and "Traceback" not in policy.stderr
 
 
+def test_a_namespaced_policy_node_names_its_own_topics_in_warnings(wire):
+    """A namespaced UAV's warning about a bad reading names the topic it came on, the one
+    the user can `ros2 topic echo`, not the contract's /uav/rss."""
+    w, env, procs = wire
+    cmd = w.reader("rt/uav2/uav/cmd_move", "Twist")
+    rss = w.writer("rt/uav2/uav/rss", "F64Array")
+    policy = NodeProc("policy_node", ["--ros-args", "-p", "policy:=es", "-r", "__ns:=/uav2"], env)
+    procs.append(policy)
+    policy.wait_line("answering")
+    wait_for(lambda: matched(cmd) and matched(rss), what="policy_node endpoints")
+    bad = [-80.0 - i for i in range(5)]
+    bad[2] = math.nan
+    rss.write(w.rss(0, 0, bad, 2))
+    wait_for(lambda: "holds NaN or inf" in policy.stderr, what="the warning")
+    line = next(x for x in policy.stderr.splitlines() if "holds NaN or inf" in x)
+    assert "/uav2/uav/rss (0, 0) holds NaN or inf" in line, line
+    assert policy.stop() == 0 and "Traceback" not in policy.stderr
+
+
 def _sim_on_raw_wire(wire, tmp_path, *params):
     """sim_node flying one 8-slot episode of 4 users, with the raw rss and pose readers and a
     cmd_move writer of the test standing in for policy_node: (rss, pose, cmd, sim)."""

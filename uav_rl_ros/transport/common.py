@@ -18,6 +18,7 @@ QoS presets, user-error types, the logger front end and parameter typing. Nothin
 touches a middleware.
 """
 
+import re
 import signal
 import sys
 import threading
@@ -128,23 +129,46 @@ class LoggerBase:
 
     def __init__(self):
         self._throttle: dict[str, float] = {}
+        self._names: dict[str, str] = {}
+        self._names_rx = None
+
+    def name_topic(self, topic: str, resolved: str):
+        """Say ``resolved`` where a line names the contract's ``topic`` (/uav/rss).
+
+        Under a remap or a namespace that is the name the user gave and can echo.
+        """
+        if topic.startswith('~'):
+            return
+        canonical = '/' + topic.lstrip('/')
+        if resolved == canonical or self._names.get(canonical) == resolved:
+            return
+        self._names[canonical] = resolved
+        alternatives = '|'.join(map(re.escape, sorted(self._names, key=len, reverse=True)))
+        # a whole name only: not the tail of /uav2/uav/rss, nor the head of /uav/rss_raw
+        self._names_rx = re.compile(rf'(?<![\w/~])({alternatives})(?![\w/])')
+
+    def named(self, msg: str) -> str:
+        """``msg`` with each remapped topic under its resolved name."""
+        if self._names_rx is None:
+            return msg
+        return self._names_rx.sub(lambda m: self._names[m.group(1)], msg)
 
     def debug(self, msg: str):
-        self._emit('debug', msg)
+        self._emit('debug', self.named(msg))
 
     def info(self, msg: str):
-        self._emit('info', msg)
+        self._emit('info', self.named(msg))
 
     def warning(self, msg: str):
-        self._emit('warn', msg)
+        self._emit('warn', self.named(msg))
 
     warn = warning
 
     def error(self, msg: str):
-        self._emit('error', msg)
+        self._emit('error', self.named(msg))
 
     def fatal(self, msg: str):
-        self._emit('fatal', msg)
+        self._emit('fatal', self.named(msg))
 
     def warn_throttled(self, key: str, period_s: float, msg: str) -> bool:
         """Log ``msg`` as a warning at most once per ``period_s`` for each ``key``.
@@ -156,7 +180,7 @@ class LoggerBase:
         if last is not None and now - last < period_s:
             return False
         self._throttle[key] = now
-        self._emit('warn', msg)
+        self._emit('warn', self.named(msg))
         return True
 
     def _emit(self, severity: str, msg: str):

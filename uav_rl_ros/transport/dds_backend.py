@@ -682,6 +682,7 @@ class DdsNode:
     def create_publisher(self, ros_type: str, topic: str, qos: QoS) -> DdsPublisher:
         self._check_alive()
         pub = self._add_publisher(ros_type, topic, qos)
+        self.logger.name_topic(topic, self.resolve_topic(topic))
         self._part.announce()
         return pub
 
@@ -696,6 +697,7 @@ class DdsNode:
         self._check_alive()
         sub = DdsSubscription(self, ros_type, topic, callback, qos, raw, stamped)
         self._subs.append(sub)
+        self.logger.name_topic(topic, self.resolve_topic(topic))
         self._waitset.attach(sub._condition)
         self._part.announce()
         return sub

@@ -142,24 +142,24 @@ class RclpyLogger(LoggerBase):
                   file=sys.stderr, flush=True)
 
     def debug(self, msg: str):
-        self._log('debug', msg)
+        self._log('debug', self.named(msg))
 
     def info(self, msg: str):
-        self._log('info', msg)
+        self._log('info', self.named(msg))
 
     def warning(self, msg: str):
-        self._log('warning', msg)
+        self._log('warning', self.named(msg))
 
     warn = warning
 
     def error(self, msg: str):
-        self._log('error', msg)
+        self._log('error', self.named(msg))
 
     def fatal(self, msg: str):
-        self._log('fatal', msg)
+        self._log('fatal', self.named(msg))
 
-    def _emit(self, severity: str, msg: str):
-        getattr(self, 'warning' if severity == 'warn' else severity)(msg)
+    def _emit(self, severity: str, msg: str):   # msg is named already (warn_throttled)
+        self._log('warning' if severity == 'warn' else severity, msg)
 
 
 class RclpyPublisher:
@@ -169,6 +169,7 @@ class RclpyPublisher:
         self.qos = qos
         self._pub = node._node.create_publisher(self.msg_type, topic, _profile(qos))
         self.topic_name = self._pub.topic_name
+        node.logger.name_topic(topic, self.topic_name)
 
     def publish(self, msg):
         self._pub.publish(msg)
@@ -197,6 +198,7 @@ class RclpySubscription:
         self._sub = node._node.create_subscription(
             self.msg_type, topic, callback, _profile(qos), raw=raw)
         self.topic_name = self._sub.topic_name
+        node.logger.name_topic(topic, self.topic_name)
 
     def get_publisher_count(self) -> int:
         return self._node.count_publishers(self.topic_name)
