@@ -16,7 +16,7 @@
 
 Issue 11's table and the maps found after it, flown by today's policies.
 
-    python bench/bench_breakers.py [--policy dpg:PATH]
+    python bench/bench_breakers.py [--policy dpg:PATH] [--only "found since"]
 
 50 seeded episodes each (seed 1): J / J optimal of dpg, es, es_filtered and the oracle,
 printed as a markdown table (docs/research_notes.md keeps the earlier default's row).
@@ -32,7 +32,9 @@ from uav_rl_ros.learner.agent import load_dpg_policy
 ap = argparse.ArgumentParser(description=__doc__,
                              formatter_class=argparse.RawDescriptionHelpFormatter)
 ap.add_argument("--policy", default="dpg", help="dpg (the shipped default) or dpg:PATH")
-spec = ap.parse_args().policy.partition(":")[2] or None
+ap.add_argument("--only", default="", help="fly only the cases whose name contains this")
+args = ap.parse_args()
+spec = args.policy.partition(":")[2] or None
 h = load_scenario("heterogeneous")
 ch = h.channel
 cases = {
@@ -50,10 +52,22 @@ cases = {
     # one move changes log R by more than es_filtered's level-change detector allows.
     "found since: altitude 5 m": replace(h, channel=replace(ch, altitude=5.0)),
     "found since: altitude 10 m": replace(h, channel=replace(ch, altitude=10.0)),
+    # Per-slot i.i.d. shadowing moves the RSS and the rate together: no reading to filter by.
+    "found since: 1 dB i.i.d. per-slot shadowing": replace(h, channel=replace(
+        ch, shadowing_std_db=1.0)),
+    "found since: 2 dB i.i.d. per-slot shadowing": replace(h, channel=replace(
+        ch, shadowing_std_db=2.0)),
+    # Both readings noisy at once, far from the users (each noise alone flies at 0.99).
+    "found since: corridor 300 x 50 m, users 110-130 m ahead, 2 dB RSS + 3 % rate noise":
+        replace(h, area=((0.0, 300.0), (0.0, 50.0)), start=(10.0, 25.0),
+                region=((120.0, 140.0), (15.0, 35.0)),
+                channel=replace(ch, rss_noise_std_db=2.0, rate_noise_std_rel=0.03)),
 }
 print("| case (50 episodes, seed 1) | dpg (new default) | es | es_filtered | oracle |")
 print("|---|---|---|---|---|")
 for name, scn in cases.items():
+    if args.only not in name:
+        continue
     users = eval_users(scn, 50, 1)
     opt = optimal_returns(scn, users)[0]
     r = {p: (rollout(load_dpg_policy(spec, scn, seed=0) if p == "dpg" else make_baseline(p, scn),
