@@ -358,5 +358,7 @@ def test_a_second_ctrl_c_while_leaving_is_still_exit_0(node, ready):
         time.sleep(gap)
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
-        err = "".join(lines) + proc.communicate(timeout=30)[1]
+        # (a hang guard: teardown takes ~1 s, but once took over 30 s on a machine busy with
+        # a C++ build beside the suite)
+        err = "".join(lines) + proc.communicate(timeout=90)[1]
         assert proc.returncode == 0 and "Traceback" not in err, (gap, proc.returncode, err)
