@@ -335,6 +335,40 @@ def test_a_signal_inside_the_imports_is_a_clean_stop_not_an_exception(monkeypatc
             signal.signal(s, h)
 
 
+def test_a_second_signal_inside_the_first_handler_does_not_hang():
+    """Found by the Ctrl-C test below, once in 60 runs on a busy machine: the second SIGINT
+    landed while the first one's handler was inside Event.set, holding its lock; Python ran
+    the handler again there and it waited on that lock for ever (py-spy: handler ->
+    Event.set -> handler -> Event.set). Here the second signal is sent from inside set()."""
+    import subprocess
+    import sys
+    code = """if True:
+        import os, signal, threading, time
+        from uav_rl_ros.transport import common
+
+        class SecondSignalInside(threading.Event):
+            def set(self):
+                with self._cond:
+                    os.kill(os.getpid(), signal.SIGINT)
+                    for _ in range(10000):     # bytecodes: a pending handler runs here
+                        pass
+                    self._flag = True
+                    self._cond.notify_all()
+
+        common.shutdown_event = SecondSignalInside()
+        common.install_signal_handlers()
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.2)
+        print("stopping" if common.shutdown_event.is_set() else "running")
+    """
+    try:
+        out = subprocess.run([sys.executable, "-c", code], env=node_env(), capture_output=True,
+                             text=True, timeout=30)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the second signal's handler waited on the first one's lock")
+    assert out.returncode == 0 and out.stdout.strip() == "stopping", out
+
+
 @pytest.mark.parametrize("node,ready", [("sim_node", r"scenario \w+: K ="),
                                         ("policy_node", r"policy .*; answering")])
 def test_a_second_ctrl_c_while_leaving_is_still_exit_0(node, ready):
@@ -358,7 +392,9 @@ def test_a_second_ctrl_c_while_leaving_is_still_exit_0(node, ready):
         time.sleep(gap)
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
-        # (a hang guard: teardown takes ~1 s, but once took over 30 s on a machine busy with
-        # a C++ build beside the suite)
-        err = "".join(lines) + proc.communicate(timeout=90)[1]
+        try:
+            err = "".join(lines) + proc.communicate(timeout=30)[1]
+        except subprocess.TimeoutExpired:
+            proc.kill()          # (a hung node was left behind; see the test above)
+            raise
         assert proc.returncode == 0 and "Traceback" not in err, (gap, proc.returncode, err)

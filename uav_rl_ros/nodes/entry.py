@@ -39,12 +39,15 @@ def _run(module: str):
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _note)
     node = importlib.import_module(f'uav_rl_ros.nodes.{module}')
-    from uav_rl_ros.transport.common import install_signal_handlers, shutdown_event
+    from uav_rl_ros.transport.common import (ignore_exit_signals, install_signal_handlers,
+                                             shutdown_event)
 
     # From here a signal asks run_node for a clean stop, which it checks before it builds
-    # the node and before it spins; one that came during the imports does the same.
+    # the node and before it spins; one that came during the imports does the same
+    # (signals ignored first: a handler run inside Event.set would wait on its lock).
     install_signal_handlers()
     if _signalled:
+        ignore_exit_signals()
         shutdown_event.set()
     return node.main()
 

@@ -44,10 +44,19 @@ def install_signal_handlers():
     Returns a function restoring the previous handlers. (rclpy.init installs its own.)
     """
     previous = {}
+    stopping = []
 
     def handler(signum, frame):
-        shutdown_event.set()
+        # Python runs a second signal's handler inside the first one, between any two
+        # bytecodes: inside Event.set, which holds its Condition's lock, a second
+        # Event.set waited on that lock forever (a node hung on ros2 launch's double
+        # SIGINT; found by the Ctrl-C test). The lock is taken only once `stopping` is
+        # marked, and a handler that finds it marked returns at once.
+        if stopping:
+            return
+        stopping.append(signum)
         ignore_exit_signals()
+        shutdown_event.set()
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:
