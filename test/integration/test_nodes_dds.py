@@ -215,6 +215,7 @@ def test_a_namespaced_policy_node_names_its_own_topics_in_warnings(wire):
     wait_for(lambda: "holds NaN or inf" in policy.stderr, what="the warning")
     line = next(x for x in policy.stderr.splitlines() if "holds NaN or inf" in x)
     assert "/uav2/uav/rss (0, 0) holds NaN or inf" in line, line
+    assert "K = None" not in policy.stderr       # it hovered before it knew K
     assert policy.stop() == 0 and "Traceback" not in policy.stderr
 
 

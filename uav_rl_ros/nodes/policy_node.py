@@ -137,8 +137,8 @@ class PolicyNode:
             move = move.__class__(0.0, 0.0, move.episode, move.slot)
         self.pub.publish(self.Twist(linear=self.Vector3(x=move.z),
                                     angular=self.Vector3(z=move.theta)))
-        if not self._flying:
-            self._flying = True
+        if not self._flying and self.core.num_users is not None:   # (a first bad reading
+            self._flying = True                                        # hovers, K unknown)
             self.logger.info(f'flying: K = {self.core.num_users} users, T = '
                              f'{self.core.horizon} slots')
 
