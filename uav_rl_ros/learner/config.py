@@ -23,7 +23,7 @@ import yaml
 
 from ..features import STATES, state_dim
 from ..loaders import load_yaml, parse_problem, too_big
-from ..scenarios import MAX_WINDOW
+from ..scenarios import MAX_WINDOW, Scenario
 
 
 MAX_WIDTH = 4096
@@ -245,7 +245,8 @@ class TrainConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(name, "must be a finite number >= 0")
-        why = too_big(self.buffer_bytes(15 if r is None else r[1]))
+        # (without a range the scenarios' own K decide; Trainer checks again once they load)
+        why = too_big(self.buffer_bytes(Scenario.num_users if r is None else r[1]))
         if why:
             bad("buffer_size", f"the replay buffer {why}")
         return self

@@ -111,7 +111,8 @@ class Trainer:
         """Return the largest K trained on; refuse a num_users_range a scenario cannot take."""
         cfg, r = self.cfg, self.cfg.num_users_range
         if cfg.scenario_family == "robust":
-            return r[1] if r else 15          # the family draws K itself; only 'paper' sizes by K
+            # the family draws K itself; only the 'paper' state's size depends on K
+            return r[1] if r else Scenario.num_users
         for name, scn in zip(cfg.train_scenarios, self.scenarios):
             if r is None or r[0] <= scn.num_users <= r[1]:
                 continue
