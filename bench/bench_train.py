@@ -245,6 +245,7 @@ def run_sb3(label: str, cfg: TrainConfig, matched: bool, seed: int, budget_s: fl
             val_every_s: float, validator: Validator) -> dict:
     from stable_baselines3 import TD3
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.utils import update_learning_rate
 
     class SplitLrTD3(TD3):
@@ -306,6 +307,7 @@ def run_sb3(label: str, cfg: TrainConfig, matched: bool, seed: int, budget_s: fl
     curve = Curve(label)
     curve.add(0.0, 0, 0, validate)
     cb = Budget()
+    model.set_logger(Logger(None, []))   # SB3's default logger leaves an SB3-<time> folder in /tmp
     model.learn(total_timesteps=10**12, callback=cb)
     clock = cb.clock()
     if curve.rows[-1]["wall_s"] != round(clock, 2):

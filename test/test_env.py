@@ -177,12 +177,14 @@ def test_reward_is_channel_sum_rate():
 
 def test_sb3_td3_learns_on_env():
     sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.logger import Logger
     import torch
 
     torch.set_num_threads(1)
     env = UavTrackingEnv("anywhere", window=L)
     model = sb3.TD3("MlpPolicy", env, learning_starts=100, batch_size=32, seed=0, device="cpu",
                     policy_kwargs={"net_arch": [32, 32]})
+    model.set_logger(Logger(None, []))   # SB3's default logger leaves an SB3-<time> folder in /tmp
     model.learn(200)
     assert model.num_timesteps == 200
     buf = model.replay_buffer
@@ -331,12 +333,14 @@ def test_sb3_trains_on_the_batched_env():
     """Stable-Baselines3 TD3, a few hundred steps on 8 batched episodes through to_sb3, and on the single env."""
     sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 is in the test extra")
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
+    from stable_baselines3.common.logger import Logger
 
     vec = UavTrackingVectorEnv(8, "homogeneous")
     venv = to_sb3(vec)
     venv.seed(4)
     model = sb3.TD3("MlpPolicy", venv, learning_starts=64, train_freq=1, gradient_steps=1, batch_size=32,
                     policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu")
+    model.set_logger(Logger(None, []))
     T = vec.core.scenario.horizon
     model.learn(total_timesteps=8 * (T + 5))
     assert model.num_timesteps >= 8 * (T + 5)
