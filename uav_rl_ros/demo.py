@@ -44,7 +44,8 @@ DEMO_SCENARIOS = ("heterogeneous", "two-stage")
 
 
 def _node(module: str, *ros_args: str) -> list[str]:
-    return [sys.executable, "-m", f"uav_rl_ros.nodes.{module}", "--ros-args", *ros_args]
+    # Through nodes.entry, as ros2 run starts a node: its signal handlers come before the imports.
+    return [sys.executable, "-m", "uav_rl_ros.nodes.entry", module, "--ros-args", *ros_args]
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:

@@ -91,13 +91,17 @@ def _params_file(node: str, namespace: str, overrides, params_dir: Path, tmp: Pa
 
 
 def node_commands(nodes, overrides, namespace: str, params_dir, tmp: Path) -> dict:
-    """{node: argv} for each node: ``python -m uav_rl_ros.nodes.<node> --ros-args ...``."""
+    """{node: argv} for each node: ``python -m uav_rl_ros.nodes.entry <node> --ros-args ...``.
+
+    Through `nodes.entry`, as `ros2 run` starts them: its signal handlers come before the
+    node's imports, so a Ctrl-C in the first second is a quiet exit 0, not a traceback.
+    """
     params_dir = Path(params_dir) if params_dir else config_dir()
     if namespace and not namespace.startswith('/'):
         namespace = '/' + namespace
     cmds = {}
     for node in nodes:
-        argv = [sys.executable, '-m', f'uav_rl_ros.nodes.{node}', '--ros-args',
+        argv = [sys.executable, '-m', 'uav_rl_ros.nodes.entry', node, '--ros-args',
                 '--params-file', _params_file(node, namespace, overrides, params_dir, tmp)]
         if namespace:
             argv += ['-r', f'__ns:={namespace}']

@@ -302,6 +302,21 @@ def test_ctrl_c_during_start_up_is_a_quiet_exit_0(node):
         assert proc.returncode == 0 and "Traceback" not in err, (delay, err)
 
 
+def test_ctrl_c_right_after_uav_rl_launch_is_a_quiet_exit_0():
+    # uav-rl launch forwards the Ctrl-C to nodes that may still be importing; it used to start
+    # them as `python -m uav_rl_ros.nodes.<node>`, past entry.py's early handlers, and printed
+    # their KeyboardInterrupt tracebacks and exit 254 (seen at 0.45 s after the start).
+    import subprocess
+    import sys
+    for delay in (0.3, 0.6, 0.9, 1.4):
+        proc = subprocess.Popen([sys.executable, "-m", "uav_rl_ros.cli", "launch"], env=node_env(),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 0 and "Traceback" not in err, (delay, proc.returncode, err)
+
+
 def test_a_signal_inside_the_imports_is_a_clean_stop_not_an_exception(monkeypatch):
     """Found on the real Jazzy under `ros2 run`: a Ctrl-C while cyclonedds was setting up its
     classes became 'RuntimeError: Error calling __set_name__' (the handler raised SystemExit

@@ -26,6 +26,7 @@ running with Ctrl-C spent (both seen on the real Jazzy under `ros2 run`).
 """
 import importlib
 import signal
+import sys
 
 _signalled = False
 
@@ -70,3 +71,18 @@ def replay_node():
 
 def recorder_node():
     return _run('recorder_node')
+
+
+NODES = ('sim_node', 'policy_node', 'trainer_node', 'replay_node', 'recorder_node')
+
+if __name__ == '__main__':
+    # `python -m uav_rl_ros.nodes.entry sim_node --ros-args ...`: how `uav-rl launch` and
+    # `uav-rl demo` start a node, with the same early handlers as its console script, and
+    # with the node's own name in its error lines.
+    if len(sys.argv) < 2 or sys.argv[1] not in NODES:
+        print(f"usage: python -m uav_rl_ros.nodes.entry {{{','.join(NODES)}}} [--ros-args ...]",
+              file=sys.stderr)
+        sys.exit(2)
+    name = sys.argv.pop(1)
+    sys.argv[0] = name
+    sys.exit(_run(name))
