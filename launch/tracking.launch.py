@@ -19,6 +19,7 @@ The ROS-free equivalent is ``uav-rl launch``.
     ros2 launch uav_rl_ros tracking.launch.py
     ros2 launch uav_rl_ros tracking.launch.py with_trainer:=true namespace:=/uav2
     ros2 launch uav_rl_ros tracking.launch.py sim_node_params:=my_sim.yaml
+    ros2 launch uav_rl_ros tracking.launch.py namespace:=/uav2 clock_topic:=/uav2/clock
 
 Each node gets the ``ros__parameters`` of its params file (by default the package's
 ``config/<node>.yaml``) whose keys match its full name or its bare ``/<node>``, merged
@@ -41,7 +42,7 @@ from launch.actions import (
 from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-from uav_rl_ros.param_files import params_for_node
+from uav_rl_ros.param_files import clock_remapping, params_for_node
 import yaml
 
 NODES = ('sim_node', 'policy_node', 'trainer_node')
@@ -79,15 +80,32 @@ def _parameters(name, namespace, context):
     return [params_for_node(data, fqn, f'/{name}')]
 
 
+class BadLaunchArgument(RuntimeError):
+    """A launch argument with a value it cannot take: the launch ends (exit 1), one line."""
+
+
+def launch_bool(argument, text):
+    """The value of a true/false argument, read as launch's IfCondition reads one."""
+    value = text.strip().lower()
+    if value not in ('true', 'false', '1', '0'):
+        # Read as false, with_trainer:=ture started no trainer without a word.
+        raise BadLaunchArgument(f'{argument}:={text}: expected true or false (or 1 / 0)')
+    return value in ('true', '1')
+
+
 def _nodes(context):
     namespace = LaunchConfiguration('namespace').perform(context)
-    with_trainer = LaunchConfiguration('with_trainer').perform(context).lower()
-    names = NODES if with_trainer in ('true', '1', 'yes', 'on') else NODES[:2]
+    with_trainer = launch_bool('with_trainer', LaunchConfiguration('with_trainer').perform(context))
+    try:
+        remappings = clock_remapping(LaunchConfiguration('clock_topic').perform(context))
+    except ValueError as e:
+        raise BadLaunchArgument(f'clock_topic: {e}') from None
+    names = NODES if with_trainer else NODES[:2]
     actions = []
     for name in names:
         node = Node(package='uav_rl_ros', executable=name, name=name, namespace=namespace,
                     parameters=_parameters(name, namespace, context), output='screen',
-                    emulate_tty=True)
+                    emulate_tty=True, remappings=remappings)
         actions.append(node)
         handler = _sim_node_exited if name == 'sim_node' else _node_exited(name)
         actions.append(RegisterEventHandler(OnProcessExit(target_action=node,
@@ -125,7 +143,10 @@ def generate_launch_description():
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of every node, e.g. /uav2'),
         DeclareLaunchArgument('with_trainer', default_value='false',
-                              description='also start trainer_node'),
+                              description='also start trainer_node (true or false)'),
+        DeclareLaunchArgument('clock_topic', default_value='/clock',
+                              description="sim_node's clock, absolute as every simulator's; "
+                                          'give a second launch its own, e.g. /uav2/clock'),
     ]
     for name in NODES:
         arguments.append(DeclareLaunchArgument(

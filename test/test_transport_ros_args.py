@@ -328,3 +328,21 @@ def test_the_launchers_reader_refuses_ros__parameters_beside_node_names():
 
     with pytest.raises(ValueError, match='only entry'):
         node_entries({'uav2': {'ros__parameters': {'a': 1}, 'sim_node': {'ros__parameters': {}}}})
+
+
+def test_the_clock_topic_of_a_launch_is_an_absolute_name_and_remaps_every_node(tmp_path):
+    from uav_rl_ros.commands.common import CliError
+    from uav_rl_ros.launch_local import node_commands
+    from uav_rl_ros.param_files import clock_remapping
+
+    assert clock_remapping('/clock') == []
+    assert clock_remapping('/uav2/clock') == [('/clock', '/uav2/clock')]
+    for bad in ('clock', '/uav2/', '/2uav/clock', '/uav 2/clock', '', '/', '//clock'):
+        with pytest.raises(ValueError, match='not an absolute ROS topic name'):
+            clock_remapping(bad)
+    cmds = node_commands(['sim_node', 'policy_node'], [], '/uav2', None, tmp_path, '/uav2/clock')
+    for argv in cmds.values():
+        assert argv[argv.index('/clock:=/uav2/clock') - 1] == '-r' and '__ns:=/uav2' in argv
+    assert '/clock:=' not in ' '.join(node_commands(['sim_node'], [], '', None, tmp_path)['sim_node'])
+    with pytest.raises(CliError, match="--clock-topic: clock topic 'x' is not"):
+        node_commands(['sim_node'], [], '', None, tmp_path, 'x')

@@ -37,7 +37,7 @@ import yaml
 from .commands.common import CliError, Subcommand
 from .policy_registry import file_problem
 from .scenarios import config_dir
-from .param_files import params_for_node
+from .param_files import clock_remapping, params_for_node
 
 NODES = ('sim_node', 'policy_node', 'trainer_node')
 STOP_TIMEOUT_S = 10.0
@@ -90,7 +90,8 @@ def _params_file(node: str, namespace: str, overrides, params_dir: Path, tmp: Pa
     return str(out)
 
 
-def node_commands(nodes, overrides, namespace: str, params_dir, tmp: Path) -> dict:
+def node_commands(nodes, overrides, namespace: str, params_dir, tmp: Path,
+                  clock_topic: str = '/clock') -> dict:
     """{node: argv} for each node: ``python -m uav_rl_ros.nodes.entry <node> --ros-args ...``.
 
     Through `nodes.entry`, as `ros2 run` starts them: its signal handlers come before the
@@ -99,12 +100,18 @@ def node_commands(nodes, overrides, namespace: str, params_dir, tmp: Path) -> di
     params_dir = Path(params_dir) if params_dir else config_dir()
     if namespace and not namespace.startswith('/'):
         namespace = '/' + namespace
+    try:
+        remaps = clock_remapping(clock_topic)
+    except ValueError as e:
+        raise CliError(f'--clock-topic: {e}') from None
     cmds = {}
     for node in nodes:
         argv = [sys.executable, '-m', 'uav_rl_ros.nodes.entry', node, '--ros-args',
                 '--params-file', _params_file(node, namespace, overrides, params_dir, tmp)]
         if namespace:
             argv += ['-r', f'__ns:={namespace}']
+        for old, new in remaps:
+            argv += ['-r', f'{old}:={new}']
         cmds[node] = argv
     return cmds
 
@@ -166,6 +173,9 @@ def _arguments(p: argparse.ArgumentParser) -> None:
                         '(repeatable)')
     p.add_argument('--namespace', default='', metavar='NS',
                    help='run every node in namespace NS (as -r __ns:=NS), e.g. /uav2')
+    p.add_argument('--clock-topic', default='/clock', metavar='TOPIC',
+                   help="sim_node's clock, absolute as every simulator's (default /clock); "
+                        'a second launch in another namespace needs its own, e.g. /uav2/clock')
     p.add_argument('--params-dir', default=None, metavar='DIR',
                    help='directory of sim_node.yaml, policy_node.yaml, trainer_node.yaml '
                         "(default: the package's config/)")
@@ -175,7 +185,8 @@ def _run(args: argparse.Namespace) -> int:
     nodes = NODES if args.with_trainer else NODES[:2]
     overrides = [parse_override(text, nodes) for text in args.param]
     with tempfile.TemporaryDirectory(prefix='uav_rl_launch_') as tmp:
-        cmds = node_commands(nodes, overrides, args.namespace, args.params_dir, Path(tmp))
+        cmds = node_commands(nodes, overrides, args.namespace, args.params_dir, Path(tmp),
+                             args.clock_topic)
         env_note = os.environ.get('ROS_DOMAIN_ID', '0')
         print(f'uav-rl launch: {", ".join(nodes)} on ROS_DOMAIN_ID {env_note}',
               file=sys.stderr)
@@ -192,6 +203,7 @@ COMMAND = Subcommand(
     example='uav-rl launch\n'
             'uav-rl launch -p policy_node:policy:=es -p sim_node:slot_rate:=20.0\n'
             'uav-rl launch --with-trainer -p trainer_node:out_dir:=runs/live\n'
+            'uav-rl launch --namespace /uav2 --clock-topic /uav2/clock\n'
             'uav-rl launch -p sim_node:episodes:=3 -p sim_node:exit_when_done:=true',
     add_arguments=_arguments,
     run=_run,

@@ -20,8 +20,8 @@ interpreter, which need not have the package's dependencies.
 
 import re
 
-__all__ = ['join_node_key', 'node_entries', 'node_key_problem', 'node_pattern_matches',
-           'params_for_node']
+__all__ = ['clock_remapping', 'join_node_key', 'node_entries', 'node_key_problem',
+           'node_pattern_matches', 'params_for_node']
 
 _NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')     # used with fullmatch: no trailing newline
 
@@ -127,3 +127,14 @@ def params_for_node(data: dict, *node_fqns: str) -> dict:
         if any(node_pattern_matches(key, fqn) for fqn in node_fqns):
             values.update(block)
     return values
+
+
+def clock_remapping(topic: str) -> list[tuple[str, str]]:
+    """Remappings that move sim_node's absolute ``/clock`` to `topic` (none for ``/clock``).
+
+    Raises ValueError (one line) for a name that is not an absolute ROS topic name.
+    """
+    tokens = topic[1:].split('/') if topic.startswith('/') else []
+    if not tokens or not all(_NAME.fullmatch(t) for t in tokens):
+        raise ValueError(f'clock topic {topic!r} is not an absolute ROS topic name like /uav2/clock')
+    return [] if topic == '/clock' else [('/clock', topic)]

@@ -219,6 +219,30 @@ def test_a_namespaced_policy_node_names_its_own_topics_in_warnings(wire):
     assert policy.stop() == 0 and "Traceback" not in policy.stderr
 
 
+def test_uav_rl_launch_moves_the_clock_of_a_second_uav(wire):
+    """Two launches in two namespaces both drove the absolute /clock; --clock-topic gives the
+    second its own (ros2 launch: clock_topic:=), and nothing of it is left on /clock."""
+    import subprocess
+    import sys
+    w, env, procs = wire
+    own = w.reader("rt/uav3/clock", "Clock")
+    shared = w.reader("rt/clock", "Clock")
+    pose = w.reader("rt/uav3/uav/pose", "PointStamped")
+    proc = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "launch", "--namespace", "/uav3",
+                           "--clock-topic", "/uav3/clock", "-p", "sim_node:episodes:=1",
+                           "-p", "sim_node:exit_when_done:=true", "-p", "sim_node:slot_rate:=0.0",
+                           "-p", "policy_node:policy:=es"], env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    stamps = take(own, 1000)
+    assert len(stamps) >= 10 and take(pose, 1000)
+    assert take(shared, 1000) == []
+    bad = subprocess.run([sys.executable, "-m", "uav_rl_ros.cli", "launch", "--clock-topic", "clock"],
+                         env=env, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0, bad.stderr
+    assert "'clock' is not an absolute ROS topic name" in bad.stderr
+
+
 def _sim_on_raw_wire(wire, tmp_path, *params):
     """sim_node flying one 8-slot episode of 4 users, with the raw rss and pose readers and a
     cmd_move writer of the test standing in for policy_node: (rss, pose, cmd, sim)."""

@@ -143,6 +143,34 @@ def test_launch_file_builds_under_ros():
     assert [n.node_executable for n in nodes] == ["sim_node", "policy_node"]
 
 
+def test_launch_arguments_are_read_strictly():
+    """with_trainer:=ture started no trainer without a word (anything not 'true' was false);
+    clock_topic gives a second launch its own clock, and a bad one ends the launch."""
+    module = _launch_module()
+    assert [module.launch_bool("with_trainer", v) for v in ("true", "True", "1", "false", "0")] \
+        == [True, True, True, False, False]
+    for bad in ("ture", "maybe", "yes", ""):
+        with pytest.raises(module.BadLaunchArgument, match=re.escape(f"with_trainer:={bad}: expected")):
+            module.launch_bool("with_trainer", bad)
+    from launch import LaunchContext
+
+    context = LaunchContext()
+    context.launch_configurations.update(namespace="/uav2", with_trainer="true",
+                                         clock_topic="/uav2/clock")
+    for name in module.NODES:
+        context.launch_configurations[f"{name}_params"] = str(REPO / "config" / f"{name}.yaml")
+    from launch_ros.actions import Node
+
+    nodes = [a for a in module._nodes(context) if isinstance(a, Node)]
+    assert [n.node_executable for n in nodes] == list(module.NODES)
+    for n in nodes:
+        rules = [(a[0].perform(context), b[0].perform(context)) for a, b in n._Node__remappings]
+        assert rules == [("/clock", "/uav2/clock")], rules
+    context.launch_configurations["clock_topic"] = "clock"
+    with pytest.raises(module.BadLaunchArgument, match="clock_topic: clock topic 'clock' is not"):
+        module._nodes(context)
+
+
 def test_a_failing_sim_node_fails_the_ros_launch():
     """Issue 12 item 8: sim_node exiting 2 ends the launch with an error (ros2 launch
     exits 1); exiting 0 shuts it down cleanly."""
