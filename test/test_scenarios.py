@@ -82,7 +82,7 @@ BAD = [
     ("default region outside a small area", "area: [[0, 20], [0, 10]]\nstart: [1, 1]\n",
      "users.region", "(the default) is outside the area"),
     ("a user outside the area", "users: {positions: [[1, 2], [120, 3]]}\n",
-     "users.positions[1]", "outside the area"),
+     "users.positions[1]", "[120.0, 3.0] is outside the area"),
     ("second region outside", "mobility: {model: two_stage, region: [[90, 110], [0, 10]]}\n",
      "mobility.region", "outside the area"),
     ("positions and region", "users: {positions: [[1, 2]], region: [[0, 1], [0, 1]]}\n",

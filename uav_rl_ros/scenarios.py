@@ -418,16 +418,17 @@ def scenario_from_dict(data: dict) -> Scenario:
         # be (moving towards the users' box shortens every distance), so refuse users outside.
         places = []
         if kw.get("positions"):
-            places += [(f"users.positions[{i}]", ((x, x), (y, y)), True)
+            places += [(f"users.positions[{i}]", ((x, x), (y, y)), True, [x, y])
                        for i, (x, y) in enumerate(kw["positions"])]
         elif kw.get("placement", d.placement) == "region":
-            places.append(("users.region", kw.get("region", d.region), "region" in kw))
+            places.append(("users.region", kw.get("region", d.region), "region" in kw, None))
         if kw["mobility"].model == "two_stage":
-            places.append(("mobility.region", kw["mobility"].region, "region" in mob))
-        for name, box, given in places:
+            places.append(("mobility.region", kw["mobility"].region, "region" in mob, None))
+        for name, box, given, point in places:
             if not all(alo <= lo and hi <= ahi for (lo, hi), (alo, ahi) in zip(box, area)):
+                shown = point if point is not None else [list(b) for b in box]
                 raise ScenarioError(
-                    f"scenario field {name!r}: {[list(b) for b in box]!r}"
+                    f"scenario field {name!r}: {shown!r}"
                     f"{'' if given else ' (the default)'} is outside the area "
                     f"{[list(a) for a in area]!r} the UAV may fly in (bounds: true): the "
                     f"optimum would lie outside it too; move the users or set bounds: false")
