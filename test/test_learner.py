@@ -473,3 +473,12 @@ def test_a_random_warmup_policy_is_seeded_in_eval_and_validation(tmp_path):
     t = Trainer(replace(base, **TINY), tmp_path / "v", log=lambda m: None,
                 show_progress=False)
     assert t.validate() == t.validate()
+
+
+def test_a_budget_that_is_not_a_multiple_of_num_envs_is_announced_as_flown(tmp_path):
+    """--episodes 300 with num_envs 32 trained 320 episodes and said so only at the end."""
+    cfg = TrainConfig(**{**TINY, "episodes": 20})
+    t = Trainer(cfg, tmp_path / "a", show_progress=False)
+    assert t.notices == ["episodes 20 is flown as 32: num_envs 16 episodes at a time"]
+    assert t.train()["episodes"] == 32
+    assert not Trainer(TrainConfig(**TINY), tmp_path / "b", show_progress=False).notices

@@ -29,7 +29,9 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help="training YAML (config/train_default.yaml, config/train_paper.yaml)")
     p.add_argument("--out", required=True, type=out_dir,
                    help="run directory: checkpoint, policy, learning curve; re-run to resume")
-    p.add_argument("--episodes", type=positive_int, help="override the config's episode budget")
+    p.add_argument("--episodes", type=positive_int,
+                   help="override the config's episode budget (flown num_envs at a time, so "
+                        "rounded up to a multiple of num_envs)")
     p.add_argument("--time-budget", type=positive_float, metavar="MINUTES",
                    help="stop after this many minutes of training in this run (a resumed "
                         "run gets them on top of what it had)")

@@ -167,7 +167,8 @@ class TrainConfig:
     """Max gradient norm (0 = off)."""
     # -- budget
     episodes: int = 20000
-    """Training episodes (the paper: 10000)."""
+    """Training episodes (the paper: 10000), flown num_envs at a time: a budget that is not a
+    multiple of num_envs is rounded up to one."""
     time_budget_min: float = 0.0
     """Stop after this many minutes of training (0 = no limit)."""
     seed: int = 0

@@ -124,6 +124,11 @@ class Trainer:
             self.notices.append(f"num_users_range {r}: {name!r} has K = {scn.num_users}, each "
                                 f"batch draws K in [{r[0]}, {r[1]}] instead (leave "
                                 f"num_users_range out to keep each scenario's own K)")
+        if cfg.episodes % cfg.num_envs:
+            # Episodes are flown num_envs at a time; the last batch is flown whole.
+            n = -(-cfg.episodes // cfg.num_envs) * cfg.num_envs
+            self.notices.append(f"episodes {cfg.episodes} is flown as {n}: num_envs "
+                                f"{cfg.num_envs} episodes at a time")
         ks = {s.num_users for s in self.scenarios}
         if r is None and cfg.state == "paper" and len(ks) > 1:
             raise ConfigError(f"config field 'train_scenarios': the paper state has a fixed K, "
