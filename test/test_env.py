@@ -349,3 +349,19 @@ def test_sb3_trains_on_the_batched_env():
     assert model.logger.name_to_value["train/n_updates"] > 0 or model._n_updates > 0
     single = UavTrackingEnv("homogeneous")
     sb3_check_env(single, warn=True)
+
+
+def test_an_action_of_the_wrong_shape_is_refused_in_one_line():
+    """env.step(np.array([1, 2, 3])) ended in numpy's 'cannot reshape array of size 3'."""
+    env = UavTrackingEnv("heterogeneous")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"^action of shape \(3,\): expected \(2,\), one \(step, heading\)"):
+        env.step(np.array([1.0, 2.0, 3.0]))
+    with pytest.raises(ValueError, match=r"^action 'up': expected numbers"):
+        env.step("up")
+    vec = UavTrackingVectorEnv(3, "homogeneous")
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=r"^action of shape \(2,\): expected \(3, 2\)"):
+        vec.step(np.zeros(2))
+    env.step(np.zeros(2))            # still flies after a refused action
+    vec.step(np.zeros((3, 2)))

@@ -114,8 +114,15 @@ class _Core:
         return s.astype(np.float32)
 
     def step(self, u: np.ndarray):
-        u = np.nan_to_num(np.asarray(u, float).reshape(self.num_envs, 2), nan=0.0, posinf=1.0,
-                          neginf=-1.0)
+        try:
+            u = np.asarray(u, float)
+        except (TypeError, ValueError):
+            raise ValueError(f"action {u!r}: expected numbers, shape ({self.num_envs}, 2)") from None
+        if u.size != 2 * self.num_envs:
+            raise ValueError(f"action of shape {u.shape}: expected "
+                             f"{'(2,)' if self.num_envs == 1 else f'({self.num_envs}, 2)'}, "
+                             "one (step, heading) pair in [-1, 1] per episode")
+        u = np.nan_to_num(u.reshape(self.num_envs, 2), nan=0.0, posinf=1.0, neginf=-1.0)
         z, th = to_move(np.clip(u, -1.0, 1.0), "disc", self.scenario.max_step)
         obs = self.sim.step(z, th + self.frame)
         self.win.push(obs.rss_dbw, obs.last_move, obs.reward)
