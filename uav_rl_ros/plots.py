@@ -134,8 +134,9 @@ def margin_curve_figure(path, rows: list, label: str) -> Path:
     if fin.size and max(fin.max(), 0.0) - min(fin.min(), 0.0) < MIN_MARGIN_SPAN:
         mid = 0.5 * (max(fin.max(), 0.0) + min(fin.min(), 0.0))
         ax.set_ylim(mid - MIN_MARGIN_SPAN, mid + MIN_MARGIN_SPAN)
-    # Margins of a tiny run are ~1e-16: an offset label would sit on the title.
-    ax.ticklabel_format(axis="y", useOffset=False)
+    # Margins of a tiny run are ~1e-16 to 1e-5: an offset or a 1e-5 multiplier label would
+    # sit on the title.
+    ax.ticklabel_format(axis="y", useOffset=False, style="plain")
     ax.set_xlabel("training episodes")
     ax.set_ylabel("worst validation margin + s.e.")
     ax.set_title("over the baseline the actor starts from (0 = a tie)", fontsize=9)
