@@ -64,7 +64,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'uav-rl = uav_rl_ros.cli:main',
+            'uav-rl = uav_rl_ros.__main__:main',
             'sim_node = uav_rl_ros.nodes.entry:sim_node',
             'policy_node = uav_rl_ros.nodes.entry:policy_node',
             'trainer_node = uav_rl_ros.nodes.entry:trainer_node',

@@ -85,7 +85,7 @@ class BadLaunchArgument(RuntimeError):
 
 
 def launch_bool(argument, text):
-    """The value of a true/false argument, read as launch's IfCondition reads one."""
+    """Read a true/false launch argument as launch's IfCondition reads one."""
     value = text.strip().lower()
     if value not in ('true', 'false', '1', '0'):
         # Read as false, with_trainer:=ture started no trainer without a word.
@@ -95,7 +95,8 @@ def launch_bool(argument, text):
 
 def _nodes(context):
     namespace = LaunchConfiguration('namespace').perform(context)
-    with_trainer = launch_bool('with_trainer', LaunchConfiguration('with_trainer').perform(context))
+    with_trainer = launch_bool('with_trainer',
+                               LaunchConfiguration('with_trainer').perform(context))
     try:
         remappings = clock_remapping(LaunchConfiguration('clock_topic').perform(context))
     except ValueError as e:

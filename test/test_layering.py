@@ -38,7 +38,7 @@ LAYERS = [
     ("nodes", ["nodes"]),
     # the subcommands of uav-rl, listed in commands/__init__.py
     ("commands", ["commands", "figures", "demo", "launch_local"]),
-    ("cli", ["cli"]),
+    ("cli", ["cli", "__main__"]),
 ]
 LEVEL = {f"uav_rl_ros.{name}": i for i, (_, names) in enumerate(LAYERS) for name in names}
 

@@ -117,7 +117,8 @@ class _Core:
         try:
             u = np.asarray(u, float)
         except (TypeError, ValueError):
-            raise ValueError(f"action {u!r}: expected numbers, shape ({self.num_envs}, 2)") from None
+            raise ValueError(f"action {u!r}: expected numbers, shape "
+                             f"({self.num_envs}, 2)") from None
         if u.size != 2 * self.num_envs:
             raise ValueError(f"action of shape {u.shape}: expected "
                              f"{'(2,)' if self.num_envs == 1 else f'({self.num_envs}, 2)'}, "

@@ -132,8 +132,13 @@ def _stop(procs: dict, sig=signal.SIGINT):
 def launch(cmds: dict) -> int:
     """Run the nodes until sim_node exits or a node fails; return the exit code."""
     procs = {}
+    stopping = []
+    # A node that had not yet installed its handlers when the Ctrl-C was forwarded dies of
+    # the signal itself (-2): that is the stop asked for, not a failure.
+    asked = (-signal.SIGINT, -signal.SIGTERM)
 
     def forward(signum, frame):
+        stopping.append(signum)
         for proc in procs.values():
             if proc.poll() is None:
                 proc.send_signal(signum)
@@ -149,10 +154,10 @@ def launch(cmds: dict) -> int:
             if sim_rc is not None:
                 others = {n: p for n, p in procs.items() if n != 'sim_node'}
                 _stop(others)
-                return sim_rc
+                return 0 if stopping and sim_rc in asked else sim_rc
             for node, proc in procs.items():
                 rc = proc.poll()
-                if rc is not None and rc != 0:
+                if rc is not None and rc != 0 and not (stopping and rc in asked):
                     print(f'uav-rl launch: {node} exited with code {rc}; stopping the others',
                           file=sys.stderr)
                     _stop({n: p for n, p in procs.items() if n != node})

@@ -136,5 +136,6 @@ def clock_remapping(topic: str) -> list[tuple[str, str]]:
     """
     tokens = topic[1:].split('/') if topic.startswith('/') else []
     if not tokens or not all(_NAME.fullmatch(t) for t in tokens):
-        raise ValueError(f'clock topic {topic!r} is not an absolute ROS topic name like /uav2/clock')
+        raise ValueError(f'clock topic {topic!r} is not an absolute ROS topic name '
+                         'like /uav2/clock')
     return [] if topic == '/clock' else [('/clock', topic)]
