@@ -41,6 +41,7 @@ from .param_files import clock_remapping, params_for_node
 
 NODES = ('sim_node', 'policy_node', 'trainer_node')
 STOP_TIMEOUT_S = 10.0
+RESEND_S = 0.5          # a stop signal is sent again this often until the nodes have exited
 """How long a node gets to exit after SIGINT before it is killed."""
 
 
@@ -129,12 +130,20 @@ def _stop(procs: dict, sig=signal.SIGINT):
             proc.wait()
 
 
+def _start_deaf():
+    # In the child before exec: SIGINT/SIGTERM ignored (SIG_IGN survives exec) until the
+    # node's entry point installs its handlers, so a signal in the interpreter's first
+    # milliseconds is dropped (launch() sends it again) instead of a KeyboardInterrupt
+    # traceback from inside `import signal`.
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+
+
 def launch(cmds: dict) -> int:
     """Run the nodes until sim_node exits or a node fails; return the exit code."""
     procs = {}
     stopping = []
-    # A node that had not yet installed its handlers when the Ctrl-C was forwarded dies of
-    # the signal itself (-2): that is the stop asked for, not a failure.
+    # A node killed by the signal it was sent (by a default handler) stopped as asked.
     asked = (-signal.SIGINT, -signal.SIGTERM)
 
     def forward(signum, frame):
@@ -147,8 +156,9 @@ def launch(cmds: dict) -> int:
     try:
         for node, argv in cmds.items():
             # Own session: a Ctrl-C reaches each node once, through forward().
-            procs[node] = subprocess.Popen(argv, start_new_session=True)
+            procs[node] = subprocess.Popen(argv, start_new_session=True, preexec_fn=_start_deaf)
             print(f'uav-rl launch: started {node} (pid {procs[node].pid})', file=sys.stderr)
+        resent = time.monotonic()
         while True:
             sim_rc = procs['sim_node'].poll()
             if sim_rc is not None:
@@ -162,6 +172,13 @@ def launch(cmds: dict) -> int:
                           file=sys.stderr)
                     _stop({n: p for n, p in procs.items() if n != node})
                     return rc
+            if stopping and time.monotonic() - resent >= RESEND_S:
+                # A node still starting dropped the first one (_start_deaf); a running node
+                # takes a repeat as the same stop.
+                resent = time.monotonic()
+                for proc in procs.values():
+                    if proc.poll() is None:
+                        proc.send_signal(stopping[0])
             time.sleep(0.1)
     finally:
         _stop(procs)
