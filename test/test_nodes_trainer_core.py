@@ -334,7 +334,8 @@ def test_learns_checkpoints_and_resumes(tmp_path):
     _fly(SimCore(scn, 0, 2), core, _moves(20))
     assert core.transitions == 20 and core.agent.updates == 2 * (20 - 8 + 1)
     path = core.checkpoint()
-    assert path == (tmp_path / "policy.safetensors").resolve() and core.unsaved == 0
+    assert path == (tmp_path / "checkpoint.safetensors").resolve() and core.unsaved == 0
+    assert not (tmp_path / "policy.safetensors").exists()      # nothing announced yet
     agent, progress = load_agent(path)
     assert progress["transitions"] == 20 and progress["episodes"] == 2
     assert progress["updates"] == core.agent.updates
@@ -489,3 +490,40 @@ def test_trainer_and_policy_refuse_the_same_bad_start_events(tmp_path, bad):
         (good.get("horizon", h), good.get("max_step", v)) for h, v in before]
     if "start" in bad:
         assert np.array_equal(trainer.start, start_before) and policy._start is None
+
+
+def test_a_refused_candidate_never_reaches_the_file_that_is_flown(tmp_path):
+    """Found in a walkthrough: policy.safetensors was rewritten at every checkpoint, so a
+    policy_node that restarted (or a trainer that resumed) flew a policy validation had
+    refused (J 1.25 -> 0.21). It holds the last announced policy only, and a resumed run
+    announces it again only if it still meets the bar."""
+    from uav_rl_ros.learner.agent import load_agent
+
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    cfg = _cfg(learning_starts=8, batch_size=4, updates_per_step=1.0)
+    core = TrainerCore(cfg, tmp_path, resume=False)
+    _fly(SimCore(scn, 0, 1), core, _moves(6))
+    _fly(SimCore(scn, 1, 1), core, _moves(6, seed=1))
+    core.checkpoint()
+    core.flying_score = -1e9
+    assert core.worth_announcing(flying=None) is None
+    announced = core.publish_policy()
+    first = load_agent(announced)[1]["updates"]
+    _fly(SimCore(scn, 2, 1), core, _moves(6, seed=2))
+    core.checkpoint()
+    core.flying_score = 1e9                       # this candidate is refused ...
+    assert "below that of the policy flying" in core.worth_announcing(flying=None)
+    assert load_agent(announced)[1]["updates"] == first       # ... and the file is unchanged
+    assert load_agent(tmp_path / "checkpoint.safetensors")[1]["updates"] > first
+    # A restart announces the file again where it meets the bar, with that bar for later ones.
+    again = TrainerCore(cfg, tmp_path, resume=True)
+    path, why_not = again.resumed_policy(flying=None)
+    assert path == announced and why_not is None and again.announced_updates == first
+    assert again.flying_score == again._score_of(f"dpg:{announced}")
+    # ... and not where the policy flying now scores better.
+    again = TrainerCore(cfg, tmp_path, resume=True)
+    again._score_of = lambda spec: 1.0 if spec == "dpg" else 0.5
+    path, why_not = again.resumed_policy(flying="dpg")
+    assert path is None and "scores 0.5 on validation, below the policy flying (1)" in why_not
+    assert again.flying_score == 1.0
+    assert TrainerCore(cfg, tmp_path / "fresh", resume=True).resumed_policy("dpg") == (None, None)

@@ -198,7 +198,7 @@ def test_kill_9_trainer_resumes_from_the_last_checkpoint(domain, tmp_path):
     env, obs, procs = domain
     out = tmp_path / "run"
     args = ["--ros-args", "-p", f"config:={_trainer_config(tmp_path)}", "-p", f"out_dir:={out}",
-            "-p", "checkpoint_every_s:=0.2"]
+            "-p", "checkpoint_every_s:=0.2", "-p", "flying_policy:=''"]
     ckpt = make_checkpoint(tmp_path / "p.safetensors", seed=3)
     trainer = NodeProc("trainer_node", args, env)
     policy = NodeProc("policy_node", ["--ros-args", "-p", f"checkpoint:={ckpt}"], env)

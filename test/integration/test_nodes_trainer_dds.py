@@ -63,7 +63,9 @@ def test_trainer_learns_live_announces_and_resumes(tmp_path):
             counts.append(len(re.findall("checkpoint: ", trainer.stderr)))
         assert trainer.stop() == 0, trainer.stderr
         assert policy.stop() == 0, policy.stderr
-        _, progress = load_agent(out / "policy.safetensors")
+        # The last checkpoint (at the stop) holds all that was heard; policy.safetensors the
+        # last policy announced, which policy_node loaded.
+        _, progress = load_agent(out / "checkpoint.safetensors")
         # Every whole episode heard is 75 transitions (the first may start before the
         # trainer's subscription matched, and is then skipped).
         assert progress["transitions"] in (150, 225), trainer.stderr
@@ -139,7 +141,7 @@ def test_trainer_node_assembles_the_wire_stream_and_announces(tmp_path, monkeypa
         assert path == str((tmp_path / "run" / "policy.safetensors").resolve())
         trainer.wait_line("non-finite /uav/reward nan")
         assert trainer.stop() == 0 and "Traceback" not in trainer.stderr
-        _, progress = load_agent(path)
+        _, progress = load_agent(tmp_path / "run" / "checkpoint.safetensors")
         # Episode 0 whole (5), episode 1 up to the poisoned reward of slot 2 (1).
         assert progress["transitions"] == 5 + 1 and progress["episodes"] == 1
     finally:
@@ -224,7 +226,7 @@ def test_a_stop_takes_what_was_already_heard(tmp_path, monkeypatch, backend):
         time.sleep(0.1)
         # (Without the drain at the stop this kept 11 of the 30 here.)
         assert trainer.stop() == 0 and "Traceback" not in trainer.stderr
-        _, progress = load_agent(out / "policy.safetensors")
+        _, progress = load_agent(out / "checkpoint.safetensors")
         assert progress["transitions"] == 30 and progress["episodes"] == 3, trainer.stderr
         assert f"transport: {'rclpy' if backend == 'rclpy' else 'cyclonedds'}" in trainer.stderr
     finally:

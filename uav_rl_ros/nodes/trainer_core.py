@@ -42,8 +42,8 @@ import numpy as np
 
 from .common import BadMessage, LateCopies, parse_episode_start, parse_rss, RssSample
 from ..features import RATE_STATES, DifferenceWindow
-from ..learner.agent import build_state
-from ..learner.checkpoint import save_checkpoint
+from ..learner.agent import build_state, load_agent
+from ..learner.checkpoint import CheckpointError, save_checkpoint
 from ..learner.dpg import learning_reward
 from ..learner.logs import move_to_action
 from ..learner.train import CHECKPOINT, POLICY, Trainer
@@ -454,18 +454,51 @@ class TrainerCore:
             ratios.append(rollout(policy, scn, users, VAL_SEED).returns / opt)
         return tr.selection_score(ratios)
 
-    def checkpoint(self) -> Path:
-        """Write checkpoint.safetensors (full) and policy.safetensors atomically.
-
-        Returns the absolute path of the policy file, which is what policy_node loads.
-        """
+    def _progress(self) -> dict:
         tr = self.trainer
         tr.wall_s = self._wall0 + time.monotonic() - self._t0
-        progress = {'episodes': tr.episodes, 'updates': self.agent.updates,
-                    'wall_s': tr.wall_s, 'batches': tr.batches,
-                    'transitions': self.transitions, 'source': 'trainer_node'}
+        return {'episodes': tr.episodes, 'updates': self.agent.updates, 'wall_s': tr.wall_s,
+                'batches': tr.batches, 'transitions': self.transitions, 'source': 'trainer_node'}
+
+    def checkpoint(self) -> Path:
+        """Write checkpoint.safetensors (full, to resume from) atomically; return its path.
+
+        policy.safetensors, the file policy_node flies, is written by `publish_policy` only,
+        when a policy is announced: rewritten at every checkpoint, it handed a policy that
+        validation had refused to any policy_node that loaded it later (a restart, a late
+        joiner reading the latched topic).
+        """
         self.out.mkdir(parents=True, exist_ok=True)
-        save_checkpoint(self.out / CHECKPOINT, self.agent, progress, full=True)
-        save_checkpoint(self.out / POLICY, self.agent, progress, full=False)
+        save_checkpoint(self.out / CHECKPOINT, self.agent, self._progress(), full=True)
         self.saved_at = self.transitions
+        return (self.out / CHECKPOINT).resolve()
+
+    def publish_policy(self) -> Path:
+        """Write policy.safetensors (the actor, to fly) atomically; return its absolute path."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        save_checkpoint(self.out / POLICY, self.agent, self._progress(), full=False)
         return (self.out / POLICY).resolve()
+
+    def resumed_policy(self, flying=None) -> tuple[Path | None, str | None]:
+        """Return (the policy file of a resumed run to announce, or None; why not, or None).
+
+        The file holds the last policy that run announced, but the bar is checked again: the
+        run may have been started with another ``flying`` policy. Sets the bar that later
+        candidates must meet: the file's score where it is announced, else the flying one's.
+        """
+        path = self.out / POLICY
+        if not (self.resumed and path.is_file()):
+            return None, None
+        self.trainer.validate()                 # the validation set, as at a checkpoint
+        score = self._score_of(f'dpg:{path}')
+        bar = self._score_of(flying) if flying is not None else None
+        if bar is not None and math.isfinite(bar) and not (math.isfinite(score) and score >= bar):
+            self.flying_score = bar
+            return None, (f'not announced: {path} of the resumed run scores {score:.6g} on '
+                          f'validation, below the policy flying ({bar:.6g})')
+        self.flying_score = score if math.isfinite(score) else None
+        try:
+            self.announced_updates = int(load_agent(path)[1].get('updates', 0))
+        except (CheckpointError, OSError, ValueError) as exc:
+            return None, f'not announced: {path} of the resumed run cannot be read ({exc})'
+        return path.resolve(), None

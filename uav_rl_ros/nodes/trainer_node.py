@@ -16,12 +16,13 @@
 
 It assembles transitions from /uav/rss, /uav/cmd_move, /uav/reward and /uav/episode
 (:class:`~uav_rl_ros.nodes.trainer_core.TrainerCore`), updates the agent as it goes,
-writes ``checkpoint.safetensors`` (to resume) and ``policy.safetensors`` (to fly) to
-``out_dir`` every ``checkpoint_every_s`` seconds and at exit, and announces a policy
-file on /trainer/checkpoint, where policy_node picks it up, only when it has learned
-something since the last one and its validation score is no worse than that of the
-policy flying (``flying_policy`` at first, then the last one announced). ``logs_dir`` pre-fills the
-replay buffer from MCAP tracking runs.
+writes ``checkpoint.safetensors`` (to resume) to ``out_dir`` every ``checkpoint_every_s``
+seconds and at exit, and announces a policy on /trainer/checkpoint, where policy_node picks
+it up, only when it has learned something since the last one and its validation score is
+no worse than that of the policy flying (``flying_policy`` at first, then the last one
+announced); only then is ``policy.safetensors`` (to fly) written, so that file is always
+the last policy announced. A restart announces it again if it still meets the bar.
+``logs_dir`` pre-fills the replay buffer from MCAP tracking runs.
 
     trainer_node --ros-args -p out_dir:=runs/live -p checkpoint_every_s:=30.0
 """
@@ -47,7 +48,7 @@ DEFAULTS = {
 DESCRIPTIONS = {
     'config': "TrainConfig YAML; '' = the package's config/train_default.yaml",
     'out_dir': 'where checkpoint.safetensors and policy.safetensors go (default: + namespace)',
-    'checkpoint_every_s': 'write both files and announce the policy this often, and at exit',
+    'checkpoint_every_s': 'checkpoint (and announce a better policy) this often, and at exit',
     'logs_dir': 'MCAP tracking runs to pre-fill the replay buffer from',
     'resume': 'continue from out_dir/checkpoint.safetensors if present',
     'flying_policy': "the policy flown before the first announcement (dpg, dpg:FILE or '')",
@@ -133,11 +134,14 @@ class TrainerNode:
         n.create_subscription('std_msgs/msg/String', 'uav/episode', self.on_episode,
                               transport.LATCHED)
         self.timer = n.create_timer(p['checkpoint_every_s'], self.on_timer, steady=True)
-        policy = self.core.out / 'policy.safetensors'
         self.flying_policy = p['flying_policy'] or None
-        if self.core.resumed and policy.is_file() and self.core.agent.updates > 0:
-            self.core.announced_updates = self.core.agent.updates
-            self._announce(policy.resolve())
+        if self.core.agent.updates > 0:
+            # A restart announces the policy its run last announced, if it still meets the bar.
+            path, why_not = self.core.resumed_policy(self.flying_policy)
+            if why_not:
+                self.logger.info(why_not)
+            elif path is not None:
+                self._announce(path)
         self.logger.info(f'training config {config} into {self.core.out} (checkpoint every '
                          f'{p["checkpoint_every_s"]:g} s); replay {len(self.core.buffer)} '
                          'transitions')
@@ -170,7 +174,7 @@ class TrainerNode:
             if why_not:
                 self.logger.info(why_not)
             else:
-                self._announce(path)
+                self._announce(core.publish_policy())
         return path
 
     def on_timer(self):
