@@ -221,6 +221,34 @@ def test_bag_directory_reads_back_through_rosbags(tmp_path):
         assert ours.topics['/uav/rss'].count == 10
 
 
+def test_a_bag_directory_has_its_metadata_while_recording(tmp_path):
+    """A recorder killed with -9 left a bag directory without metadata.yaml, which `ros2 bag
+    info` and `ros2 bag play` refuse; it is now rewritten at every timed flush, and counts
+    what is on disk then."""
+    messages = _sample_messages(n_slots=10)
+    bag = tmp_path / 'live'
+    w = BagWriter(bag, bag_dir=True, flush_interval_s=0.05)
+    try:
+        for name, ros_type, profile in TOPICS:
+            w.add_topic(name, ros_type, profile)
+        for topic, raw, log_time, _ in messages:
+            w.write(topic, raw, log_time)
+        deadline = time.monotonic() + 10
+        while not (bag / 'metadata.yaml').exists() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        assert info['message_count'] == len(messages) == info['files'][0]['message_count']
+        assert info['relative_file_paths'] == ['live_0.mcap']
+        counts = {t['topic_metadata']['name']: t['message_count']
+                  for t in info['topics_with_message_count']}
+        assert counts['/uav/rss'] == 10 and sum(counts.values()) == len(messages)
+        with open_bag(bag) as b:                    # before close: truncated, but readable
+            assert b.truncated and b.topics['/uav/rss'].count == 10
+    finally:
+        w.close()
+    assert not (bag / 'metadata.yaml.tmp').exists()
+
+
 AWKWARD = {'yes': 'no', 'colon': 'a: b # c', 'quote': "it's \"q\"", 'number': '1e-3',
            'null': 'null', 'tilde': '~', 'hex': '0x1F', 'empty': '', 'lines': 'one\ntwo\n',
            'tab': '\tx', 'unicode': 'caf\u00e9 \u2192 \u65e5', 'key with spaces': '- [x]',

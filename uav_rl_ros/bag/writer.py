@@ -286,10 +286,13 @@ class BagWriter:
                 self._closed = True
                 os.close(self._fd)
         if self.bag_dir is not None:
-            text = _dump_yaml({'rosbag2_bagfile_information': self._bag_metadata()})
-            tmp = self.bag_dir / 'metadata.yaml.tmp'
-            tmp.write_text(text, encoding='utf-8')
-            tmp.replace(self.bag_dir / 'metadata.yaml')
+            self._write_bag_yaml(_dump_yaml({'rosbag2_bagfile_information':
+                                             self._bag_metadata()}))
+
+    def _write_bag_yaml(self, text: str) -> None:
+        tmp = self.bag_dir / 'metadata.yaml.tmp'
+        tmp.write_text(text, encoding='utf-8')
+        tmp.replace(self.bag_dir / 'metadata.yaml')
 
     def __enter__(self):
         return self
@@ -373,6 +376,7 @@ class BagWriter:
         tick = min(interval / 4, 0.1)
         while not self._stop.wait(tick):
             fd = None
+            yaml_text = None
             with self._lock:
                 if self._closed:
                     return
@@ -381,12 +385,23 @@ class BagWriter:
                         self._flush_chunk()
                     except BagError:
                         return
+                    if self.bag_dir is not None:
+                        # What is on disk now, so that after a kill -9 `ros2 bag info` and
+                        # `ros2 bag play` find the directory's metadata (rosbag2 writes it
+                        # only at the end; its fix is `ros2 bag reindex`).
+                        yaml_text = _dump_yaml({'rosbag2_bagfile_information':
+                                                self._bag_metadata()})
                 if (self._fsync_interval is not None and self._dirty_since_fsync
                         and time.monotonic() - self._last_fsync >= self._fsync_interval):
                     fd = self._fd
                     self._dirty_since_fsync = False
                     self._last_fsync = time.monotonic()
                     # The fd stays open: close() joins this thread first.
+            if yaml_text is not None:
+                try:
+                    self._write_bag_yaml(yaml_text)
+                except OSError:
+                    pass           # the next flush tries again; close() writes the final one
             if fd is not None:
                 try:
                     os.fsync(fd)
