@@ -161,6 +161,14 @@ def test_eval_human_table(run_cli):
         assert float(row[1]) == pytest.approx(ep["return"], abs=1e-5)
         assert float(row[3]) == pytest.approx(ep["ratio"], abs=1e-4)
     assert f"mean {j['mean_ratio']:.4f}" in proc.stdout and f"p05 {j['p05_ratio']:.4f}" in proc.stdout
+    assert proc.stdout.startswith("policy hover on scenario spread: 3 episodes, seed 0")
+
+
+def test_eval_of_a_checkpoint_file_names_the_file(run_cli):
+    ckpt = "uav_rl_ros/policies/two-stage.safetensors"
+    proc = run_cli("eval", "--policy", f"dpg:{ckpt}", "--scenario", "spread", "--episodes", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith(f"policy dpg:{ckpt} on scenario spread"), proc.stdout
 
 
 def test_same_seed_same_users_for_every_policy_through_the_cli(run_cli):

@@ -153,7 +153,8 @@ def _run_eval(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary))
         return 0
-    print(f"policy {summary['policy']} on scenario {scn.name}: {args.episodes} episodes, "
+    # The spec as given (dpg:FILE names the file flown; its policy name is just 'dpg').
+    print(f"policy {args.policy} on scenario {scn.name}: {args.episodes} episodes, "
           f"seed {args.seed}")
     print(f"{'episode':>8} {'J':>10} {'J optimal':>10} {'ratio':>7}")
     for i, ep in enumerate(summary["per_episode"]):
