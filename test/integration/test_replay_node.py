@@ -172,3 +172,16 @@ def test_a_bag_without_recorded_qos_gets_the_contracts_qos_for_contract_topics()
     assert contract_qos("/chatter", "std_msgs/msg/String") == []
     assert contract_qos("/uav/path", "std_msgs/msg/String") == []
     assert not publisher_qos([], fast=False).transient_local
+
+
+def test_a_truncated_bag_is_announced_by_the_nodes_logger(nodes, source_bag, tmp_path):
+    """The reader's notice about a cut file came out as a bare stderr line (no [WARN]
+    [replay_node] prefix, not on /rosout)."""
+    cut = tmp_path / "cut.mcap"
+    data = source_bag.read_bytes()
+    cut.write_bytes(data[:len(data) * 2 // 3])
+    play = nodes.start("replay_node", "-p", f"bag:={cut}", "-p", "rate:=0.0", "-p", "delay:=0.0",
+                       name="cut")
+    assert play.wait(120) == 0, play.log.read_text()
+    lines = [x for x in play.log.read_text().splitlines() if "truncated at byte" in x]
+    assert len(lines) == 1 and "[WARN]" in lines[0] and "[replay_node]" in lines[0], lines

@@ -23,6 +23,7 @@ import contextlib
 from dataclasses import dataclass
 import functools
 import json
+import logging
 import math
 
 import numpy as np
@@ -271,3 +272,23 @@ def bad_parameter(name: str, value, *errors):
         from ..transport import ParameterError   # here: the cores import no middleware
         raise ParameterError(f"parameter {name!r} = {value!r}: "
                              f"{' '.join(str(exc).split())}") from None
+
+
+@contextlib.contextmanager
+def bag_notices_to(logger):
+    """Route the bag reader's notices (a truncated file) to the node's logger.
+
+    The reader speaks through Python's logging, which a node does not configure: its
+    warning reached stderr as a bare line, without the node's prefix and not on /rosout.
+    """
+    class _Forward(logging.Handler):
+        def emit(self, record):
+            logger.warning(record.getMessage())
+
+    bag_log = logging.getLogger('uav_rl_ros.bag')
+    handler = _Forward(logging.WARNING)
+    bag_log.addHandler(handler)
+    try:
+        yield
+    finally:
+        bag_log.removeHandler(handler)

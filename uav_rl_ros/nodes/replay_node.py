@@ -45,7 +45,7 @@ from .. import transport
 from ..bag import BagError, open_bag
 from ..bag.qos import PROFILES
 from ..transport.common import shutdown_event
-from .common import bad_parameter
+from .common import bad_parameter, bag_notices_to
 from .recorder_node import TOPICS, TRUTH_TOPIC
 
 __all__ = ['ReplayNode', 'main', 'publisher_qos']
@@ -117,7 +117,7 @@ class ReplayNode:
         p = self.node.declare_parameters(DEFAULTS, validate=_check, descriptions=DESCRIPTIONS)
         self.rate, self.loop, self.delay = p['rate'], p['loop'], p['delay']
         self.wait_subscribers = p['wait_subscribers']
-        with bad_parameter('bag', p['bag'], BagError):
+        with bad_parameter('bag', p['bag'], BagError), bag_notices_to(self.logger):
             self.bag = open_bag(p['bag'])
         only = [t for t in p['topics'] if t]
         unknown = [t for t in only if t not in self.bag.topics]

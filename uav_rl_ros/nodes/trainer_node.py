@@ -31,7 +31,7 @@ import math
 import os
 import sys
 
-from .common import bad_parameter, guarded, parse_event, THROTTLE_S
+from .common import bad_parameter, bag_notices_to, guarded, parse_event, THROTTLE_S
 from .. import transport
 from ..scenarios import config_dir
 
@@ -153,7 +153,7 @@ class TrainerNode:
             raise transport.ParameterError(f"parameter 'logs_dir' = {path!r}: reading MCAP "
                                            f'logs is not available in this build ({exc})'
                                            ) from None
-        with bad_parameter('logs_dir', path, OSError, ValueError):
+        with bad_parameter('logs_dir', path, OSError, ValueError), bag_notices_to(self.logger):
             added = fill_buffer_from_logs(self.core.trainer, path)
         self.logger.info(f'replay buffer: {added} transitions from {path}')
 
