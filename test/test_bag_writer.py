@@ -233,10 +233,15 @@ def test_a_bag_directory_has_its_metadata_while_recording(tmp_path):
             w.add_topic(name, ros_type, profile)
         for topic, raw, log_time, _ in messages:
             w.write(topic, raw, log_time)
-        deadline = time.monotonic() + 10
-        while not (bag / 'metadata.yaml').exists() and time.monotonic() < deadline:
+        def info_on_disk():
+            path = bag / 'metadata.yaml'
+            return (yaml.safe_load(path.read_text())['rosbag2_bagfile_information']
+                    if path.exists() else {})
+
+        deadline = time.monotonic() + 10     # a tick during the writes may count a part
+        while info_on_disk().get('message_count') != len(messages) and time.monotonic() < deadline:
             time.sleep(0.02)
-        info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        info = info_on_disk()
         assert info['message_count'] == len(messages) == info['files'][0]['message_count']
         assert info['relative_file_paths'] == ['live_0.mcap']
         counts = {t['topic_metadata']['name']: t['message_count']
@@ -247,6 +252,26 @@ def test_a_bag_directory_has_its_metadata_while_recording(tmp_path):
     finally:
         w.close()
     assert not (bag / 'metadata.yaml.tmp').exists()
+    # Chunks that fill by size are flushed by write(), not by the timer: the same.
+    full = tmp_path / 'full'
+    w = BagWriter(full, bag_dir=True, chunk_size=64, flush_interval_s=0.05)
+    try:
+        for name, ros_type, profile in TOPICS:
+            w.add_topic(name, ros_type, profile)
+        for topic, raw, log_time, _ in messages:
+            w.write(topic, raw, log_time)
+        def on_disk():
+            if not (full / 'metadata.yaml').exists():
+                return None
+            text = (full / 'metadata.yaml').read_text()
+            return yaml.safe_load(text)['rosbag2_bagfile_information']['message_count']
+
+        deadline = time.monotonic() + 10     # a timer tick may have caught a partial count
+        while on_disk() != len(messages) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert on_disk() == len(messages)
+    finally:
+        w.close()
 
 
 AWKWARD = {'yes': 'no', 'colon': 'a: b # c', 'quote': "it's \"q\"", 'number': '1e-3',

@@ -363,5 +363,7 @@ def test_an_action_of_the_wrong_shape_is_refused_in_one_line():
     vec.reset(seed=0)
     with pytest.raises(ValueError, match=r"^action of shape \(2,\): expected \(3, 2\)"):
         vec.step(np.zeros(2))
+    with pytest.raises(ValueError, match=r"^action of shape \(2, 3\): expected \(3, 2\)"):
+        vec.step(np.zeros((2, 3)))              # as many numbers, but not one pair per episode
     env.step(np.zeros(2))            # still flies after a refused action
     vec.step(np.zeros((3, 2)))

@@ -527,3 +527,19 @@ def test_a_refused_candidate_never_reaches_the_file_that_is_flown(tmp_path):
     assert path is None and "scores 0.5 on validation, below the policy flying (1)" in why_not
     assert again.flying_score == 1.0
     assert TrainerCore(cfg, tmp_path / "fresh", resume=True).resumed_policy("dpg") == (None, None)
+    # A candidate whose file cannot be written does not become the bar.
+    _fly(SimCore(scn, 3, 1), core, _moves(6, seed=3))
+    core.flying_score = -1e9
+    before = (core.flying_score, core.announced_updates)
+
+    def full_disk():
+        raise OSError(28, "No space left on device")
+
+    core.publish_policy = full_disk
+    with pytest.raises(OSError):
+        core.announce_candidate(flying=None)
+    assert (core.flying_score, core.announced_updates) == before
+    del core.publish_policy
+    path, why_not = core.announce_candidate(flying=None)
+    assert path == announced and why_not is None
+    assert load_agent(announced)[1]["updates"] == core.agent.updates

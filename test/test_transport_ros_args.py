@@ -346,3 +346,26 @@ def test_the_clock_topic_of_a_launch_is_an_absolute_name_and_remaps_every_node(t
     assert '/clock:=' not in ' '.join(node_commands(['sim_node'], [], '', None, tmp_path)['sim_node'])
     with pytest.raises(CliError, match="--clock-topic: clock topic 'x' is not"):
         node_commands(['sim_node'], [], '', None, tmp_path, 'x')
+
+
+def test_a_node_that_ignores_the_stop_is_killed_after_the_stop_timeout(monkeypatch, capsys):
+    """Once stopping, uav-rl launch waited for sim_node without a deadline: a node stuck in
+    its teardown kept it (and every further Ctrl-C) forever."""
+    import os
+    import signal
+    import sys
+    import threading
+    import time
+
+    from uav_rl_ros import launch_local
+
+    monkeypatch.setattr(launch_local, 'STOP_TIMEOUT_S', 1.0)
+    deaf = 'import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); time.sleep(60)'
+    polite = 'import time\ntry:\n    time.sleep(60)\nexcept KeyboardInterrupt:\n    pass'
+    cmds = {'sim_node': [sys.executable, '-c', deaf], 'policy_node': [sys.executable, '-c', polite]}
+    threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT)).start()
+    t0 = time.monotonic()
+    rc = launch_local.launch(cmds)
+    assert time.monotonic() - t0 < 8
+    assert rc == -signal.SIGKILL
+    assert 'did not stop within 1 s of the signal; killed' in capsys.readouterr().err

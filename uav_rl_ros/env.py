@@ -119,7 +119,7 @@ class _Core:
         except (TypeError, ValueError):
             raise ValueError(f"action {u!r}: expected numbers, shape "
                              f"({self.num_envs}, 2)") from None
-        if u.size != 2 * self.num_envs:
+        if u.shape not in ((self.num_envs, 2),) + (((2,),) if self.num_envs == 1 else ()):
             raise ValueError(f"action of shape {u.shape}: expected "
                              f"{'(2,)' if self.num_envs == 1 else f'({self.num_envs}, 2)'}, "
                              "one (step, heading) pair in [-1, 1] per episode")

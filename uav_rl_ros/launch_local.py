@@ -41,8 +41,9 @@ from .param_files import clock_remapping, params_for_node
 
 NODES = ('sim_node', 'policy_node', 'trainer_node')
 STOP_TIMEOUT_S = 10.0
-RESEND_S = 0.5          # a stop signal is sent again this often until the nodes have exited
 """How long a node gets to exit after SIGINT before it is killed."""
+RESEND_S = 0.5
+"""A stop signal is sent again this often until the nodes have exited (see _start_deaf)."""
 
 
 def parse_override(text: str, nodes) -> tuple:
@@ -117,17 +118,30 @@ def node_commands(nodes, overrides, namespace: str, params_dir, tmp: Path,
     return cmds
 
 
-def _stop(procs: dict, sig=signal.SIGINT):
-    for proc in procs.values():
-        if proc.poll() is None:
+def _stop(procs: dict, sig=signal.SIGINT, started=None):
+    """Stop the nodes: `sig`, sent again every RESEND_S, and SIGKILL after STOP_TIMEOUT_S.
+
+    The timeout counts from `started` (a time.monotonic()) where the stop began earlier.
+    """
+    deadline = (time.monotonic() if started is None else started) + STOP_TIMEOUT_S
+    while True:
+        alive = [p for p in procs.values() if p.poll() is None]
+        if not alive:
+            return
+        if time.monotonic() >= deadline:
+            for proc in alive:
+                print(f'uav-rl launch: pid {proc.pid} did not stop within {STOP_TIMEOUT_S:g} s '
+                      'of the signal; killed', file=sys.stderr)
+                proc.kill()
+                proc.wait()
+            return
+        for proc in alive:
             proc.send_signal(sig)
-    deadline = time.monotonic() + STOP_TIMEOUT_S
-    for proc in procs.values():
-        try:
-            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        for proc in alive:
+            try:
+                proc.wait(timeout=max(0.01, min(RESEND_S, deadline - time.monotonic())))
+            except subprocess.TimeoutExpired:
+                pass
 
 
 def _start_deaf():
@@ -155,30 +169,36 @@ def launch(cmds: dict) -> int:
     previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         for node, argv in cmds.items():
+            if stopping:
+                break            # Ctrl-C while starting: start no more
             # Own session: a Ctrl-C reaches each node once, through forward().
             procs[node] = subprocess.Popen(argv, start_new_session=True, preexec_fn=_start_deaf)
             print(f'uav-rl launch: started {node} (pid {procs[node].pid})', file=sys.stderr)
-        resent = time.monotonic()
+        stop_began = None
         while True:
+            if stopping:
+                # The nodes were signalled (forward); _stop sends it again for one that was
+                # still starting (_start_deaf) and kills what has not stopped in time.
+                if stop_began is None:
+                    stop_began = time.monotonic()
+                _stop(procs, stopping[0], stop_began)
+                # sim_node's code, else the first other failure; killed by the signal sent
+                # (a node still starting) is a clean stop.
+                codes = [p.returncode for p in sorted(procs.values(), key=lambda p: p is not
+                                                      procs.get('sim_node'))]
+                return next((rc for rc in codes if rc != 0 and rc not in asked), 0)
             sim_rc = procs['sim_node'].poll()
             if sim_rc is not None:
                 others = {n: p for n, p in procs.items() if n != 'sim_node'}
                 _stop(others)
-                return 0 if stopping and sim_rc in asked else sim_rc
+                return sim_rc
             for node, proc in procs.items():
                 rc = proc.poll()
-                if rc is not None and rc != 0 and not (stopping and rc in asked):
+                if rc is not None and rc != 0:
                     print(f'uav-rl launch: {node} exited with code {rc}; stopping the others',
                           file=sys.stderr)
                     _stop({n: p for n, p in procs.items() if n != node})
                     return rc
-            if stopping and time.monotonic() - resent >= RESEND_S:
-                # A node still starting dropped the first one (_start_deaf); a running node
-                # takes a repeat as the same stop.
-                resent = time.monotonic()
-                for proc in procs.values():
-                    if proc.poll() is None:
-                        proc.send_signal(stopping[0])
             time.sleep(0.1)
     finally:
         _stop(procs)

@@ -142,6 +142,7 @@ class BagWriter:
         self._metadata_indexes = []
         self._metadata_count = 0
         self._message_count = 0
+        self._yaml_count = 0         # messages counted in the last metadata.yaml written
         self._start = None
         self._end = None
         self._new_chunk()
@@ -385,12 +386,17 @@ class BagWriter:
                         self._flush_chunk()
                     except BagError:
                         return
-                    if self.bag_dir is not None:
-                        # What is on disk now, so that after a kill -9 `ros2 bag info` and
-                        # `ros2 bag play` find the directory's metadata (rosbag2 writes it
-                        # only at the end; its fix is `ros2 bag reindex`).
+                if self.bag_dir is not None and self._message_count != self._yaml_count:
+                    # What is on disk now (flushed by this timer or by a full chunk), so that
+                    # after a kill -9 `ros2 bag info` and `ros2 bag play` find the directory's
+                    # metadata (rosbag2 writes it only at the end; its fix is `ros2 bag
+                    # reindex`).
+                    self._yaml_count = self._message_count
+                    try:
                         yaml_text = _dump_yaml({'rosbag2_bagfile_information':
                                                 self._bag_metadata()})
+                    except Exception:      # never the end of the timed flushes; close() tells
+                        yaml_text = None
                 if (self._fsync_interval is not None and self._dirty_since_fsync
                         and time.monotonic() - self._last_fsync >= self._fsync_interval):
                     fd = self._fd
@@ -401,7 +407,7 @@ class BagWriter:
                 try:
                     self._write_bag_yaml(yaml_text)
                 except OSError:
-                    pass           # the next flush tries again; close() writes the final one
+                    self._yaml_count = -1   # try again at the next tick; close() writes the last
             if fd is not None:
                 try:
                     os.fsync(fd)

@@ -479,6 +479,22 @@ class TrainerCore:
         save_checkpoint(self.out / POLICY, self.agent, self._progress(), full=False)
         return (self.out / POLICY).resolve()
 
+    def announce_candidate(self, flying=None) -> tuple[Path | None, str | None]:
+        """Write policy.safetensors if the agent is worth announcing: (its path, None).
+
+        Else (None, why not). A failed write (OSError, raised) leaves the bar as it was: a
+        policy that was never flown must not become the one later candidates have to beat.
+        """
+        bar = (self.flying_score, self.announced_updates)
+        why_not = self.worth_announcing(flying)
+        if why_not:
+            return None, why_not
+        try:
+            return self.publish_policy(), None
+        except OSError:
+            self.flying_score, self.announced_updates = bar
+            raise
+
     def resumed_policy(self, flying=None) -> tuple[Path | None, str | None]:
         """Return (the policy file of a resumed run to announce, or None; why not, or None).
 
@@ -489,16 +505,18 @@ class TrainerCore:
         path = self.out / POLICY
         if not (self.resumed and path.is_file()):
             return None, None
+        try:
+            updates = int(load_agent(path)[1].get('updates', 0))
+        except (CheckpointError, OSError, ValueError) as exc:
+            return None, f'not announced: {path} of the resumed run cannot be read ({exc})'
         self.trainer.validate()                 # the validation set, as at a checkpoint
         score = self._score_of(f'dpg:{path}')
         bar = self._score_of(flying) if flying is not None else None
-        if bar is not None and math.isfinite(bar) and not (math.isfinite(score) and score >= bar):
+        # As worth_announcing: compared where the validation can score it.
+        if math.isfinite(score) and bar is not None and math.isfinite(bar) and score < bar:
             self.flying_score = bar
             return None, (f'not announced: {path} of the resumed run scores {score:.6g} on '
                           f'validation, below the policy flying ({bar:.6g})')
         self.flying_score = score if math.isfinite(score) else None
-        try:
-            self.announced_updates = int(load_agent(path)[1].get('updates', 0))
-        except (CheckpointError, OSError, ValueError) as exc:
-            return None, f'not announced: {path} of the resumed run cannot be read ({exc})'
+        self.announced_updates = updates
         return path.resolve(), None

@@ -170,11 +170,11 @@ class TrainerNode:
                          f'{core.trainer.episodes} episodes, {core.agent.updates} updates -> '
                          f'{path}')
         if announce:
-            why_not = core.worth_announcing(self.flying_policy)
+            published, why_not = core.announce_candidate(self.flying_policy)
             if why_not:
                 self.logger.info(why_not)
             else:
-                self._announce(core.publish_policy())
+                self._announce(published)
         return path
 
     def on_timer(self):
