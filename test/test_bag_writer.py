@@ -221,27 +221,39 @@ def test_bag_directory_reads_back_through_rosbags(tmp_path):
         assert ours.topics['/uav/rss'].count == 10
 
 
+def _recording(path, messages, **kw):
+    """A bag directory writer that has written `messages` and is still open."""
+    w = BagWriter(path, bag_dir=True, flush_interval_s=0.05, **kw)
+    for name, ros_type, profile in TOPICS:
+        w.add_topic(name, ros_type, profile)
+    for topic, raw, log_time, _ in messages:
+        w.write(topic, raw, log_time)
+    return w
+
+
+def _metadata_once_it_counts(bag, n):
+    """metadata.yaml's bag information once it counts n messages (a tick during the writes
+    may have counted a part), or what it holds after 10 s."""
+    def on_disk():
+        path = bag / 'metadata.yaml'
+        return (yaml.safe_load(path.read_text())['rosbag2_bagfile_information']
+                if path.exists() else {})
+
+    deadline = time.monotonic() + 10
+    while on_disk().get('message_count') != n and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return on_disk()
+
+
 def test_a_bag_directory_has_its_metadata_while_recording(tmp_path):
     """A recorder killed with -9 left a bag directory without metadata.yaml, which `ros2 bag
     info` and `ros2 bag play` refuse; it is now rewritten at every timed flush, and counts
     what is on disk then."""
     messages = _sample_messages(n_slots=10)
     bag = tmp_path / 'live'
-    w = BagWriter(bag, bag_dir=True, flush_interval_s=0.05)
+    w = _recording(bag, messages)
     try:
-        for name, ros_type, profile in TOPICS:
-            w.add_topic(name, ros_type, profile)
-        for topic, raw, log_time, _ in messages:
-            w.write(topic, raw, log_time)
-        def info_on_disk():
-            path = bag / 'metadata.yaml'
-            return (yaml.safe_load(path.read_text())['rosbag2_bagfile_information']
-                    if path.exists() else {})
-
-        deadline = time.monotonic() + 10     # a tick during the writes may count a part
-        while info_on_disk().get('message_count') != len(messages) and time.monotonic() < deadline:
-            time.sleep(0.02)
-        info = info_on_disk()
+        info = _metadata_once_it_counts(bag, len(messages))
         assert info['message_count'] == len(messages) == info['files'][0]['message_count']
         assert info['relative_file_paths'] == ['live_0.mcap']
         counts = {t['topic_metadata']['name']: t['message_count']
@@ -254,22 +266,9 @@ def test_a_bag_directory_has_its_metadata_while_recording(tmp_path):
     assert not (bag / 'metadata.yaml.tmp').exists()
     # Chunks that fill by size are flushed by write(), not by the timer: the same.
     full = tmp_path / 'full'
-    w = BagWriter(full, bag_dir=True, chunk_size=64, flush_interval_s=0.05)
+    w = _recording(full, messages, chunk_size=64)
     try:
-        for name, ros_type, profile in TOPICS:
-            w.add_topic(name, ros_type, profile)
-        for topic, raw, log_time, _ in messages:
-            w.write(topic, raw, log_time)
-        def on_disk():
-            if not (full / 'metadata.yaml').exists():
-                return None
-            text = (full / 'metadata.yaml').read_text()
-            return yaml.safe_load(text)['rosbag2_bagfile_information']['message_count']
-
-        deadline = time.monotonic() + 10     # a timer tick may have caught a partial count
-        while on_disk() != len(messages) and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert on_disk() == len(messages)
+        assert _metadata_once_it_counts(full, len(messages))['message_count'] == len(messages)
     finally:
         w.close()
 

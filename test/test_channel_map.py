@@ -117,32 +117,29 @@ def test_figures_keep_every_run_of_one_config_apart(tmp_path, monkeypatch):
     assert len({name for name, _ in seen["margins"]}) == 2
 
 
-def test_a_margin_figure_of_a_tie_is_drawn_as_a_tie():
-    # Scores of 1e-13 (a run that ties its baseline) are not drawn on a 1e-13 axis.
+def _margin_figure(scores):
+    """The figure margin_curve_figure draws for validation scores `scores`, not saved."""
     from uav_rl_ros import plots
     seen = []
     real = plots._save
     try:
         plots._save = lambda fig, path: seen.append(fig) or path
-        plots.margin_curve_figure("m.png", [{"episodes": e, "val_score": s} for e, s in
-                                            ((1, -1e-13), (2, 2e-13))], "default")
+        plots.margin_curve_figure("m.png", [{"episodes": e, "val_score": s}
+                                            for e, s in enumerate(scores)], "default")
     finally:
         plots._save = real
-    lo, hi = seen[0].axes[0].get_ylim()
+    return seen[0]
+
+
+def test_a_margin_figure_of_a_tie_is_drawn_as_a_tie():
+    # Scores of 1e-13 (a run that ties its baseline) are not drawn on a 1e-13 axis.
+    from uav_rl_ros import plots
+    lo, hi = _margin_figure([-1e-13, 2e-13]).axes[0].get_ylim()
     assert hi - lo >= 2 * plots.MIN_MARGIN_SPAN * 0.99
 
 
 def test_a_margin_figure_of_small_margins_has_no_multiplier_on_its_title():
     # Margins of ~1e-5 drew a '1e-5' multiplier above the axis, on top of the title.
-    from uav_rl_ros import plots
-    seen = []
-    real = plots._save
-    try:
-        plots._save = lambda fig, path: seen.append(fig) or path
-        plots.margin_curve_figure("m.png", [{"episodes": e, "val_score": s} for e, s in
-                                            ((0, -3e-5), (1, -1e-5), (2, 2e-6), (3, -4e-5))], "d")
-        fig = seen[0]
-        fig.canvas.draw()
-        assert fig.axes[0].yaxis.get_offset_text().get_text() == ""
-    finally:
-        plots._save = real
+    fig = _margin_figure([-3e-5, -1e-5, 2e-6, -4e-5])
+    fig.canvas.draw()
+    assert fig.axes[0].yaxis.get_offset_text().get_text() == ""
