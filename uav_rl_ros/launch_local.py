@@ -118,12 +118,9 @@ def node_commands(nodes, overrides, namespace: str, params_dir, tmp: Path,
     return cmds
 
 
-def _stop(procs: dict, sig=signal.SIGINT, started=None):
-    """Stop the nodes: `sig`, sent again every RESEND_S, and SIGKILL after STOP_TIMEOUT_S.
-
-    The timeout counts from `started` (a time.monotonic()) where the stop began earlier.
-    """
-    deadline = (time.monotonic() if started is None else started) + STOP_TIMEOUT_S
+def _stop(procs: dict, sig=signal.SIGINT):
+    """Stop the nodes: `sig`, sent again every RESEND_S, and SIGKILL after STOP_TIMEOUT_S."""
+    deadline = time.monotonic() + STOP_TIMEOUT_S
     while True:
         alive = [p for p in procs.values() if p.poll() is None]
         if not alive:
@@ -161,10 +158,7 @@ def launch(cmds: dict) -> int:
     asked = (-signal.SIGINT, -signal.SIGTERM)
 
     def forward(signum, frame):
-        stopping.append(signum)
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signum)
+        stopping.append(signum)          # the loop below passes it on (_stop), within 0.1 s
 
     previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -174,18 +168,15 @@ def launch(cmds: dict) -> int:
             # Own session: a Ctrl-C reaches each node once, through forward().
             procs[node] = subprocess.Popen(argv, start_new_session=True, preexec_fn=_start_deaf)
             print(f'uav-rl launch: started {node} (pid {procs[node].pid})', file=sys.stderr)
-        stop_began = None
         while True:
             if stopping:
-                # The nodes were signalled (forward); _stop sends it again for one that was
-                # still starting (_start_deaf) and kills what has not stopped in time.
-                if stop_began is None:
-                    stop_began = time.monotonic()
-                _stop(procs, stopping[0], stop_began)
+                # _stop sends the signal, again for a node that was still starting
+                # (_start_deaf), and kills what has not stopped in time.
+                _stop(procs, stopping[0])
                 # sim_node's code, else the first other failure; killed by the signal sent
                 # (a node still starting) is a clean stop.
-                codes = [p.returncode for p in sorted(procs.values(), key=lambda p: p is not
-                                                      procs.get('sim_node'))]
+                codes = [p.returncode for n, p in procs.items() if n == 'sim_node']
+                codes += [p.returncode for n, p in procs.items() if n != 'sim_node']
                 return next((rc for rc in codes if rc != 0 and rc not in asked), 0)
             sim_rc = procs['sim_node'].poll()
             if sim_rc is not None:

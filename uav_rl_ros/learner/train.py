@@ -279,11 +279,12 @@ class Trainer:
 
     # ------------------------------------------------------------------ validation
 
-    def validate(self) -> tuple[float, float]:
-        margin = self.cfg.val_select == "margin_es"
+    def validation_set(self) -> list:
+        """[(users, optimal returns, baseline ratios)] per validation scenario, solved once."""
         if self._val is None:
             from ..baselines import make_baseline
 
+            margin = self.cfg.val_select == "margin_es"
             self._val = []
             for scn in self.val_scns:
                 users = eval_users(scn, self.cfg.val_episodes, VAL_SEED)
@@ -292,8 +293,11 @@ class Trainer:
                 es = (rollout(base, scn, users, VAL_SEED).returns / opt if margin
                       else np.zeros(len(opt)))
                 self._val.append((users, opt, es))
+        return self._val
+
+    def validate(self) -> tuple[float, float]:
         all_ratios = []
-        for scn, (users, opt, es) in zip(self.val_scns, self._val):
+        for scn, (users, opt, es) in zip(self.val_scns, self.validation_set()):
             if self.state_dim != state_dim(self.cfg.state, self.cfg.window, scn.num_users):
                 self.val_score = float("nan")
                 return float("nan"), float("nan")

@@ -446,7 +446,7 @@ class TrainerCore:
 
         tr = self.trainer
         ratios = []
-        for scn, (users, opt, _) in zip(tr.val_scns, tr._val):
+        for scn, (users, opt, _) in zip(tr.val_scns, tr.validation_set()):
             try:
                 policy = make_policy(spec, scn)
             except (PolicySpecError, ValueError):
@@ -509,7 +509,6 @@ class TrainerCore:
             updates = int(load_agent(path)[1].get('updates', 0))
         except (CheckpointError, OSError, ValueError) as exc:
             return None, f'not announced: {path} of the resumed run cannot be read ({exc})'
-        self.trainer.validate()                 # the validation set, as at a checkpoint
         score = self._score_of(f'dpg:{path}')
         bar = self._score_of(flying) if flying is not None else None
         # As worth_announcing: compared where the validation can score it.
