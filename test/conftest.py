@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Shared fixtures: an isolated optimum cache, scenario files and the real `uav-rl` command.
+"""Shared fixtures: an isolated optimum cache, scenario files, the real `uav-rl` command and
+the bench scripts.
 
 Every test session gets its own UAV_RL_CACHE directory, so no test reads optima that an
 earlier run (or the user's ~/.cache) left behind; tests that must not share solves even
@@ -20,6 +21,7 @@ within a session take `fresh_cache`.
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
@@ -108,3 +110,15 @@ def explicit_files(tmp_path, explicit_users) -> dict:
     py = tmp_path / "explicit.yaml"
     py.write_text(yaml.safe_dump(explicit_users))
     return {"json": pj, "yaml": py}
+
+
+@pytest.fixture(scope="session")
+def bench_script():
+    """Return a loader of bench/NAME.py as a module (its __file__ is the script to run)."""
+    def load(name: str):
+        path = REPO / "bench" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
+    return load

@@ -31,12 +31,20 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
     ("bench_env.py", ["--num-envs", "16", "0"], "--num-envs 0"),
     ("bench_env.py", ["--scenario", "nope"], "'nope'"),
     ("bench_env.py", ["--state", "x"], "'x'"),
+    ("study_user_model.py", ["--cases", "nope"], "'nope'"),
+    ("study_user_model.py", ["--cases", ","], "','"),
+    ("study_user_model.py", ["--episodes", "1"], "--episodes 1"),
+    ("study_user_model.py", ["--seed", "-1"], "--seed -1"),
+    ("study_heading_bound.py", ["--case", "homogeneous/identity"], "'homogeneous"),
+    ("study_heading_bound.py", ["--episodes", "0"], "--episodes 0"),
+    ("study_heading_bound.py", ["--seed", "-1"], "--seed -1"),
 ])
 def test_bad_argument_is_one_line_and_exit_2(script, args, word):
     proc = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr
     assert word in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in proc.stderr
 
 
 def test_bench_train_gives_sb3_the_learners_reward(monkeypatch):

@@ -15,10 +15,6 @@
 """bench/study_user_model.py: the per-user RSS model localises users where eq. 1 holds."""
 from __future__ import annotations
 
-import importlib.util
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,15 +22,11 @@ import pytest
 from uav_rl_ros.evaluate import eval_users, rollout
 from uav_rl_ros.scenarios import load_scenario
 
-STUDY = Path(__file__).resolve().parents[1] / "bench" / "study_user_model.py"
 
 
 @pytest.fixture(scope="module")
-def study():
-    spec = importlib.util.spec_from_file_location("study_user_model", STUDY)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def study(bench_script):
+    return bench_script("study_user_model")
 
 
 @pytest.mark.parametrize("exponent", [2.0, 3.0])
@@ -48,14 +40,3 @@ def test_clean_rss_localises_every_user_and_the_exponent(study, exponent):
     found = policy.model.theta[..., 1:] + np.asarray(scn.start)
     np.testing.assert_allclose(found, users.tracks[:, 0], atol=0.05)
     np.testing.assert_allclose(policy.model.c, 5 * exponent / np.log(10), rtol=1e-3)
-
-
-@pytest.mark.parametrize("args, word", [(["--cases", "nope"], "'nope'"),
-                                        (["--cases", ","], "','"),
-                                        (["--episodes", "1"], "--episodes 1"),
-                                        (["--seed", "-1"], "--seed -1")])
-def test_bad_arguments_get_one_line_and_exit_2(args, word):
-    proc = subprocess.run([sys.executable, str(STUDY), *args], capture_output=True, text=True,
-                          timeout=120)
-    assert proc.returncode == 2
-    assert word in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
