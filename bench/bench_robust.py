@@ -64,6 +64,17 @@ def merge(d: dict, over: dict) -> dict:
     return out
 
 
+def scaled(d: dict, s: float) -> dict:
+    """Scenario dict `d` with every length times s and every SNR kept (symmetry.scale_episode)."""
+    def box(b):
+        return [[v * s for v in axis] for axis in b]
+    return merge(d, {"area": box(d["area"]), "start": [v * s for v in d["start"]],
+                     "altitude": d["altitude"] * s, "max_step": d["max_step"] * s,
+                     "ref_gain_db": d["ref_gain_db"]
+                     + 10 * d["path_loss_exponent"] * float(np.log10(s)),
+                     "users": {"region": box(d["users"]["region"])}})
+
+
 def case(name, why, scenario, symmetry=None, counts=None):
     return {"name": name, "why": why, "scenario": scenario, "symmetry": symmetry, "counts": counts}
 
@@ -117,6 +128,9 @@ def suite() -> list[dict]:
                merge(het, {"path_loss_exponent": b})) for b in (2.5, 3.0)],
         *[case(f"horizon{t}", "a shorter or longer mission than the paper's 75 slots",
                merge(het, {"horizon": t})) for t in (50, 150)],
+        *[case(f"scale{s:g}", "the same map in other units (x10: a 1 km area at 300 m, 20 m "
+               "per slot): a step tuned in metres would not fly it", scaled(het, s))
+          for s in (0.25, 10.0)],
     ]
     return cases
 
@@ -168,7 +182,7 @@ GROUPS = (("homogeneous/", "homogeneous, 8 symmetries"),
           ("los_", "LoS/NLoS: suburban ... high-rise"),
           ("fading", "Rayleigh averaged over M = 10 / 100"),
           ("altitude", "altitude 50 / 100 m"), ("pathloss", "path-loss exponent 2.5 / 3"),
-          ("horizon", "horizon 50 / 150"))
+          ("horizon", "horizon 50 / 150"), ("scale", "the map in other units, x0.25 / x10"))
 
 
 def compact_table(rows: list[dict]) -> str:

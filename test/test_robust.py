@@ -27,7 +27,8 @@ from uav_rl_ros.learner.config import ConfigError, TrainConfig
 from uav_rl_ros.learner.dpg import DPGAgent
 from uav_rl_ros.learner.family import draw_family_scenario, family_dict
 from uav_rl_ros.scenarios import load_scenario
-from uav_rl_ros.symmetry import MIRRORS, ROTATIONS, SYMMETRIES, map_episode, map_points
+from uav_rl_ros.symmetry import (MIRRORS, ROTATIONS, SYMMETRIES, map_episode, map_points,
+                                 scale_episode)
 
 
 def _walk(window, grad, noise, steps, rng):
@@ -312,6 +313,35 @@ def test_the_shipped_default_flies_the_same_j_on_every_symmetry_of_the_map(name)
             assert np.abs(j / ref - 1).max() < 1e-3, sym
         assert sym in ROTATIONS + MIRRORS
         assert abs(j.mean() / ref.mean() - 1) < 0.01, sym
+
+
+@pytest.mark.parametrize("factor", [0.25, 10.0])
+def test_a_map_in_other_units_flies_the_same_j(factor):
+    """Every length times s, every SNR kept (a 1 km area at 300 m, 20 m per slot): the
+    same J per episode within 1e-3 for the shipped default and both extremum seekers."""
+    scn = load_scenario("heterogeneous")
+    users = eval_users(scn, 10, 4)
+    s2, u2 = scale_episode(factor, scn, users)
+    assert s2.area == ((0.0, 100.0 * factor), (0.0, 100.0 * factor))
+    for make in (lambda s: load_dpg_policy(None, s), lambda s: make_baseline("es", s),
+                 lambda s: make_baseline("es_filtered", s)):
+        ref = rollout(make(scn), scn, users, 4)
+        got = rollout(make(s2), s2, u2, 4)
+        assert np.abs(got.returns / ref.returns - 1).max() < 1e-3
+        # Rounding differs by unit; near the peak the orbit amplifies it, so: the approach.
+        np.testing.assert_allclose(got.trajectories[:, :21], ref.trajectories[:, :21] * factor,
+                                   atol=1e-2 * factor)
+
+
+def test_scaling_refuses_what_it_cannot_keep():
+    scn = load_scenario("heterogeneous")
+    users = eval_users(scn, 2, 4)
+    with pytest.raises(ValueError, match="-1"):
+        scale_episode(-1, scn, users)
+    sh = replace(scn, channel=replace(scn.channel, shadowing_model="correlated",
+                                      shadowing_std_db=4.0))
+    with pytest.raises(ValueError, match="drawn"):
+        scale_episode(2.0, sh, eval_users(sh, 2, 4))
 
 
 def test_a_learned_policy_replaces_the_untrained_one_only_by_scoring_higher(tmp_path):

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .features import DifferenceWindow, probe_angle
+from .features import DifferenceWindow, length_scale, probe_angle
 from .sim import Observation
 
 
@@ -108,7 +108,9 @@ class ExtremumSeeking(Policy):
         super().__init__(max_step, seed)
         self.start = np.asarray(start, float)
         self.centre = np.array([np.mean(area[0]), np.mean(area[1])])
-        self.memory, self.dither, self.gain = memory, dither_rad, gain
+        # gain is m^2 on the paper's 100 m area (see features.ES_GAIN)
+        self.memory, self.dither = memory, dither_rad
+        self.gain = gain * length_scale(area) ** 2
 
     def reset(self, num_envs):
         super().reset(num_envs)
@@ -171,7 +173,8 @@ class FilteredExtremumSeeking(Policy):
         start = getattr(obs, "start", None)
         probe = probe_angle(self.start if start is None else start, self.window.position,
                             self.area)
-        z, frame, rel = self.window.es_proposal(probe, self.max_step)
+        z, frame, rel = self.window.es_proposal(probe, self.max_step,
+                                                scale=length_scale(self.area))
         return z, np.mod(frame + rel, 2 * np.pi)
 
 

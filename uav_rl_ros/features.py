@@ -68,8 +68,11 @@ SHIFT_NOISE_K = 12.0
 # SHIFT_FLOOR, and a level change is what stands out from its neighbours (5 m: 0.78 -> 0.88).
 SHIFT_STEEP_K = 1.5
 SHIFT_STEEP_N = 8
-# Newton-like step V-capped: z = gain * |grad log R| (settles near the peak)
+# Newton-like step V-capped: z = gain * |grad log R| (settles near the peak), m^2 on the
+# paper's 100 m area; |grad log R| scales as 1 / length, so the gain goes with the area's
+# side squared (length_scale): a map scaled by s in every length flies the same, scaled.
 ES_GAIN = 400.0
+REFERENCE_SIDE_M = 100.0
 # rad, alternating either side of the ascent direction (keeps the fit 2-D; plain es's 0.2
 # costs 2 % of every step's progress: 0.981 -> 0.991 on homogeneous)
 ES_DITHER = 0.1
@@ -579,35 +582,37 @@ class DifferenceWindow:
         a[~enough] = 0.0                    # nanmedian of an all-NaN row warns
         return np.where(enough, np.nanmedian(a, axis=1) / 0.6745 / np.sqrt(6.0), 0.0)
 
-    def es_proposal(self, probe_angle: np.ndarray, max_step: float,
-                    fit=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def es_proposal(self, probe_angle: np.ndarray, max_step: float, fit=None,
+                    scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return the filtered extremum-seeking move.
 
         The move is (step z (N,), frame angle (N,), heading in the frame (N,)). Along the
         fitted ascent direction of log R (else `probe_angle`, before three points or after the
         users moved), an alternating dither either side of it, and a Newton-like step ES_GAIN
         |g| capped at V and shrunk by t^2 / (t^2 + ES_T_HALF^2), so a slope the readings do not
-        support moves the UAV little.
+        support moves the UAV little. `scale`: the area's `length_scale` (the gain is in
+        units of the paper's area).
         """
         g, t, _, _, valid = self.rate_fit() if fit is None else fit
-        gn = np.linalg.norm(g, axis=-1)
+        gn = np.linalg.norm(g, axis=-1) * scale
         frame = np.where(valid, np.arctan2(g[:, 1], g[:, 0]), probe_angle)
         tf = np.where(np.isinf(t), 1e6, t)
         shrink = tf * tf / (tf * tf + ES_T_HALF ** 2)
-        z = np.where(valid, np.minimum(max_step, ES_GAIN * gn * shrink), max_step)
+        z = np.where(valid, np.minimum(max_step, ES_GAIN * scale * gn * shrink), max_step)
         sign = self.handedness * (1.0 if self.slot % 2 == 0 else -1.0)
         return z, frame, sign * ES_DITHER
 
-    def robust_state(self, horizon: int, max_step: float,
-                     probe_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def robust_state(self, horizon: int, max_step: float, probe_angle: np.ndarray,
+                     scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """Return the rate-based egocentric state (see module doc) and its frame angle.
 
-        Shapes: ((N, 3L + 15) state, (N,) frame angle).
+        Shapes: ((N, 3L + 15) state, (N,) frame angle). `scale`: the area's `length_scale`,
+        so the slope feature reads the same on a map scaled in every length.
         """
         n = self.num_envs
         fit = self.rate_fit()
         g, t, sd, collinear, valid = fit
-        z, phi, rel = self.es_proposal(probe_angle, max_step, fit)
+        z, phi, rel = self.es_proposal(probe_angle, max_step, fit, scale)
         c, s = np.cos(phi), np.sin(phi)
 
         def rot(v):  # world -> frame, v (N, ..., 2)
@@ -623,7 +628,7 @@ class DifferenceWindow:
         parts = [
             self.d_log_rate * 10.0,
             (rot(self.moves) / max_step).reshape(n, -1),
-            (np.log10(np.maximum(np.linalg.norm(g, axis=-1), 1e-5)) + 2.0)[:, None],
+            (np.log10(np.maximum(np.linalg.norm(g, axis=-1) * scale, 1e-5)) + 2.0)[:, None],
             (np.log10(np.clip(t, 0.1, 1e3)) - 1.0)[:, None],
             (np.log10(np.maximum(sd, 1e-4)) + 2.0)[:, None],
             (np.log10(np.maximum(self.rate_noise(), 1e-4)) + 2.0)[:, None],
@@ -653,7 +658,7 @@ class DifferenceWindow:
         if kind == "robust":
             probe = (np.zeros(self.num_envs) if start is None
                      else probe_angle(start, self.position, area))
-            return self.robust_state(horizon, max_step, probe)
+            return self.robust_state(horizon, max_step, probe, length_scale(area))
         return self.pooled_state(horizon, max_step, best=kind == "pooled_best")
 
 
@@ -670,6 +675,14 @@ def state_dim(kind: str, window: int, num_users: int) -> int:
     if kind == "robust":
         return 3 * window + 15
     return 4 * window + 8 + (3 if kind == "pooled_best" else 0)
+
+
+def length_scale(area) -> float:
+    """Return the area's larger side in units of the paper's (REFERENCE_SIDE_M); 1 without one."""
+    if area is None:
+        return 1.0
+    side = max(float(area[0][1]) - float(area[0][0]), float(area[1][1]) - float(area[1][0]))
+    return side / REFERENCE_SIDE_M if side > 0 else 1.0
 
 
 def probe_angle(start: np.ndarray, position: np.ndarray, area) -> np.ndarray:

@@ -12,12 +12,14 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The 8 symmetries of a square area, applied to a scenario's start and drawn users.
+"""The 8 symmetries of a square area, and a change of length unit, applied to episodes.
 
 The channel depends on distances only, so mapping the start and every user by one of
 these leaves each episode's optimum unchanged; a policy that flies the same J on the
 mapped episode did not learn a preferred heading. Rotations keep handedness, mirrors
-reverse it.
+reverse it. Scaling every length by s (area, start, users, altitude, V) with the
+reference gain raised by 10 beta log10 s keeps every SNR, so the rates and the optimum
+are the same too: a policy that flies the same J did not learn the metre.
 """
 from __future__ import annotations
 
@@ -54,3 +56,31 @@ def map_episode(name: str, scenario: Scenario, users: UserDraw) -> tuple[Scenari
     if getattr(users, "starts", None) is not None:
         mapped = replace(mapped, starts=map_points(name, users.starts, scenario.area))
     return replace(scenario, start=(float(start[0]), float(start[1]))), mapped
+
+
+def scale_episode(factor: float, scenario: Scenario,
+                  users: UserDraw) -> tuple[Scenario, UserDraw]:
+    """(scenario, users) with every length times `factor` and every SNR kept.
+
+    Only for the paper's large-scale channel: a drawn shadowing field or LoS state has
+    lengths of its own (raise ValueError).
+    """
+    s = float(factor)
+    if not (np.isfinite(s) and s > 0):
+        raise ValueError(f"scale factor {factor!r}: must be a finite number > 0")
+    if users.channel is not None:
+        raise ValueError("scale_episode: the episodes carry a drawn large-scale channel")
+    ch = scenario.channel
+    ch = replace(ch, altitude=ch.altitude * s,
+                 ref_gain_db=ch.ref_gain_db + 10.0 * ch.path_loss_exponent * np.log10(s))
+
+    def box(b):
+        return tuple(tuple(float(v) * s for v in axis) for axis in b)
+    scaled = replace(scenario, area=box(scenario.area), region=box(scenario.region),
+                     start=tuple(float(v) * s for v in scenario.start),
+                     max_step=scenario.max_step * s, cluster_size=scenario.cluster_size * s,
+                     channel=ch)
+    moved = replace(users, tracks=users.tracks * s)
+    if users.starts is not None:
+        moved = replace(moved, starts=users.starts * s)
+    return scaled, moved
