@@ -279,6 +279,27 @@ def test_optimum_on_a_shadowed_channel_is_the_sca_trajectory_scored_on_the_truth
     np.testing.assert_allclose(ro.returns, js, rtol=1e-9)
 
 
+def test_with_moving_users_the_yardstick_pursues_the_best_point_of_each_slots_map(tmp_path,
+                                                                                monkeypatch):
+    """Found by a user: with users moving on a high-rise LoS map the yardstick was the SCA's
+    path-loss trajectory alone, and plain es flew 1.2-1.9x it. Pursuing each slot's best
+    point of the true map is a candidate too, and its J is the J of the trajectory given."""
+    monkeypatch.setenv("UAV_RL_CACHE", str(tmp_path))
+    scn = scenario_from_dict({"users": {"count": 8, "cluster": 10, "clusters": 2},
+                              "mobility": {"model": "random_waypoint", "speed": 1.0, "pause": 3},
+                              "channel": {"los": {"model": "mean_excess",
+                                                  "environment": "high_rise"}}})
+    users = eval_users(scn, 5, 1)
+    js, trajs = optimal_returns(scn, users)
+    for name in ("es", "oracle"):
+        ratio = rollout(make_baseline(name, scn), scn, users, 1).returns / js
+        assert ratio.max() < 1.0, (name, ratio)
+    for i in range(5):
+        assert js[i] == pytest.approx(channel.large_scale_return(
+            trajs[i], users.tracks[i], users.powers[i], scn.channel), rel=1e-12)
+        assert np.all(np.linalg.norm(np.diff(trajs[i], axis=0), axis=-1) <= scn.max_step + 1e-9)
+
+
 def test_oracle_with_the_scenario_start_when_the_uav_is_not_told():
     obs = BatchedSim(load_scenario("heterogeneous"), 2, seed=0).reset()
     obs = replace(obs, start=None)
@@ -339,7 +360,8 @@ def test_what_cannot_fit_is_refused_before_allocating_with_the_memory(tmp_path, 
 
 def test_a_draw_of_too_many_episodes_is_refused_before_allocating():
     scn = scenario_from_dict({"horizon": 1000, "users": {"count": 1000}})
-    with pytest.raises(ScenarioError, match=r"1000000 episodes of .*needs"):
+    with pytest.raises(ScenarioError, match=r"^1000000 episodes: their user tracks "
+                                            r"\(1001 slots x 1000 users each\) would take"):
         draw_users(scn, 1_000_000, np.random.default_rng(0))
 
 

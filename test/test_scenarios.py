@@ -112,6 +112,8 @@ BAD = [
     # Fields that would do nothing: refused rather than ignored.
     ("LoS without a model", "channel: {los: {environment: urban}}\n", "channel.los.model",
      "required"),
+    ("an environment no model reads", "channel: {los: {model: none, environment: urban}}\n",
+     "channel.los.environment", "model none"),
     ("shadowing without std_db", "channel: {shadowing: {model: correlated}}\n",
      "channel.shadowing.std_db", "required"),
     ("pilots without fading", "channel: {fading: none, fading_samples: 50}\n",

@@ -149,9 +149,10 @@ def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray,
     scenario's), cached on disk by the hash of that truth. J is its objective where the
     episode's large-scale channel is the paper's; otherwise (correlated shadowing, LoS
     excess loss) J is that trajectory's return on the episode's true large-scale channel,
-    `draw` being this one episode's draw (N = 1), or, with static users, the return of the
-    best hover point of the true map (`_best_hover`) where that is higher; the trajectory
-    returned is the one whose J is returned.
+    `draw` being this one episode's draw (N = 1), or the return of a pursuit of the best
+    point of the true map (`_best_hover`: a hover with static users, each slot's best
+    point with moving ones) where that is higher; the trajectory returned is the one whose
+    J is returned.
     """
     from .optimal import solve_optimal
 
@@ -184,15 +185,18 @@ def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray,
                 pass
     if not scenario.channel.is_paper_large_scale:
         objective = large_scale_return(traj, tracks, powers, scenario.channel, draw)
-        if np.all(tracks == tracks[:1]):
-            objective, traj = _cached(path, _channel_key(scenario, draw), lambda: max(
-                (objective, traj), _best_hover(scenario, tracks, powers, start, draw),
-                key=lambda c: c[0]))
+        objective, traj = _cached(path, _channel_key(scenario, draw), lambda: max(
+            [(objective, traj)] + [c for c in (
+                _best_hover(scenario, tracks, powers, start, draw),
+                _grid_path(scenario, tracks, powers, start, draw)) if c],
+            key=lambda c: c[0]))
     return objective, traj
 
 
 def _channel_key(scenario: Scenario, draw) -> str:
-    h = hashlib.sha256(json.dumps(scenario.to_dict()["channel"], sort_keys=True).encode())
+    # "v2": the candidates of the yardstick (the grid path joined them); older entries are stale.
+    h = hashlib.sha256(json.dumps([scenario.to_dict()["channel"], "v2"],
+                                  sort_keys=True).encode())
     for a in (() if draw is None else (draw.wavenumbers, draw.phases, draw.los_u)):
         if a is not None:
             h.update(np.ascontiguousarray(a, np.float64).tobytes())
@@ -221,40 +225,134 @@ def _cached(path: Path | None, key: str, compute):
 
 HOVER_GRID_M = 2.0
 """Spacing of the grid on which `_best_hover` looks for the best point of the true map, metres."""
+GRID_BUDGET = 2e8
+"""Gains (grid points x users x shadowing sinusoids x distinct slots) a yardstick candidate
+for moving users may evaluate; beyond it (users moving over a shadowed map: ~1e9, half a
+minute an episode) the candidate is not tried. Static users evaluate one map: always."""
+
+
+def _grid_affordable(points: int, tracks, draw) -> bool:
+    slots = 1 + int(np.count_nonzero(np.any(tracks[2:] != tracks[1:-1], axis=(1, 2))))
+    if slots == 1:
+        return True
+    per = tracks.shape[-2] * (1 if draw is None or draw.phases is None else draw.phases.shape[-1])
+    return points * per * slots <= GRID_BUDGET
 
 
 def _best_hover(scenario: Scenario, tracks, powers, start, draw):
     """(J, trajectory): fly at V to the best point of the true large-scale map, hover there.
 
-    The SCA cannot see a shadowing field; with static users the true optimum is mostly a
-    hover over the best spot of the true map, so this feasible trajectory with full
-    knowledge is a second candidate for the yardstick (the better of the two is kept).
+    None beyond GRID_BUDGET.
+
+    The SCA cannot see a shadowing field or the LoS loss; with static users the true
+    optimum is mostly a hover over the best spot of the true map, so this feasible
+    trajectory with full knowledge is a second candidate for the yardstick (the better of
+    the two is kept). With moving users it pursues, slot by slot, the best spot of that
+    slot's map (the SCA's path alone was beaten by plain es by 1.9x on a mobile high-rise map).
     """
     from .channel import area_grid, grid_gain_reduce, rate_terms
     from .optimal import _pursue
 
     ch = scenario.channel
 
-    def best_on(xs, ys):
+    def best_on(slots, xs, ys):
+        # The point of the grid with the highest rate summed over the users of `slots`.
         q = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
-        rate = grid_gain_reduce(q, tracks[0], powers, ch, draw,
-                                lambda g: rate_terms(g, ch).sum(-1))
+        rate = sum(grid_gain_reduce(q, users, powers, ch, draw,
+                                    lambda g: rate_terms(g, ch).sum(-1)) for users in slots)
         return q[int(np.argmax(rate))]
 
     xs, ys, spacing = area_grid(scenario.area, HOVER_GRID_M)
-    best = best_on(xs, ys)
-    if spacing > HOVER_GRID_M:
-        # A large area is searched on a coarser grid first, then at HOVER_GRID_M around
-        # the best point of it.
-        (x0, x1), (y0, y1) = scenario.area
-        fx = np.arange(max(x0, best[0] - spacing), min(x1, best[0] + spacing) + 1e-9,
-                       HOVER_GRID_M)
-        fy = np.arange(max(y0, best[1] - spacing), min(y1, best[1] + spacing) + 1e-9,
-                       HOVER_GRID_M)
-        best = best_on(np.append(fx, best[0]), np.append(fy, best[1]))
-    traj = _pursue(np.asarray(start, float), np.broadcast_to(best, (scenario.horizon, 2)),
-                   scenario.max_step)
-    return large_scale_return(traj, tracks, powers, scenario.channel, draw), traj
+    if not _grid_affordable(len(xs) * len(ys), tracks, draw):
+        return None
+
+    def best_point(users):
+        best = best_on(users, xs, ys)
+        if spacing > HOVER_GRID_M:
+            # A large area is searched on a coarser grid first, then at HOVER_GRID_M around
+            # the best point of it.
+            (x0, x1), (y0, y1) = scenario.area
+            fx = np.arange(max(x0, best[0] - spacing), min(x1, best[0] + spacing) + 1e-9,
+                           HOVER_GRID_M)
+            fy = np.arange(max(y0, best[1] - spacing), min(y1, best[1] + spacing) + 1e-9,
+                           HOVER_GRID_M)
+            best = best_on(users, np.append(fx, best[0]), np.append(fy, best[1]))
+        return best
+
+    def flown(targets):
+        traj = _pursue(np.asarray(start, float), targets, scenario.max_step)
+        return large_scale_return(traj, tracks, powers, scenario.channel, draw), traj
+
+    # q_t is rated against the users of slot t (t = 1 .. T).
+    static = bool(np.all(tracks == tracks[:1]))
+    hover = flown(np.broadcast_to(best_point(tracks[:1] if static else tracks[1:]),
+                                  (scenario.horizon, 2)))
+    if static:
+        return hover
+    # Moving users: also pursue each slot's best point (a slot like the one before has the
+    # same), and keep the better of the two.
+    targets, prev, best = [], None, None
+    for t in range(1, scenario.horizon + 1):
+        if prev is None or not np.array_equal(tracks[t], prev):
+            best, prev = best_point(tracks[t:t + 1]), tracks[t]
+        targets.append(best)
+    return max(hover, flown(np.array(targets)), key=lambda c: c[0])
+
+
+DP_MAX_STATES = 50_000
+"""Grid points beyond which `_grid_path` is not tried (a large area flown at a small V)."""
+
+
+def _grid_path(scenario: Scenario, tracks, powers, start, draw):
+    """(J, trajectory) of the best path over a grid of spacing V / sqrt 2, or None.
+
+    A trajectory optimum the SCA cannot give where the gain is not a power of distance:
+    dynamic programming over the grid points of the area, each slot a king's move (any of
+    the 8 neighbours, diagonals V long, or a hover), from the grid point within V of the
+    start that is best, maximising the true large-scale sum rate summed over the slots.
+    None when the grid would have more than DP_MAX_STATES points or cost beyond GRID_BUDGET.
+    """
+    from .channel import grid_gain_reduce, rate_terms
+
+    ch, v, horizon = scenario.channel, scenario.max_step, scenario.horizon
+    h = v / np.sqrt(2.0) * (1.0 - 1e-9)        # a diagonal move stays within V
+    (x0, x1), (y0, y1) = scenario.area
+    xs, ys = np.arange(x0, x1 + 1e-9, h), np.arange(y0, y1 + 1e-9, h)
+    nx, ny = len(xs), len(ys)
+    if nx * ny > DP_MAX_STATES or not _grid_affordable(nx * ny, tracks, draw):
+        return None
+    q = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
+
+    def rate(users):
+        return grid_gain_reduce(q, users, powers, ch, draw,
+                                lambda g: rate_terms(g, ch).sum(-1)).reshape(nx, ny)
+
+    static = bool(np.all(tracks == tracks[:1]))
+    fixed = rate(tracks[0]) if static else None
+    moves = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+    # value[t] (nx, ny): the best sum of rates of slots t+1 .. T from a grid point at slot t.
+    value = np.zeros((nx, ny))
+    choice = np.zeros((horizon, nx, ny), np.int8)
+    gained = [None] * (horizon + 1)
+    for t in range(horizon, 0, -1):
+        gained[t] = (fixed if static else rate(tracks[t])) + value   # arrive at slot t
+        padded = np.pad(gained[t], 1, constant_values=-np.inf)
+        cand = np.stack([padded[1 + dx:1 + dx + nx, 1 + dy:1 + dy + ny] for dx, dy in moves])
+        choice[t - 1] = np.argmax(cand, axis=0)
+        value = cand.max(axis=0)
+    start = np.asarray(start, float)
+    near = np.linalg.norm(q - start, axis=-1) <= v
+    if not near.any():
+        return None
+    first = np.flatnonzero(near)[int(np.argmax(gained[1].reshape(-1)[near]))]
+    i, j = divmod(int(first), ny)
+    traj = [start, q[first]]
+    for t in range(1, horizon):
+        dx, dy = moves[choice[t, i, j]]
+        i, j = i + dx, j + dy
+        traj.append(q[i * ny + j])
+    traj = np.array(traj)
+    return large_scale_return(traj, tracks, powers, ch, draw), traj
 
 
 def optimal_returns(scenario: Scenario, users: UserDraw,

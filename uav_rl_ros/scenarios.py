@@ -477,6 +477,9 @@ def _los(chan: dict) -> dict:
         raise ScenarioError("scenario field 'channel.los.model': required (none, mean_excess "
                             "or realised; without it there is no LoS model)")
     out = {"los_model": _choice(los["model"], "channel.los.model", _ch.LOS_MODELS)}
+    if "environment" in los and out["los_model"] == "none":
+        raise ScenarioError(f"scenario field 'channel.los.environment': "
+                            f"{los['environment']!r} with model none (no LoS model reads it)")
     if "environment" in los:
         out["los_environment"] = _choice(los["environment"], "channel.los.environment",
                                          tuple(_ch.LOS_ENVIRONMENTS))
@@ -491,6 +494,11 @@ def episode_memory_problem(scn: Scenario, episodes: int) -> str | None:
     why = too_big(tracks + draw)
     if why is None:
         return None
+    if episodes > 1 and episode_memory_problem(scn, 1) is None:
+        # One episode fits: it is the number of episodes, not the scenario, that is too big.
+        what = ("their channel draws" if draw > tracks
+                else f"their user tracks ({t_len} slots x {k} users each)")
+        return f"{episodes} episodes: {what} would take {why.removeprefix('needs ')}"
     per = f"{episodes} episodes of " if episodes > 1 else ""
     if draw > tracks:
         return (f"scenario field 'users.count': {k} users with correlated shadowing "
