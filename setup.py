@@ -61,7 +61,6 @@ setup(
     maintainer_email='maintainers@uav-rl-ros.invalid',
     description='UAV trajectory design with deterministic policy gradient, as a ROS 2 node suite.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'uav-rl = uav_rl_ros.__main__:main',

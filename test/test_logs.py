@@ -206,6 +206,31 @@ def test_missing_logs_path_is_a_config_error(tmp_path):
     assert isinstance(info.value, ConfigError)
 
 
+def test_logs_with_nothing_to_learn_from_are_refused_naming_why(tmp_path):
+    """Found on the real Jazzy: trainer_node logs_dir:= of a sqlite3 bag (or of /etc) said
+    "replay buffer: 0 transitions" at INFO and trained on."""
+    trainer = Trainer(_config("default"), tmp_path / "run", log=lambda *_: None,
+                      show_progress=False)
+    sq = tmp_path / "sq"
+    sq.mkdir()
+    (sq / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  storage_identifier: "
+                                      "sqlite3\n  relative_file_paths: [x_0.db3]\n")
+    with pytest.raises(LogsError, match=r"no \.mcap file under it \(storage 'sqlite3' is not"):
+        fill_buffer_from_logs(trainer, sq)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(LogsError, match=r"no \.mcap file under it$"):
+        fill_buffer_from_logs(trainer, empty)
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    with BagWriter(foreign / "other.mcap") as w:
+        w.add_topic("/chatter", "std_msgs/msg/String")
+        w.write("/chatter", cdr.encode_string("hello"), 1)
+    with pytest.raises(LogsError, match=r"no usable transition in its 1 \.mcap file\(s\) "
+                                        r"\(1 not tracking runs"):
+        fill_buffer_from_logs(trainer, foreign)
+
+
 def test_train_from_logs_cli(tmp_path, run_cli):
     logs = tmp_path / "logs"
     logs.mkdir()

@@ -72,10 +72,14 @@ def test_every_parameter_is_described_and_documented(node):
     ("policy_node", ["-p", "policy:=oracle"], ["'oracle'", "truth"]),
     ("policy_node", ["-p", "exploration_noise:=-0.1"], ["'exploration_noise'"]),
     ("policy_node", ["-p", "area:=[0.0, 100.0, 50.0]"], ["'area'"]),
+    ("policy_node", ["-p", "area:=[0.0, 0.0, 0.0, 0.0]"], ["'area'", "xmin < xmax"]),
     ("policy_node", ["-p", "policy:=es", "-p", "checkpoint:=x.safetensors"], ["only policy dpg"]),
     ("trainer_node", ["-p", "checkpoint_every_s:=0.0"], ["'checkpoint_every_s'"]),
     ("trainer_node", ["-p", "config:=/nonexistent.yaml"], ["'config'", "/nonexistent.yaml"]),
     ("trainer_node", ["-p", "logs_dir:=/nonexistent/logs"], ["'logs_dir'", "/nonexistent/logs"]),
+    # Found on the real Jazzy: a missing file was accepted, and the validation bar was off.
+    ("trainer_node", ["-p", "flying_policy:=dpg:/nonexistent.safetensors"],
+     ["'flying_policy'", "/nonexistent.safetensors"]),
     ("trainer_node", ["-p", "out_dir:=README.md"], ["'out_dir'", "not a directory"]),
     ("trainer_node", ["-p", "out_dir:=/proc/uav_rl_ros_x"], ["'out_dir'", "cannot be created"]),
 ])

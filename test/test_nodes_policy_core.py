@@ -240,6 +240,31 @@ def test_es_pairs_each_reward_with_its_rss_in_either_order():
     assert _zt(a) == _zt(b)
 
 
+def _closed_loop_return(scn, core, reward_first=True):
+    """J of one SimCore episode flown by `core`, each reward given before or after its rss."""
+    sim = SimCore(scn, 1, 1)
+    events, j = sim.begin_episode(), 0.0
+    for _ in range(scn.horizon + 1):
+        move = None
+        for e in events:
+            if e.kind == "episode":
+                core.on_episode(e.payload)
+            elif e.kind == "slot":
+                s = e.payload
+                j += s.reward if s.slot > 0 else 0.0
+                msg = rss_data(s.episode, s.slot, s.rss_dbw)
+                if reward_first:
+                    assert core.on_reward(s.reward) is None
+                    move = core.on_rss(msg)
+                else:
+                    assert core.on_rss(msg) is None      # waits for its reward ...
+                    move = core.on_reward(s.reward)      # ... which completes it
+        if move is None:
+            break
+        events = sim.step(move.z, move.theta)
+    return j
+
+
 @pytest.mark.parametrize("name", ["dpg", "es_filtered"])
 def test_rate_policies_wait_for_r0_and_fly_the_rollout_in_either_order(name):
     """The shipped default ('robust' state) and es_filtered start their rate fit at R_0:
@@ -248,28 +273,31 @@ def test_rate_policies_wait_for_r0_and_fly_the_rollout_in_either_order(name):
     scn = load_scenario("heterogeneous")
     want = rollout(make_policy(name, scn, 1), scn, eval_users(scn, 1, 1), 1).returns[0]
     for reward_first in (True, False):
-        sim = SimCore(scn, 1, 1)
         core = PolicyCore(PolicyFactory(name, start=scn.start, area=scn.area))
-        events, j = sim.begin_episode(), 0.0
-        for _ in range(scn.horizon + 1):
-            move = None
-            for e in events:
-                if e.kind == "episode":
-                    core.on_episode(e.payload)
-                elif e.kind == "slot":
-                    s = e.payload
-                    j += s.reward if s.slot > 0 else 0.0
-                    msg = rss_data(s.episode, s.slot, s.rss_dbw)
-                    if reward_first:
-                        assert core.on_reward(s.reward) is None
-                        move = core.on_rss(msg)
-                    else:
-                        assert core.on_rss(msg) is None      # waits for its reward ...
-                        move = core.on_reward(s.reward)      # ... which completes it
-            if move is None:
-                break
-            events = sim.step(move.z, move.theta)
+        j = _closed_loop_return(scn, core, reward_first)
         assert j == pytest.approx(want, rel=1e-9), reward_first
+
+
+@pytest.mark.parametrize("name", ["dpg", "es_filtered"])
+def test_the_start_events_area_reaches_a_policy_node_given_none(name):
+    """Found by a user: `uav-rl demo` on a 300 x 50 m area flew 0.967 where eval flew 0.982,
+    because policy_node aimed its first probe (and scaled its step) for [0, 100]^2."""
+    scn = dataclasses.replace(load_scenario("heterogeneous"), area=((0.0, 300.0), (0.0, 50.0)),
+                              region=((250.0, 290.0), (10.0, 40.0)), start=(5.0, 5.0),
+                              horizon=100, max_step=3.0)
+    want = rollout(make_policy(name, scn, 1), scn, eval_users(scn, 1, 1), 1).returns[0]
+    log = Log()
+    core = PolicyCore(PolicyFactory(name), warn=log.warn, info=log.info)
+    assert core.factory.area == ((0.0, 100.0), (0.0, 100.0))
+    assert _closed_loop_return(scn, core) == pytest.approx(want, rel=1e-9)
+    assert core.factory.area == scn.area
+    assert any("area [[0.0, 300.0], [0.0, 50.0]] from the episode start event" in m
+               for m in log.infos)
+    # A bad area is a warning and keeps the one flown.
+    core.on_episode({"event": "start", "episode": 9, "slot": 0, "horizon": 5,
+                     "area": [[0, "x"], [0, 1]]})
+    assert core.factory.area == scn.area
+    assert any("bad area [[0, 'x'], [0, 1]]" in m for _, m in log.warnings)
 
 
 @pytest.mark.parametrize("flown", [True, False], ids=["rss_with_move", "older_layout"])

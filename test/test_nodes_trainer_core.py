@@ -355,7 +355,9 @@ def test_live_assembly_agrees_with_the_learner_reading_a_recorded_run(tmp_path, 
     R_0 that sim_node publishes at slot 0."""
     from uav_rl_ros.learner.logs import fill_buffer_from_logs
 
-    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    # A 300 x 50 m area: its start events name it, and both readers must aim for its centre.
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6,
+                              area=((0.0, 300.0), (0.0, 50.0)), region=((250.0, 290.0), (10.0, 40.0)))
     moves = _moves(12, seed=3)
     live = TrainerCore(_cfg(reward_transform=transform, **state), tmp_path / "live", resume=False)
     _fly(SimCore(scn, 4, 2), live, moves)
@@ -468,7 +470,8 @@ def test_the_shipped_policy_is_the_first_bar(tmp_path):
 BAD_STARTS = [
     {"max_step": True}, {"max_step": 1e300}, {"max_step": -1.0}, {"max_step": "2"},
     {"horizon": True}, {"horizon": 0}, {"start": [10**400, 0]}, {"start": [True, 1.0]},
-    {"start": [float("nan"), 1.0]},
+    {"start": [float("nan"), 1.0]}, {"area": [[0, 100]]}, {"area": [[0, "x"], [0, 1]]},
+    {"area": [[5, 1], [0, 1]]}, {"area": [[0, float("inf")], [0, 1]]}, {"area": 7},
 ]
 
 
@@ -490,6 +493,11 @@ def test_trainer_and_policy_refuse_the_same_bad_start_events(tmp_path, bad):
         (good.get("horizon", h), good.get("max_step", v)) for h, v in before]
     if "start" in bad:
         assert np.array_equal(trainer.start, start_before) and policy._start is None
+    square = ((0.0, 100.0), (0.0, 100.0))
+    assert trainer.area == policy.factory.area == square
+    for core in (trainer, policy):
+        core.on_episode({**good, "area": [[-5, 295], [0, 50]]})
+    assert trainer.area == policy.factory.area == ((-5.0, 295.0), (0.0, 50.0))
 
 
 def test_a_refused_candidate_never_reaches_the_file_that_is_flown(tmp_path):

@@ -197,6 +197,20 @@ def test_a_live_frame_id_reaches_the_latched_path_and_markers(wire):
     assert sim.stop() == 0 and "Traceback" not in sim.stderr, sim.stderr
 
 
+def test_exit_when_done_set_after_the_episodes_exits_at_once(wire):
+    """Found on the real Jazzy: `ros2 param set /sim_node exit_when_done true` once the
+    episodes were flown said it was set, and the node idled on."""
+    w, env, procs = wire
+    policy = NodeProc("policy_node", ["--ros-args", "-p", "policy:=hover"], env)
+    procs.append(policy)
+    sim = _sim(wire, "-p", "slot_rate:=0.0")
+    sim.wait_line("all 1 episodes done", timeout=120)
+    assert ParamClient(w, "/sim_node").set("exit_when_done", True).successful
+    sim.wait_line("episodes were done: exiting")
+    assert sim.proc.wait(timeout=30) == 0, sim.stderr
+    assert "Traceback" not in sim.stderr, sim.stderr
+
+
 def test_rosout_carries_the_log_lines(wire):
     """/rosout (transient local, as rcl's) holds the node's log lines with level, logger
     name and the call site."""
@@ -281,6 +295,22 @@ def test_interrupted_at_start_or_running_exits_quietly(wire, tmp_path, node, aft
     proc.wait_line(after)
     assert proc.stop(signal.SIGINT) == 0, proc.stderr
     assert "Traceback" not in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("value", ["abc", "300"])
+def test_a_bad_ros_domain_id_is_one_line_and_exit_2(wire, value):
+    """Found on the real Jazzy: 'abc' made every node exit 0 without a word (rcl's init
+    failure read as a Ctrl-C), 300 gave rcl's traceback; the DDS backend named it."""
+    import subprocess
+    import sys
+    _, env, _ = wire
+    proc = subprocess.run([sys.executable, "-m", "uav_rl_ros.nodes.sim_node"],
+                          env=dict(env, ROS_DOMAIN_ID=value), capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    line = proc.stderr.strip()
+    assert "\n" not in line and line.endswith(
+        f": error: ROS_DOMAIN_ID={value!r}: must be an integer 0..232"), proc.stderr
 
 
 def test_a_node_survives_warnings_of_every_kind(wire, tmp_path):

@@ -139,6 +139,7 @@ def test_trainer_node_assembles_the_wire_stream_and_announces(tmp_path, monkeypa
         got = wait_for(lambda: take(announced, 10), timeout=120, what="an announcement")
         path = got[-1].data
         assert path == str((tmp_path / "run" / "policy.safetensors").resolve())
+        trainer.wait_line(f"announced {path} on /trainer/checkpoint")   # said, not only sent
         trainer.wait_line("non-finite /uav/reward nan")
         assert trainer.stop() == 0 and "Traceback" not in trainer.stderr
         _, progress = load_agent(tmp_path / "run" / "checkpoint.safetensors")

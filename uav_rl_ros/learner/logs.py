@@ -143,7 +143,10 @@ def fill_buffer_from_logs(trainer, path) -> int:
     cfg = trainer.cfg
     groups: dict = defaultdict(list)
     skipped = 0
-    for f in log_files(path):
+    files = log_files(path)
+    if not files:
+        raise LogsError(f"logs {str(path)!r}: no .mcap file under it{_why_no_mcap(path)}")
+    for f in files:
         try:
             episodes = read_tracking_run(f)
         except NotATrackingRun:
@@ -167,10 +170,11 @@ def fill_buffer_from_logs(trainer, path) -> int:
             start = (ep.start_event or {}).get("start")
             if not (isinstance(start, list) and len(start) == 2):
                 start = ep.pose[0] if np.isfinite(ep.pose[0]).all() else (10.0, 10.0)
-            groups[(rss.shape, horizon, v)].append((rss, moves, reward, bool(ep.complete), r0,
-                                                    np.asarray(start, float)))
+            area = _event_area(ep.start_event)
+            groups[(rss.shape, horizon, v, area)].append(
+                (rss, moves, reward, bool(ep.complete), r0, np.asarray(start, float)))
     added = 0
-    for (shape, horizon, v), eps in groups.items():
+    for (shape, horizon, v, area), eps in groups.items():
         if cfg.state == "paper" and shape[1] * cfg.window > trainer.state_dim:
             continue   # more users than the paper network was built for
         for i in range(0, len(eps), 4096):
@@ -182,12 +186,49 @@ def fill_buffer_from_logs(trainer, path) -> int:
             reward0 = np.array([e[4] for e in chunk])
             starts = np.stack([e[5] for e in chunk])
             S, A, R, S2, D = transitions(cfg, trainer.state_dim, rss, moves, reward, horizon, v,
-                                         complete, reward0, starts)
+                                         complete, reward0, starts, area)
             trainer.buffer.add(S, A, R, S2, D)
             added += len(R)
     if skipped:
         trainer.log(f"{skipped} file(s) under {path} were not tracking runs")
+    if not added:
+        # Asked to learn from these logs, and there is nothing in them to learn from.
+        raise LogsError(f"logs {str(path)!r}: no usable transition in its {len(files)} .mcap "
+                        f"file(s) ({skipped} not tracking runs; a tracking run needs /uav/rss, "
+                        "/uav/reward and moves, msg_docs/topics.md)")
     return added
+
+
+def _why_no_mcap(path) -> str:
+    """': storage 'sqlite3' is not MCAP' and the like, where a bag's metadata says why."""
+    from ..bag.errors import BagError
+    from ..bag.reader import _resolve_dir
+
+    p = Path(path)
+    if not (p / "metadata.yaml").is_file():
+        return ""
+    try:
+        _resolve_dir(p)
+    except BagError as e:
+        return f" ({str(e).removeprefix(f'{p}: ')})"
+    return ""
+
+
+def _event_area(event) -> tuple:
+    """Return the area a recorded start event names, else the paper's [0, 100]^2.
+
+    sim_node's start events carry it; every recording made before flew [0, 100]^2.
+    """
+    area = (event or {}).get("area")
+    try:
+        (x0, x1), (y0, y1) = ((float(a), float(b)) for a, b in area)
+    except (TypeError, ValueError, OverflowError):
+        return DEFAULT_AREA
+    ok = all(np.isfinite([x0, x1, y0, y1])) and x0 < x1 and y0 < y1
+    return ((x0, x1), (y0, y1)) if ok else DEFAULT_AREA
+
+
+DEFAULT_AREA = ((0.0, 100.0), (0.0, 100.0))
 
 
 # ---------------------------------------------------------------------------- simulated logs

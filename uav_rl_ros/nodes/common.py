@@ -164,6 +164,8 @@ class EpisodeStart:
     bad: tuple = ()
     episode: int | None = None
     """The episode id the event starts (None: not a whole number >= 0)."""
+    area: tuple | None = None
+    """((xmin, xmax), (ymin, ymax)) the UAV flies in, metres, when the event names it."""
 
 
 MAX_HORIZON = 10 ** 9
@@ -196,9 +198,18 @@ def parse_episode_start(event: dict):
     episode = event.get('episode')
     if not (isinstance(episode, int) and not isinstance(episode, bool) and 0 <= episode <= 2**53):
         episode = None
+    area = event.get('area')
+    if area is not None:
+        if (isinstance(area, list) and len(area) == 2
+                and all(isinstance(a, list) and len(a) == 2 and all(map(_number, a))
+                        and a[0] < a[1] for a in area)):
+            area = tuple((float(a[0]), float(a[1])) for a in area)
+        else:
+            bad.append(('area', area))
+            area = None
     return EpisodeStart(None if start is None else (float(start[0]), float(start[1])),
                         horizon, None if max_step is None else float(max_step), tuple(bad),
-                        episode)
+                        episode, area)
 
 
 class LateCopies:

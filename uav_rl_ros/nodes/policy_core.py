@@ -194,7 +194,7 @@ class PolicyCore:
         self.warn = warn or _ignore
         self.info = info or _ignore
         self.policy = None
-        self._built_for = None         # (K, T, V) of self.policy
+        self._built_for = None         # (K, T, V, area) of self.policy
         self.num_users = None
         self.last_key = None           # (episode, slot) of the newest sample taken
         self._older = None             # key of the last sample ignored as older
@@ -250,6 +250,13 @@ class PolicyCore:
         elif 'max_step' in bad:
             self.warn('episode_max_step', f'/uav/episode start with a bad max_step '
                       f'{bad["max_step"]!r}; keeping V = {self.max_step:g}')
+        if parsed.area is not None:
+            if parsed.area != self.factory.area:
+                self.info(f'area {[list(a) for a in parsed.area]} from the episode start event')
+            self.factory.area = parsed.area     # the policy is rebuilt for it (_ensure_policy)
+        elif 'area' in bad:
+            self.warn('episode_area', f'/uav/episode start with a bad area {bad["area"]!r}; '
+                      f'keeping {[list(a) for a in self.factory.area]}')
 
     def on_reward(self, reward: float):
         """Take a /uav/reward R_t: it belongs to the next /uav/rss (or to one waiting)."""
@@ -393,7 +400,7 @@ class PolicyCore:
                                   f'{exc.strerror or exc}') from None
             policy = None
             if self._built_for is not None:
-                policy = self.factory.build(*self._built_for)
+                policy = self.factory.build(*self._built_for[:3])
         except PolicyError as exc:
             self.factory.agent, self.factory.checkpoint = old_agent, old_path
             self.factory.progress = old_progress
@@ -441,11 +448,11 @@ class PolicyCore:
 
     def _ensure_policy(self, k: int):
         """(policy, rebuilt): the policy for K users and the current T and V."""
-        want = (k, self.horizon, self.max_step)
+        want = (k, self.horizon, self.max_step, self.factory.area)
         if self._built_for == want and self.policy is not None:
             return self.policy, False
         self._built_for = None
-        self.policy = self.factory.build(*want)
+        self.policy = self.factory.build(*want[:3])
         self._built_for = want
         self.num_users = k
         return self.policy, True

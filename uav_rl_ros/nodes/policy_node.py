@@ -50,7 +50,7 @@ DESCRIPTIONS = {
     'seed': "seed of the policy's own randomness (noise, random moves)",
     'max_step': 'V in metres (the episode start event overrides it)',
     'start': 'q_0 [x, y], where the UAV takes off',
-    'area': '[xmin, xmax, ymin, ymax] the UAV flies in',
+    'area': '[xmin, xmax, ymin, ymax] the UAV flies in (the episode start event overrides it)',
     'horizon': 'T (the episode start event overrides it)',
 }
 """What ``ros2 param describe`` says of each parameter (msg_docs/nodes.md says more)."""
@@ -77,8 +77,9 @@ def check_parameters(v: dict):
         return f"parameter 'start' = {v['start']!r}: expected [x, y] in metres"
     area = v['area']
     if (len(area) != 4 or not all(math.isfinite(c) for c in area)
-            or area[0] > area[1] or area[2] > area[3]):
-        return f"parameter 'area' = {area!r}: expected [xmin, xmax, ymin, ymax] in metres"
+            or area[0] >= area[1] or area[2] >= area[3]):
+        return (f"parameter 'area' = {area!r}: expected [xmin, xmax, ymin, ymax] in metres, "
+                "xmin < xmax and ymin < ymax")
     if v['horizon'] < 1:
         return f"parameter 'horizon' = {v['horizon']}: must be >= 1 slot"
     return None

@@ -194,6 +194,8 @@ class SimNode:
         self.logger.info(f'scenario {scn.name}: K = {scn.num_users} users, T = {scn.horizon} '
                          f'slots, V = {scn.max_step:g} m; {clock}; seed {p["seed"]}, '
                          f'{total} episodes; moves on {n.resolve_topic("uav/cmd_move")}')
+        if self.exit_when_done and not self.core.episodes:
+            self.logger.warning('exit_when_done has no effect: episodes = 0 flies forever')
 
     # -- callbacks ------------------------------------------------------------------------
 
@@ -207,6 +209,16 @@ class SimNode:
         self.exit_when_done = changed.get('exit_when_done', self.exit_when_done)
         said = ', '.join(f'{k} = {v!r}' for k, v in changed.items())
         self.logger.info(f'parameters set: {said}')
+        if changed.get('exit_when_done'):
+            self._check_exit_when_done()
+
+    def _check_exit_when_done(self):
+        """exit_when_done just became true: exit now if the episodes are flown already."""
+        if not self.core.episodes:
+            self.logger.warning('exit_when_done has no effect: episodes = 0 flies forever')
+        elif self.core.finished:
+            self.logger.info(f'all {self.core.episodes} episodes were done: exiting')
+            self.node.create_timer(EXIT_DELAY_S, _exit)
 
     @guarded('/uav/cmd_move')
     def on_move(self, msg):

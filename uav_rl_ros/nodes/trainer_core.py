@@ -143,6 +143,8 @@ class TrainerCore:
             self.horizon = parsed.horizon
         if parsed.max_step is not None:
             self.max_step = parsed.max_step
+        if parsed.area is not None:
+            self.area = parsed.area                # its centre is the first probe's aim
         if self._before_start is not None and self.horizon is not None:
             heard, move = self._before_start, self._before_start_move
             self._before_start = self._before_start_move = None

@@ -89,6 +89,13 @@ def check_parameters(v: dict):
             and not v['flying_policy'].startswith('dpg:'):
         return (f"parameter 'flying_policy' = {v['flying_policy']!r}: use dpg (the shipped "
                 "policy), dpg:FILE or '' (no comparison)")
+    if v['flying_policy'].startswith('dpg:'):
+        # A file that is not there could not be scored, and the bar would silently be off.
+        from ..policy_registry import check_policy_spec, PolicySpecError
+        try:
+            check_policy_spec(v['flying_policy'])
+        except PolicySpecError as exc:
+            return f"parameter 'flying_policy' = {v['flying_policy']!r}: {exc}"
     if v['logs_dir'] and not os.path.exists(v['logs_dir']):
         return f"parameter 'logs_dir' = {v['logs_dir']!r}: no such file or directory"
     return None
@@ -174,6 +181,11 @@ class TrainerNode:
             if why_not:
                 self.logger.info(why_not)
             else:
+                score = core.flying_score
+                scored = (f', validation score {score:.6g}'
+                          if score is not None and math.isfinite(score) else '')
+                self.logger.info(f'announced {published} on /trainer/checkpoint '
+                                 f'({core.agent.updates} updates{scored})')
                 self._announce(published)
         return path
 

@@ -18,6 +18,7 @@ QoS presets, user-error types, the logger front end and parameter typing. Nothin
 touches a middleware.
 """
 
+import os
 import re
 import signal
 import sys
@@ -95,6 +96,29 @@ class ParameterError(ValueError):
 
 class TransportError(RuntimeError):
     """The transport cannot be set up as asked (bad env, missing rclpy, ...)."""
+
+
+MAX_DOMAIN_ID = 232
+"""The largest ROS_DOMAIN_ID whose default DDS ports fit in 16 bits (ROS 2's own bound)."""
+
+
+def domain_id_from_env() -> int:
+    """ROS_DOMAIN_ID (default 0); raise TransportError naming a value that is not 0..232.
+
+    Both transports read it here, so a bad one is the same one line on rclpy as on DDS
+    (rclpy itself gave a traceback for 300, and its init failure for 'abc' looked like a
+    clean Ctrl-C).
+    """
+    text = os.environ.get('ROS_DOMAIN_ID', '').strip()
+    if not text:
+        return 0
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= MAX_DOMAIN_ID:
+        raise TransportError(f'ROS_DOMAIN_ID={text!r}: must be an integer 0..{MAX_DOMAIN_ID}')
+    return value
 
 
 @dataclass(frozen=True)

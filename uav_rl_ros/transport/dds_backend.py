@@ -51,7 +51,7 @@ from cyclonedds._clayer import ddspy_take, ddspy_write
 from ..wire import cdr, msgs
 from .common import (
     ParameterError, ParameterStore, QoS, SEVERITY_LEVELS, StderrLogger, TransportError,
-    check_parameter_defaults, parameter_type, unknown_overrides)
+    check_parameter_defaults, domain_id_from_env, parameter_type, unknown_overrides)
 from .common import shutdown_event as _shutdown
 from .ros_args import parse_ros_args, validate_node_name
 
@@ -104,19 +104,6 @@ def deserialize(ros_type: str, data: bytes):
 
 def shutting_down() -> bool:
     return _shutdown.is_set()
-
-
-def _domain_id() -> int:
-    text = os.environ.get('ROS_DOMAIN_ID', '').strip()
-    if not text:
-        return 0
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 0 <= value <= 232:
-        raise TransportError(f'ROS_DOMAIN_ID={text!r}: must be an integer 0..232')
-    return value
 
 
 def _endpoint_qos(qos: QoS, ros_type: str, user_data: str = '',
@@ -215,7 +202,7 @@ def _get_participant() -> _Participant:
     global _participant
     with _participant_lock:
         if _participant is None:
-            _participant = _Participant(_domain_id())
+            _participant = _Participant(domain_id_from_env())
         return _participant
 
 

@@ -42,6 +42,7 @@ import rclpy.utilities
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import (
     ExternalShutdownException, ShutdownException, SingleThreadedExecutor, TimeoutException)
+from rclpy.impl.implementation_singleton import rclpy_implementation
 import rclpy.impl.rcutils_logger as _rcutils_logger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -50,8 +51,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.signals import SignalHandlerOptions
 
 from .common import (
-    LoggerBase, ParameterError, ParameterStore, QoS, TransportError,
-    check_parameter_defaults, normalize_type_name, shutdown_event, unknown_overrides)
+    LoggerBase, ParameterError, ParameterStore, QoS, TransportError, check_parameter_defaults,
+    domain_id_from_env, normalize_type_name, shutdown_event, unknown_overrides)
 from .ros_args import parse_ros_args, validate_node_name
 
 __all__ = ['RclpyNode', 'message_class', 'serialize', 'deserialize', 'try_shutdown',
@@ -89,12 +90,25 @@ def try_shutdown():
     rclpy.try_shutdown()
 
 
+_initialised = False
+"""rclpy.init succeeded in this process: only then is a context that is not ok() a shutdown
+(a failed init also leaves rclpy.ok() False, and was taken for a clean Ctrl-C, exit 0)."""
+
+
 def shutting_down() -> bool:
     """Tell whether SIGINT/SIGTERM or an external shutdown invalidated the context.
 
     What a node does then (publish, create_publisher) may raise, and means nothing.
     """
-    return shutdown_event.is_set() or not rclpy.ok()
+    return shutdown_event.is_set() or (_initialised and not rclpy.ok())
+
+
+_RCLError = rclpy_implementation.RCLError
+
+
+def _rcl_text(exc) -> str:
+    # rcl appends ", at /path/file.c:49" and sometimes a second line: one line, no source path.
+    return str(exc).splitlines()[0].split(', at /')[0] if str(exc) else type(exc).__name__
 
 
 # rclpy's logger skips frames of its "internal callers" to find the call site; the
@@ -210,7 +224,7 @@ class RclpyNode:
     transport_name = 'rclpy'
 
     def __init__(self, name: str, args: list[str] | None = None, namespace: str = ''):
-        global _init_args
+        global _init_args, _initialised
         argv = list(sys.argv if args is None else args)
         # Parse first so malformed input gives the same one-line errors as on DDS.
         self.ros_args = parse_ros_args(argv)
@@ -219,14 +233,24 @@ class RclpyNode:
         if namespace:
             kwargs['namespace'] = namespace
         if not rclpy.ok():
+            domain_id_from_env()      # a bad one: the DDS transport's line, not rcl's
             # No rclpy signal handlers: run_node's own turn SIGINT/SIGTERM into a clean stop,
             # and rclpy's would also shut the context down at once, before a node could take
             # what it has already been sent (trainer_node's drain). Jazzy: returns None.
-            rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+            try:
+                rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+            except _RCLError as exc:
+                raise TransportError(f'rclpy.init failed: {_rcl_text(exc)}') from None
+            _initialised = True
             _init_args = argv
         elif argv != _init_args:
             kwargs['cli_args'] = argv
-        self._node = Node(name, **kwargs)
+        try:
+            self._node = Node(name, **kwargs)
+        except _RCLError as exc:
+            if shutting_down():
+                raise
+            raise TransportError(f'cannot create node {name!r}: {_rcl_text(exc)}') from None
         self.name = self._node.get_name()
         self.namespace = self._node.get_namespace()
         self.fully_qualified_name = self._node.get_fully_qualified_name()
