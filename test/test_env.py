@@ -365,5 +365,10 @@ def test_an_action_of_the_wrong_shape_is_refused_in_one_line():
         vec.step(np.zeros(2))
     with pytest.raises(ValueError, match=r"^action of shape \(2, 3\): expected \(3, 2\)"):
         vec.step(np.zeros((2, 3)))              # as many numbers, but not one pair per episode
+    # Found by a user: a NaN action flew as a hover, with no error.
+    with pytest.raises(ValueError, match=r"^action \[nan, 0\.0\]: not finite"):
+        env.step(np.array([np.nan, 0.0], np.float32))
+    with pytest.raises(ValueError, match=r"not finite"):
+        vec.step(np.array([[0.0, 0.0], [np.inf, 0.0], [0.0, 0.0]]))
     env.step(np.zeros(2))            # still flies after a refused action
     vec.step(np.zeros((3, 2)))

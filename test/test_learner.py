@@ -174,6 +174,9 @@ def test_config_rejects_bad_values_with_field_name(tmp_path):
         TrainConfig(batch_size=0).validate()
     with pytest.raises(ConfigError, match="'episodes'"):   # as --episodes 0 is refused
         TrainConfig(episodes=0).validate()
+    # Found by a user: buffer_size 10 with batch_size 64 trained on.
+    with pytest.raises(ConfigError, match=r"'buffer_size': must be at least batch_size \(64\)"):
+        TrainConfig(buffer_size=10, batch_size=64).validate()
     p = tmp_path / "c.yaml"
     p.write_text("nonsense_key: 1\n")
     with pytest.raises(ConfigError, match="nonsense_key"):

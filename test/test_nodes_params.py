@@ -112,7 +112,7 @@ def test_a_trainer_config_that_does_not_fit_the_checkpoint_is_refused(tmp_path):
     from uav_rl_ros.learner.config import TrainConfig
     from uav_rl_ros.nodes.trainer_core import TrainerCore
 
-    cfg = dict(hidden=[8], buffer_size=100, val_episodes=2, train_scenarios=["heterogeneous"])
+    cfg = dict(hidden=[8], buffer_size=100, batch_size=32, val_episodes=2, train_scenarios=["heterogeneous"])
     TrainerCore(TrainConfig(**cfg), tmp_path / "run", resume=False).checkpoint()
     other = tmp_path / "other.yaml"
     other.write_text(yaml.safe_dump({**cfg, "hidden": [16]}))

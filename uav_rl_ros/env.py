@@ -123,7 +123,11 @@ class _Core:
             raise ValueError(f"action of shape {u.shape}: expected "
                              f"{'(2,)' if self.num_envs == 1 else f'({self.num_envs}, 2)'}, "
                              "one (step, heading) pair in [-1, 1] per episode")
-        u = np.nan_to_num(u.reshape(self.num_envs, 2), nan=0.0, posinf=1.0, neginf=-1.0)
+        if not np.isfinite(u).all():
+            # A diverged agent: flown as a hover it would train on and look fine.
+            raise ValueError(f"action {u.tolist()!r}: not finite (every entry must be a "
+                             "number in [-1, 1]; larger ones are clipped)")
+        u = u.reshape(self.num_envs, 2)
         z, th = to_move(np.clip(u, -1.0, 1.0), "disc", self.scenario.max_step)
         obs = self.sim.step(z, th + self.frame)
         self.win.push(obs.rss_dbw, obs.last_move, obs.reward)

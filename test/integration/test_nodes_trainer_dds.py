@@ -165,7 +165,7 @@ def test_trainer_node_prefills_replay_from_recorded_runs(tmp_path):
     write_tracking_bag(tmp_path / "logs" / "a.mcap", scn, 1, 3, moves)
     (tmp_path / "logs" / "notes.mcap").write_bytes(b"not a bag")
     config = tmp_path / "train.yaml"
-    config.write_text(yaml.safe_dump(dict(hidden=[16], buffer_size=100, val_episodes=2,
+    config.write_text(yaml.safe_dump(dict(hidden=[16], buffer_size=100, batch_size=32, val_episodes=2,
                                           train_scenarios=["heterogeneous"])))
     trainer = NodeProc("trainer_node", ["--ros-args", "-p", f"config:={config}",
                                         "-p", f"out_dir:={tmp_path / 'run'}",

@@ -194,6 +194,9 @@ class TrainConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 bad(name, "must be an integer >= 1")
+        if self.buffer_size < self.batch_size:
+            bad("buffer_size", f"must be at least batch_size ({self.batch_size}): a batch would "
+                               "draw the same few transitions many times over")
         for name in ("random_warmup", "residual_dither", "twin_critic"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, "must be true or false")
