@@ -69,7 +69,7 @@ def test_figures_draw_the_episodes_own_start_the_whole_flight_and_honest_labels(
     from uav_rl_ros.scenarios import scenario_from_dict
 
     drawn = []
-    monkeypatch.setattr(plots, "_save", lambda fig, path: drawn.append(fig) or path)
+    monkeypatch.setattr(plots, "_save", lambda fig, path, **kw: drawn.append(fig) or path)
     moving = scenario_from_dict({"name": "m", "start": "uniform", "horizon": 10,
                                  "users": {"count": 4},
                                  "mobility": {"model": "random_waypoint", "speed": 1.0}})
@@ -123,7 +123,7 @@ def _margin_figure(scores):
     seen = []
     real = plots._save
     try:
-        plots._save = lambda fig, path: seen.append(fig) or path
+        plots._save = lambda fig, path, **kw: seen.append(fig) or path
         plots.margin_curve_figure("m.png", [{"episodes": e, "val_score": s}
                                             for e, s in enumerate(scores)], "default")
     finally:
@@ -143,3 +143,20 @@ def test_a_margin_figure_of_small_margins_has_no_multiplier_on_its_title():
     fig = _margin_figure([-3e-5, -1e-5, 2e-6, -4e-5])
     fig.canvas.draw()
     assert fig.axes[0].yaxis.get_offset_text().get_text() == ""
+
+
+def test_a_long_area_gets_a_canvas_of_its_shape_with_the_legend_outside(tmp_path):
+    """Found by a user: a 300 x 50 m area was a strip on a square canvas, under its legend."""
+    import matplotlib.image as mpimg
+    from uav_rl_ros.plots import trajectory_figure
+    q = np.stack([np.linspace(5, 270, 101), np.linspace(1, 22, 101)], -1)
+    users = np.tile(np.array([[260.0, 10.0], [280.0, 35.0]]), (101, 1, 1))
+    shapes = {}
+    for name, area, flip in (("wide", ((0, 300), (0, 50)), False),
+                             ("tall", ((0, 50), (0, 300)), True),
+                             ("square", ((0, 300), (0, 300)), False)):
+        qq, uu = (q[:, ::-1], users[..., ::-1]) if flip else (q, users)
+        path = trajectory_figure(tmp_path / f"{name}.png", name, {"dpg": qq}, uu, (0, 0), area)
+        h, w = mpimg.imread(path).shape[:2]
+        shapes[name] = w / h
+    assert shapes["wide"] > 2.0 and shapes["tall"] < 0.9 and 0.9 < shapes["square"] < 1.2

@@ -43,9 +43,28 @@ def _style(name: str) -> dict:
 def trajectory_figure(path, title: str, trajectories: dict, users: np.ndarray, start, area,
                       returns: dict | None = None, switch_slot: int | None = None) -> Path:
     """trajectories: name -> (T+1, 2); users: (T+1, K, 2) track (two groups drawn if they move)."""
-    fig, ax = plt.subplots(figsize=(5.6, 5.4), dpi=120)
     first, last = users[0], users[-1]
     moved = not np.allclose(first, last)
+    # The flight area, widened to what is drawn (a scenario with bounds: false may start or
+    # fly outside it).
+    pts = np.concatenate([np.asarray(q, float).reshape(-1, 2) for q in trajectories.values()]
+                         + [np.asarray(start, float).reshape(1, 2), first, last])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    limits = []
+    for axis, (lo, hi) in ((0, area[0]), (1, area[1])):
+        a, b = min(lo, pts[:, axis].min()), max(hi, pts[:, axis].max())
+        pad = 0.02 * (b - a) if (a < lo or b > hi) else 0.0
+        limits.append((a - pad, b + pad))
+    # A long area keeps its aspect (equal axes) on a canvas of its shape, legend outside it:
+    # on the square canvas a 300 x 50 m corridor was a strip under its own legend.
+    ratio = (limits[0][1] - limits[0][0]) / max(limits[1][1] - limits[1][0], 1e-9)
+    if ratio > ELONGATED:
+        figsize, legend = (8.0, min(5.4, max(3.2, 8.0 / ratio + 2.4))), "below"
+    elif ratio < 1.0 / ELONGATED:
+        figsize, legend = (min(8.0, max(4.6, 5.4 * ratio + 3.4)), 6.0), "right"
+    else:
+        figsize, legend = (5.6, 5.4), "inside"
+    fig, ax = plt.subplots(figsize=figsize, dpi=120)
     # Two groups: the two stages of a jump, else where users that keep moving began and ended.
     labels = (("users (stage 1)", "users (stage 2)") if switch_slot is not None
               else ("users at slot 0", f"users at slot {len(users) - 1}"))
@@ -64,23 +83,26 @@ def trajectory_figure(path, title: str, trajectories: dict, users: np.ndarray, s
                     ls="", label=None if marked else f"where each is at slot {switch_slot}")
             marked = True
     ax.plot(*start, marker="o", ms=9, mfc="white", mec="k", ls="", label="start $q_0$", zorder=4)
-    # The flight area, widened to what is drawn (a scenario with bounds: false may start or
-    # fly outside it).
-    pts = np.concatenate([np.asarray(q, float).reshape(-1, 2) for q in trajectories.values()]
-                         + [np.asarray(start, float).reshape(1, 2), first, last])
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    for axis, (lo, hi), set_lim in ((0, area[0], ax.set_xlim), (1, area[1], ax.set_ylim)):
-        a, b = min(lo, pts[:, axis].min()), max(hi, pts[:, axis].max())
-        pad = 0.02 * (b - a) if (a < lo or b > hi) else 0.0
-        set_lim(a - pad, b + pad)
+    ax.set_xlim(*limits[0])
+    ax.set_ylim(*limits[1])
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7.5, loc="best", framealpha=0.7)
+    if legend == "below":
+        ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=3,
+                  framealpha=0.7)
+    elif legend == "right":
+        ax.legend(fontsize=7.5, loc="upper left", bbox_to_anchor=(1.02, 1.0), framealpha=0.7)
+    else:
+        ax.legend(fontsize=7.5, loc="best", framealpha=0.7)
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, tight=legend != "inside")
+
+
+ELONGATED = 1.6
+"""Width / height of the drawn area beyond which the canvas takes its shape."""
 
 
 def rate_figure(path, title: str, rewards: dict) -> Path:
@@ -146,9 +168,10 @@ def margin_curve_figure(path, rows: list, label: str) -> Path:
     return _save(fig, path)
 
 
-def _save(fig, path) -> Path:
+def _save(fig, path, tight: bool = False) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    # tight: crop to what is drawn (a legend outside the axes, an equal-aspect strip)
+    fig.savefig(path, **({"bbox_inches": "tight", "pad_inches": 0.1} if tight else {}))
     plt.close(fig)
     return path
