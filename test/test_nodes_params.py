@@ -106,6 +106,19 @@ def test_a_parameter_the_node_does_not_have_is_named_in_a_warning():
     assert "use_sim_time" not in warned[0]
 
 
+def test_arguments_before_ros_args_are_named_in_a_warning():
+    """Found on the real Jazzy: `ros2 run uav_rl_ros sim_node -p seed:=3` ran seed 0 without
+    a word (rclpy ignores them too)."""
+    args = ["-p", "seed:=3", "--ros-args", "-p", "clock:=realtime", "-p", "slot_rate:=500.0",
+            "-p", "episodes:=1", "-p", "exit_when_done:=true"]
+    proc = subprocess.run([sys.executable, "-m", "uav_rl_ros.nodes.sim_node"] + args,
+                          capture_output=True, text=True, env=node_env(), cwd=REPO, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "seed 0" in proc.stderr
+    warned = [ln for ln in proc.stderr.splitlines() if "ignored argument(s)" in ln]
+    assert len(warned) == 1 and "'-p' 'seed:=3'" in warned[0] and "--ros-args" in warned[0]
+
+
 def test_a_trainer_config_that_does_not_fit_the_checkpoint_is_refused(tmp_path):
     import torch  # noqa: F401 -- the trainer builds networks
 
