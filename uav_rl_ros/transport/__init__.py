@@ -194,9 +194,12 @@ def run_node(main_fn, args: list[str] | None = None) -> int:
             raise TypeError('run_node: main_fn must return the node or an object with .node')
         exit_exceptions = _current().EXIT_EXCEPTIONS
         _warn_unknown_overrides(node)
-        if plain:
+        # An explicit args list is a whole argv (rclpy.init's convention): its first entry
+        # is the program.
+        ignored = plain[1:] if args is not None else plain
+        if ignored:
             # rclpy ignores them too, silently: `ros2 run ... sim_node -p seed:=3` ran seed 0.
-            node.logger.warning(f'ignored argument(s) {" ".join(map(repr, plain))}: node '
+            node.logger.warning(f'ignored argument(s) {" ".join(map(repr, ignored))}: node '
                                 'arguments go after --ros-args (e.g. --ros-args -p seed:=3)')
         if not shutdown_event.is_set():
             node.spin()
