@@ -145,7 +145,8 @@ def main(argv=None) -> int:
             w, p = users.tracks[n, 0], users.powers[n]
             path = r.trajectories[n]
             for j, t in enumerate(SLOTS):
-                bound[n, j] = heading_bound(path[:t], w, p, beta, h2, snr, var_ln)
+                # the readings heard up to slot t, the heading of the move made from q_t
+                bound[n, j] = heading_bound(path[:t + 1], w, p, beta, h2, snr, var_ln)
                 g = true_gradient(path[t], w, p, beta, h2, snr)
                 mv = path[t + 1] - path[t]
                 err[n, j] = abs(np.angle(np.exp(1j * (np.arctan2(mv[1], mv[0])

@@ -300,6 +300,22 @@ def test_with_moving_users_the_yardstick_pursues_the_best_point_of_each_slots_ma
         assert np.all(np.linalg.norm(np.diff(trajs[i], axis=0), axis=-1) <= scn.max_step + 1e-9)
 
 
+def test_the_cached_yardstick_knows_the_area_its_candidates_searched(tmp_path, monkeypatch):
+    """Found in review: the same users on a smaller area got the 100 m area's cached J."""
+    monkeypatch.setenv("UAV_RL_CACHE", str(tmp_path))
+    scn = replace(load_scenario("heterogeneous"),
+                  channel=ChannelParams(los_model="mean_excess", los_environment="high_rise"))
+    users = eval_users(scn, 1, 0)
+    small = replace(scn, area=((0.0, 75.0), (0.0, 75.0)))
+    j_big = optimal_episode(scn, users.tracks[0], users.powers[0])[0]
+    j_small = optimal_episode(small, users.tracks[0], users.powers[0])[0]
+    assert j_small < j_big      # its best spot is out of reach
+    assert j_small == pytest.approx(optimal_episode(small, users.tracks[0], users.powers[0],
+                                                    use_cache=False)[0], rel=1e-9)
+    assert j_big == pytest.approx(optimal_episode(scn, users.tracks[0], users.powers[0],
+                                                  use_cache=False)[0], rel=1e-9)
+
+
 def test_oracle_with_the_scenario_start_when_the_uav_is_not_told():
     obs = BatchedSim(load_scenario("heterogeneous"), 2, seed=0).reset()
     obs = replace(obs, start=None)

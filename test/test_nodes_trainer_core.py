@@ -472,6 +472,7 @@ BAD_STARTS = [
     {"horizon": True}, {"horizon": 0}, {"start": [10**400, 0]}, {"start": [True, 1.0]},
     {"start": [float("nan"), 1.0]}, {"area": [[0, 100]]}, {"area": [[0, "x"], [0, 1]]},
     {"area": [[5, 1], [0, 1]]}, {"area": [[0, float("inf")], [0, 1]]}, {"area": 7},
+    {"area": [[0, 1e300], [0, 1]]}, {"area": [[0, True], [0, 1]]}, {"area": [[0, "5"], [0, 1]]},
 ]
 
 

@@ -194,9 +194,10 @@ def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray,
 
 
 def _channel_key(scenario: Scenario, draw) -> str:
-    # "v2": the candidates of the yardstick (the grid path joined them); older entries are stale.
-    h = hashlib.sha256(json.dumps([scenario.to_dict()["channel"], "v2"],
-                                  sort_keys=True).encode())
+    # The candidates search the area (and fly within it); "v3": the grid path joined them,
+    # older entries are stale.
+    h = hashlib.sha256(json.dumps([scenario.to_dict()["channel"], scenario.area,
+                                   scenario.bounds, "v3"], sort_keys=True).encode())
     for a in (() if draw is None else (draw.wavenumbers, draw.phases, draw.los_u)):
         if a is not None:
             h.update(np.ascontiguousarray(a, np.float64).tobytes())
@@ -231,12 +232,24 @@ for moving users may evaluate; beyond it (users moving over a shadowed map: ~1e9
 minute an episode) the candidate is not tried. Static users evaluate one map: always."""
 
 
+def _slot_runs(tracks) -> list[tuple[int, int]]:
+    """[(first slot, how many slots)] of the runs of slots 1 .. T with the same users."""
+    runs = []
+    for t in range(1, len(tracks)):
+        if runs and np.array_equal(tracks[t], tracks[runs[-1][0]]):
+            runs[-1] = (runs[-1][0], runs[-1][1] + 1)
+        else:
+            runs.append((t, 1))
+    return runs
+
+
 def _grid_affordable(points: int, tracks, draw) -> bool:
-    slots = 1 + int(np.count_nonzero(np.any(tracks[2:] != tracks[1:-1], axis=(1, 2))))
-    if slots == 1:
+    # Each run of slots with the same users is one evaluation of the grid.
+    runs = len(_slot_runs(tracks))
+    if runs <= 1:
         return True
     per = tracks.shape[-2] * (1 if draw is None or draw.phases is None else draw.phases.shape[-1])
-    return points * per * slots <= GRID_BUDGET
+    return points * per * runs <= GRID_BUDGET
 
 
 def _best_hover(scenario: Scenario, tracks, powers, start, draw):
@@ -255,19 +268,19 @@ def _best_hover(scenario: Scenario, tracks, powers, start, draw):
 
     ch = scenario.channel
 
-    def best_on(slots, xs, ys):
-        # The point of the grid with the highest rate summed over the users of `slots`.
+    def best_on(runs, xs, ys):
+        # The point of the grid with the highest rate summed over the slots of `runs`.
         q = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
-        rate = sum(grid_gain_reduce(q, users, powers, ch, draw,
-                                    lambda g: rate_terms(g, ch).sum(-1)) for users in slots)
+        rate = sum(n * grid_gain_reduce(q, tracks[t], powers, ch, draw,
+                                        lambda g: rate_terms(g, ch).sum(-1)) for t, n in runs)
         return q[int(np.argmax(rate))]
 
     xs, ys, spacing = area_grid(scenario.area, HOVER_GRID_M)
     if not _grid_affordable(len(xs) * len(ys), tracks, draw):
         return None
 
-    def best_point(users):
-        best = best_on(users, xs, ys)
+    def best_point(runs):
+        best = best_on(runs, xs, ys)
         if spacing > HOVER_GRID_M:
             # A large area is searched on a coarser grid first, then at HOVER_GRID_M around
             # the best point of it.
@@ -276,7 +289,7 @@ def _best_hover(scenario: Scenario, tracks, powers, start, draw):
                            HOVER_GRID_M)
             fy = np.arange(max(y0, best[1] - spacing), min(y1, best[1] + spacing) + 1e-9,
                            HOVER_GRID_M)
-            best = best_on(users, np.append(fx, best[0]), np.append(fy, best[1]))
+            best = best_on(runs, np.append(fx, best[0]), np.append(fy, best[1]))
         return best
 
     def flown(targets):
@@ -284,19 +297,13 @@ def _best_hover(scenario: Scenario, tracks, powers, start, draw):
         return large_scale_return(traj, tracks, powers, scenario.channel, draw), traj
 
     # q_t is rated against the users of slot t (t = 1 .. T).
-    static = bool(np.all(tracks == tracks[:1]))
-    hover = flown(np.broadcast_to(best_point(tracks[:1] if static else tracks[1:]),
-                                  (scenario.horizon, 2)))
-    if static:
+    runs = _slot_runs(tracks)
+    hover = flown(np.broadcast_to(best_point(runs), (scenario.horizon, 2)))
+    if len(runs) == 1:
         return hover
-    # Moving users: also pursue each slot's best point (a slot like the one before has the
-    # same), and keep the better of the two.
-    targets, prev, best = [], None, None
-    for t in range(1, scenario.horizon + 1):
-        if prev is None or not np.array_equal(tracks[t], prev):
-            best, prev = best_point(tracks[t:t + 1]), tracks[t]
-        targets.append(best)
-    return max(hover, flown(np.array(targets)), key=lambda c: c[0])
+    # Moving users: also pursue the best point of each run of slots, and keep the better.
+    targets = np.concatenate([np.broadcast_to(best_point([(t, 1)]), (n, 2)) for t, n in runs])
+    return max(hover, flown(targets), key=lambda c: c[0])
 
 
 DP_MAX_STATES = 50_000
@@ -317,6 +324,8 @@ def _grid_path(scenario: Scenario, tracks, powers, start, draw):
     ch, v, horizon = scenario.channel, scenario.max_step, scenario.horizon
     h = v / np.sqrt(2.0) * (1.0 - 1e-9)        # a diagonal move stays within V
     (x0, x1), (y0, y1) = scenario.area
+    if ((x1 - x0) / h + 1) * ((y1 - y0) / h + 1) > DP_MAX_STATES:    # before allocating it
+        return None
     xs, ys = np.arange(x0, x1 + 1e-9, h), np.arange(y0, y1 + 1e-9, h)
     nx, ny = len(xs), len(ys)
     if nx * ny > DP_MAX_STATES or not _grid_affordable(nx * ny, tracks, draw):
@@ -327,16 +336,20 @@ def _grid_path(scenario: Scenario, tracks, powers, start, draw):
         return grid_gain_reduce(q, users, powers, ch, draw,
                                 lambda g: rate_terms(g, ch).sum(-1)).reshape(nx, ny)
 
-    static = bool(np.all(tracks == tracks[:1]))
-    fixed = rate(tracks[0]) if static else None
+    run_of = {}
+    for run, n in _slot_runs(tracks):
+        run_of.update({t: run for t in range(run, run + n)})
+    rates = {}                                  # one grid evaluation per run of slots
     moves = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
-    # value[t] (nx, ny): the best sum of rates of slots t+1 .. T from a grid point at slot t.
+    # value (nx, ny): the best sum of rates of slots t+1 .. T from a grid point at slot t.
     value = np.zeros((nx, ny))
     choice = np.zeros((horizon, nx, ny), np.int8)
-    gained = [None] * (horizon + 1)
     for t in range(horizon, 0, -1):
-        gained[t] = (fixed if static else rate(tracks[t])) + value   # arrive at slot t
-        padded = np.pad(gained[t], 1, constant_values=-np.inf)
+        run = run_of[t]
+        if run not in rates:
+            rates = {run: rate(tracks[run])}         # runs come in order: keep one
+        gained = rates[run] + value                 # arrive at slot t
+        padded = np.pad(gained, 1, constant_values=-np.inf)
         cand = np.stack([padded[1 + dx:1 + dx + nx, 1 + dy:1 + dy + ny] for dx, dy in moves])
         choice[t - 1] = np.argmax(cand, axis=0)
         value = cand.max(axis=0)
@@ -344,7 +357,7 @@ def _grid_path(scenario: Scenario, tracks, powers, start, draw):
     near = np.linalg.norm(q - start, axis=-1) <= v
     if not near.any():
         return None
-    first = np.flatnonzero(near)[int(np.argmax(gained[1].reshape(-1)[near]))]
+    first = np.flatnonzero(near)[int(np.argmax(gained.reshape(-1)[near]))]   # slot 1's
     i, j = divmod(int(first), ny)
     traj = [start, q[first]]
     for t in range(1, horizon):

@@ -104,3 +104,28 @@ def too_big(nbytes: float, limit: int | None = None) -> str | None:
         return None
     return (f"needs {format_bytes(nbytes)} of memory, more than the {format_bytes(limit)} "
             "allowed here")
+
+
+MAX_AREA_M = 1e7
+"""Largest |coordinate| of an area read from a message or a recording, metres (1e300 made
+the slope feature inf)."""
+
+
+def json_area(value) -> tuple | None:
+    """((xmin, xmax), (ymin, ymax)) from a JSON [[xmin, xmax], [ymin, ymax]], else None.
+
+    Finite numbers (not booleans, not strings), xmin < xmax and ymin < ymax, within
+    MAX_AREA_M: one check for the nodes' start events and the recordings read back.
+    """
+    def number(x):
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            return False
+        try:
+            return -MAX_AREA_M <= float(x) <= MAX_AREA_M
+        except OverflowError:
+            return False
+    if not (isinstance(value, list) and len(value) == 2
+            and all(isinstance(a, list) and len(a) == 2 and all(map(number, a))
+                    and a[0] < a[1] for a in value)):
+        return None
+    return tuple((float(a[0]), float(a[1])) for a in value)

@@ -91,7 +91,10 @@ def trajectory_figure(path, title: str, trajectories: dict, users: np.ndarray, s
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
     if legend == "below":
-        ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=3,
+        # Points below the axes, not axes heights: the flatter the strip, the nearer -0.3 is.
+        from matplotlib.transforms import offset_copy
+        ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=3,
+                  bbox_transform=offset_copy(ax.transAxes, fig=fig, y=-30, units="points"),
                   framealpha=0.7)
     elif legend == "right":
         ax.legend(fontsize=7.5, loc="upper left", bbox_to_anchor=(1.02, 1.0), framealpha=0.7)

@@ -62,8 +62,10 @@ def scale_episode(factor: float, scenario: Scenario,
                   users: UserDraw) -> tuple[Scenario, UserDraw]:
     """(scenario, users) with every length times `factor` and every SNR kept.
 
-    Only for the paper's large-scale channel: a drawn shadowing field or LoS state has
-    lengths of its own (raise ValueError).
+    For the episodes as drawn (their tracks are scaled; the mobility and explicit positions
+    of the returned scenario are not, so it must not draw users again). Not for a drawn
+    large-scale channel: a shadowing field or a realised LoS state has lengths of its own
+    (ValueError); the mean LoS loss depends on angles only and scales.
     """
     s = float(factor)
     if not (np.isfinite(s) and s > 0):

@@ -297,10 +297,11 @@ def test_interrupted_at_start_or_running_exits_quietly(wire, tmp_path, node, aft
     assert "Traceback" not in proc.stderr, proc.stderr
 
 
-@pytest.mark.parametrize("value", ["abc", "300"])
+@pytest.mark.parametrize("value", ["abc", "300", "010", "0x10", "1_0"])
 def test_a_bad_ros_domain_id_is_one_line_and_exit_2(wire, value):
     """Found on the real Jazzy: 'abc' made every node exit 0 without a word (rcl's init
-    failure read as a Ctrl-C), 300 gave rcl's traceback; the DDS backend named it."""
+    failure read as a Ctrl-C), 300 gave rcl's traceback; the DDS backend named it. Only
+    plain decimal is taken: rcl reads '010' as 8 where int() reads 10."""
     import subprocess
     import sys
     _, env, _ = wire
@@ -310,7 +311,8 @@ def test_a_bad_ros_domain_id_is_one_line_and_exit_2(wire, value):
     assert proc.returncode == 2, proc.stderr
     line = proc.stderr.strip()
     assert "\n" not in line and line.endswith(
-        f": error: ROS_DOMAIN_ID={value!r}: must be an integer 0..232"), proc.stderr
+        f": error: ROS_DOMAIN_ID={value!r}: must be a whole number 0..232 (plain decimal)"
+    ), proc.stderr
 
 
 def test_a_node_survives_warnings_of_every_kind(wire, tmp_path):

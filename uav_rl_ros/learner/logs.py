@@ -219,13 +219,11 @@ def _event_area(event) -> tuple:
 
     sim_node's start events carry it; every recording made before flew [0, 100]^2.
     """
-    area = (event or {}).get("area")
-    try:
-        (x0, x1), (y0, y1) = ((float(a), float(b)) for a, b in area)
-    except (TypeError, ValueError, OverflowError):
-        return DEFAULT_AREA
-    ok = all(np.isfinite([x0, x1, y0, y1])) and x0 < x1 and y0 < y1
-    return ((x0, x1), (y0, y1)) if ok else DEFAULT_AREA
+    from ..loaders import json_area
+
+    # The live nodes' own check, so a recording is read with the area they would have flown.
+    area = json_area(event.get("area")) if isinstance(event, dict) else None
+    return DEFAULT_AREA if area is None else area
 
 
 DEFAULT_AREA = ((0.0, 100.0), (0.0, 100.0))

@@ -28,6 +28,8 @@ import math
 
 import numpy as np
 
+from ..loaders import json_area
+
 __all__ = [
     'RSS_OFFSET', 'RSS_MOVE_OFFSET', 'THROTTLE_S', 'BadMessage', 'RssSample', 'parse_rss',
     'rss_data',
@@ -200,13 +202,10 @@ def parse_episode_start(event: dict):
         episode = None
     area = event.get('area')
     if area is not None:
-        if (isinstance(area, list) and len(area) == 2
-                and all(isinstance(a, list) and len(a) == 2 and all(map(_number, a))
-                        and a[0] < a[1] for a in area)):
-            area = tuple((float(a[0]), float(a[1])) for a in area)
-        else:
+        parsed_area = json_area(area)
+        if parsed_area is None:
             bad.append(('area', area))
-            area = None
+        area = parsed_area
     return EpisodeStart(None if start is None else (float(start[0]), float(start[1])),
                         horizon, None if max_step is None else float(max_step), tuple(bad),
                         episode, area)

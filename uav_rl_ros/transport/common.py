@@ -112,12 +112,12 @@ def domain_id_from_env() -> int:
     text = os.environ.get('ROS_DOMAIN_ID', '').strip()
     if not text:
         return 0
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
+    # Plain decimal only: rcl reads it with strtoul base 0 (010 is 8 there, 10 to int()),
+    # so anything else could put the two transports on different domains without a word.
+    value = int(text) if re.fullmatch(r'0|[1-9][0-9]{0,2}', text) else -1
     if not 0 <= value <= MAX_DOMAIN_ID:
-        raise TransportError(f'ROS_DOMAIN_ID={text!r}: must be an integer 0..{MAX_DOMAIN_ID}')
+        raise TransportError(f'ROS_DOMAIN_ID={text!r}: must be a whole number 0..{MAX_DOMAIN_ID} '
+                             '(plain decimal)')
     return value
 
 
