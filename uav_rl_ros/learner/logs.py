@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..features import DifferenceWindow
+from ..loaders import json_area
 from .agent import build_state
 from .dpg import learning_reward
 from .config import ConfigError
@@ -219,8 +220,6 @@ def _event_area(event) -> tuple:
 
     sim_node's start events carry it; every recording made before flew [0, 100]^2.
     """
-    from ..loaders import json_area
-
     # The live nodes' own check, so a recording is read with the area they would have flown.
     area = json_area(event.get("area")) if isinstance(event, dict) else None
     return DEFAULT_AREA if area is None else area

@@ -194,8 +194,8 @@ class SimNode:
         self.logger.info(f'scenario {scn.name}: K = {scn.num_users} users, T = {scn.horizon} '
                          f'slots, V = {scn.max_step:g} m; {clock}; seed {p["seed"]}, '
                          f'{total} episodes; moves on {n.resolve_topic("uav/cmd_move")}')
-        if self.exit_when_done and not self.core.episodes:
-            self.logger.warning('exit_when_done has no effect: episodes = 0 flies forever')
+        if self.exit_when_done:
+            self._check_exit_when_done()
 
     # -- callbacks ------------------------------------------------------------------------
 
@@ -213,7 +213,7 @@ class SimNode:
             self._check_exit_when_done()
 
     def _check_exit_when_done(self):
-        """exit_when_done just became true: exit now if the episodes are flown already."""
+        """exit_when_done is true: warn where it does nothing, exit if the episodes are flown."""
         if not self.core.episodes:
             self.logger.warning('exit_when_done has no effect: episodes = 0 flies forever')
         elif self.core.finished:
