@@ -247,3 +247,16 @@ def test_train_from_logs_cli(tmp_path, run_cli):
     r = run_cli("train", "--config", cfg, "--out", tmp_path / "run2", "--from-logs", tmp_path / "nope")
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "nope" in r.stderr
+
+
+def test_a_recorded_rss_beyond_any_receiver_ends_the_clean_prefix():
+    from types import SimpleNamespace
+    from uav_rl_ros.learner.logs import episode_arrays
+    rss = np.full((6, 3), -90.0)
+    rss[4, 1] = 1e308                      # finite, but no reading: the prefix stops before it
+    ep = SimpleNamespace(rss_db=rss, moves=np.ones((5, 2)), reward=np.ones(5) * 0.1,
+                         slot=np.arange(6), start_event=None)
+    got = episode_arrays(ep)
+    assert got[0].shape == (4, 3) and got[1].shape == (3, 2)
+    rss[4, 1] = np.nan
+    assert episode_arrays(ep)[0].shape == (4, 3)

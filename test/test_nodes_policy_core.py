@@ -182,6 +182,34 @@ def test_nonfinite_rss_is_a_hover_and_restarts_the_window(ckpts, bad):
     assert nxt is not None and core.policy.window.slot == 0 and len(log.warnings) == 1
 
 
+@pytest.mark.parametrize("bad", [1e308, -1e4, 1001.0])
+def test_an_absurd_but_finite_rss_is_a_hover_naming_it(ckpts, bad):
+    rows = _samples()
+    core, log = _core("dpg", ckpts[0])
+    _feed(core, 0, range(2), rows)
+    poisoned = list(rows[2])
+    poisoned[1] = bad
+    m = core.on_rss(rss_data(0, 2, poisoned))
+    assert (m.z, m.theta) == (0.0, 0.0) and log.keys() == ["rss_range"]
+    assert f"{abs(bad):g} dBW" in log.warnings[0][1]
+    nxt = core.on_rss(rss_data(0, 3, rows[3]))
+    assert nxt is not None and math.isfinite(nxt.z) and core.policy.window.slot == 0
+
+
+def test_a_layout_dim_that_disagrees_is_named_and_the_values_fly(ckpts):
+    rows = _samples()
+    plain, _ = _core("dpg", ckpts[0])
+    core, log = _core("dpg", ckpts[0])
+    want = [plain.on_rss(rss_data(0, s, rows[s])) for s in range(4)]
+    got = [core.on_rss(rss_data(0, 0, rows[0]), 2, [("users", 15)]),   # agrees: no word
+           core.on_rss(rss_data(0, 1, rows[1]), 2, []),                # none given: allowed
+           core.on_rss(rss_data(0, 2, rows[2]), 2, [("users", 14)]),
+           core.on_rss(rss_data(0, 3, rows[3]), 2, [("users", 15), ("x", 1)])]
+    assert [(m.z, m.theta) for m in got] == [(m.z, m.theta) for m in want]
+    assert log.keys() == ["rss_dims", "rss_dims"]
+    assert "('users': 14)" in log.warnings[0][1] and "15 user values" in log.warnings[0][1]
+
+
 def test_changed_number_of_users_is_a_new_episode(ckpts):
     rows, small = _samples(), _samples(k=6)
     core, log = _core("dpg", ckpts[0])
@@ -420,12 +448,17 @@ def test_random_hostile_stream_never_yields_a_bad_move(ckpts):
                 assert math.isfinite(m.z) and math.isfinite(m.theta) and 0.0 <= m.z <= 2.0
 
 
-def test_extreme_rss_makes_the_network_nonfinite_and_the_core_hovers(ckpts):
+def test_extreme_rss_never_reaches_the_network_and_a_nonfinite_move_hovers(ckpts, monkeypatch):
     rows = _samples()
     core, log = _core("dpg", ckpts[0])
     _feed(core, 0, range(3), rows)
     m = core.on_rss(rss_data(0, 3, [1e298] * 15))   # finite, but 10**(x/10) is inf
-    assert (m.z, m.theta) == (0.0, 0.0) and log.keys() == ["policy_nonfinite"]
+    assert (m.z, m.theta) == (0.0, 0.0) and log.keys() == ["rss_range"]
+    # The last guard, for whatever else a network might make of its input.
+    _feed(core, 0, range(4, 6), rows[4:6])
+    monkeypatch.setattr(core.policy, "act", lambda obs: (np.array([np.nan]), np.array([0.3])))
+    m = core.on_rss(rss_data(0, 6, rows[6]))
+    assert (m.z, m.theta) == (0.0, 0.0) and log.keys() == ["rss_range", "policy_nonfinite"]
 
 
 def test_hot_reload_switches_and_a_bad_file_keeps_the_old_policy(ckpts, tmp_path):

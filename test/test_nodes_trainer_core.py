@@ -317,6 +317,10 @@ def test_nonfinite_or_resized_rss_and_missing_horizon(tmp_path):
     core.on_episode({"event": "start", "episode": 0, "horizon": 5, "max_step": 2.0})
     core.on_rss(rss_data(0, 0, [float("nan")] + [-80.0] * 14))
     assert log.keys()[-1] == "rss_nonfinite"
+    core.on_rss(rss_data(0, 0, [1e300] + [-80.0] * 14))   # finite, not a reading
+    assert log.keys()[-1] == "rss_range" and "1e+300 dBW" in log.warnings[-1][1]
+    core.on_rss(rss_data(0, 0, [-80.0] * 15), 2, [("users", 16)])
+    assert log.keys()[-1] == "rss_dims" and core.transitions == 0
     core.on_rss(rss_data(0, 0, [-80.0] * 15))
     core.on_move(1.0, 0.0)
     core.on_reward(0.02)

@@ -106,6 +106,10 @@ def too_big(nbytes: float, limit: int | None = None) -> str | None:
             "allowed here")
 
 
+RSS_LIMIT_DBW = 1e3
+"""Largest |RSS| in dBW a node or a recording takes as a reading (10^100 W): a finite 1e308
+is a broken publisher's, not a receiver's, and would swamp the rate fit for the episode."""
+
 MAX_AREA_M = 1e7
 """Largest |coordinate| of an area read from a message or a recording, metres (1e300 made
 the slope feature inf)."""

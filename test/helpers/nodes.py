@@ -319,10 +319,11 @@ class Wire:
         return DataWriter(self.dp, self._topic(topic, self.t[type_name]),
                           qos=self.qos(latched, 1 if latched else depth))
 
-    def rss(self, episode, slot, values, data_offset: int = 2):
+    def rss(self, episode, slot, values, data_offset: int = 2, users=None):
+        """A /uav/rss; ``users``: the size its layout claims (default: the true one)."""
         t = self.t
         values = [float(v) for v in values]
-        k = len(values)
+        k = len(values) if users is None else users
         layout = t['Layout'](dim=[t['Dim'](label='users', size=k, stride=k)],
                              data_offset=data_offset)
         return t['F64Array'](layout=layout, data=[float(episode), float(slot)] + values)

@@ -173,13 +173,13 @@ def test_hostile_rss_never_gets_a_bad_move_out_of_policy_node(wire, tmp_path):
         (0, 1, good, 2, None),                # out of order
         (0, 6, good[:7], 2, "move"),          # dropped slot
         (-1, 7, good, 2, None), (0, 7.5, good, 2, None), (0, 7, good, 0, None),
-        (0, 7, [], 2, None), (0, 7, [1e300] * 15, 2, "any"),
-        (1, 0, good, 2, "move"),              # new episode
+        (0, 7, [], 2, None), (0, 7, [1e300] * 15, 2, "hover"),   # finite, but no reading
+        (1, 0, good, 2, "move"),              # new episode (its layout claims 14 users)
     ]
     expected = [e for *_, e in script if e is not None]
     got = []
     for episode, slot, values, offset, _ in script:
-        rss.write(w.rss(episode, slot, values, offset))
+        rss.write(w.rss(episode, slot, values, offset, 14 if (episode, slot) == (1, 0) else None))
         time.sleep(0.05)
     got = wait_for(lambda: got.extend(take(cmd, 100)) or (len(got) >= len(expected) and got),
                    what="the moves")
@@ -194,7 +194,8 @@ def test_hostile_rss_never_gets_a_bad_move_out_of_policy_node(wire, tmp_path):
         if kind == "repeat":
             assert (z, th) == tuple(prev)
     assert policy.proc.poll() is None
-    for fragment in ("NaN or inf", "users", "older", "jumped", "data_offset", "stamp"):
+    for fragment in ("NaN or inf", "users", "older", "jumped", "data_offset", "stamp",
+                     "1e+300 dBW", "layout.dim ('users': 14) disagrees"):
         assert fragment in policy.stderr, fragment
     assert policy.stop() == 0 and "Traceback" not in policy.stderr
 

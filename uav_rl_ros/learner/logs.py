@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..features import DifferenceWindow
-from ..loaders import json_area
+from ..loaders import RSS_LIMIT_DBW, json_area
 from .agent import build_state
 from .dpg import learning_reward
 from .config import ConfigError
@@ -73,7 +73,8 @@ def episode_arrays(ep, max_step_default: float = 2.0):
     n = len(rss)
     if n < 2 or len(ep.slot) != n or ep.slot[0] != 0:
         return None
-    ok = np.isfinite(rss).all(axis=1)
+    with np.errstate(invalid='ignore'):       # NaN compares False: not ok either way
+        ok = np.isfinite(rss).all(axis=1) & (np.abs(rss) <= RSS_LIMIT_DBW).all(axis=1)
     ok[1:] &= np.isfinite(moves).all(axis=1) & np.isfinite(reward) & (np.diff(ep.slot) == 1)
     bad = np.flatnonzero(~ok)
     m = int(bad[0]) if bad.size else n

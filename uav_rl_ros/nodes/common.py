@@ -28,11 +28,11 @@ import math
 
 import numpy as np
 
-from ..loaders import json_area
+from ..loaders import RSS_LIMIT_DBW, json_area
 
 __all__ = [
     'RSS_OFFSET', 'RSS_MOVE_OFFSET', 'THROTTLE_S', 'BadMessage', 'RssSample', 'parse_rss',
-    'rss_data',
+    'rss_data', 'layout_mismatch',
     'parse_event', 'EpisodeStart', 'parse_episode_start', 'MAX_STEP_LIMIT', 'guarded',
     'LateCopies', 'bad_parameter',
 ]
@@ -68,7 +68,7 @@ class RssSample:
     episode: int
     slot: int
     rss_dbw: np.ndarray
-    """(K,) float64; may hold NaN or inf (``finite`` says whether it does)."""
+    """(K,) float64; may hold NaN, inf or absurd values (``unusable`` says which)."""
     move: tuple | None = None
     """(z, theta) flown into this slot, as sim_node sent it (RSS_MOVE_OFFSET); None: not sent."""
 
@@ -83,6 +83,19 @@ class RssSample:
     @property
     def finite(self) -> bool:
         return bool(np.isfinite(self.rss_dbw).all())
+
+    @property
+    def unusable(self) -> tuple | None:
+        """(warning key, why) the values cannot be flown on, or None.
+
+        Two keys, so that the throttled warning for a NaN does not hide a later 1e300.
+        """
+        if not self.finite:
+            return 'rss_nonfinite', 'holds NaN or inf'
+        worst = float(np.max(np.abs(self.rss_dbw)))
+        if worst > RSS_LIMIT_DBW:
+            return 'rss_range', f'holds {worst:g} dBW, beyond +-{RSS_LIMIT_DBW:g} dBW'
+        return None
 
 
 def _stamp(value, name: str) -> int:
@@ -111,6 +124,21 @@ def parse_rss(data, data_offset: int = RSS_OFFSET) -> RssSample:
         move = (z, theta)
     return RssSample(_stamp(values[0], 'episode'), _stamp(values[1], 'slot'),
                      values[data_offset:].copy(), move)
+
+
+def layout_mismatch(dims, sample: RssSample) -> str | None:
+    """Say what is wrong with a /uav/rss ``layout.dim`` for ``sample`` (None: nothing).
+
+    ``dims``: (label, size) of each dimension. The contract's one dimension is the users;
+    an empty ``dim`` (a hand-made message) is allowed. The values decide K either way: this
+    only says that the publisher's layout disagrees with what it sent.
+    """
+    dims = list(dims)
+    if not dims or (len(dims) == 1 and int(dims[0][1]) == sample.num_users):
+        return None
+    shown = ', '.join(f'{label!r}: {int(size)}' for label, size in dims[:3])
+    return (f'/uav/rss layout.dim ({shown}) disagrees with its {sample.num_users} user '
+            'values: the values decide K')
 
 
 def rss_data(episode: int, slot: int, rss_dbw, move=None) -> list:

@@ -39,7 +39,7 @@ import time
 
 import numpy as np
 
-from .common import BadMessage, parse_episode_start, parse_rss, RssSample
+from .common import BadMessage, layout_mismatch, parse_episode_start, parse_rss, RssSample
 from ..scenarios import Scenario
 from ..sim import Observation, polar_to_xy, sanitize_move
 
@@ -276,8 +276,11 @@ class PolicyCore:
         self._reward = value
         return None
 
-    def on_rss(self, data, data_offset: int = 2):
+    def on_rss(self, data, data_offset: int = 2, dims=()):
         """Take one /uav/rss ``data`` array; return the Move to publish, or None.
+
+        ``dims``: the message's ``layout.dim`` as (label, size) pairs, checked against the
+        values (a warning only: the values decide K).
 
         A retransmitted sample (same episode and slot) is answered with the cached move
         of that slot, bit for bit, the window untouched: the first move may have been
@@ -289,6 +292,9 @@ class PolicyCore:
         except BadMessage as exc:
             self.warn(f'rss_{exc.key}', str(exc))
             return None
+        mismatch = layout_mismatch(dims, sample)
+        if mismatch:
+            self.warn('rss_dims', mismatch)
         if sample.key == self.last_key:
             if (self._pending is not None and self._pending[1] != 'next'
                     and self._pending[0].key == sample.key):
@@ -337,8 +343,9 @@ class PolicyCore:
             self._window_ok = False    # the episode is over: nothing to answer
             self._owe(reward)
             return None
-        if not sample.finite:
-            self.warn('rss_nonfinite', f'/uav/rss {sample.key} holds NaN or inf: hovering')
+        bad = sample.unusable
+        if bad:
+            self.warn(bad[0], f'/uav/rss {sample.key} {bad[1]}: hovering')
             self._window_ok = False
             return self._emit(sample, 0.0, 0.0)
         if kind == 'next' and not self._window_ok:

@@ -145,7 +145,8 @@ class PolicyNode:
 
     @guarded('/uav/rss')
     def on_rss(self, msg):
-        self._send(self.core.on_rss(msg.data, int(msg.layout.data_offset)))
+        self._send(self.core.on_rss(msg.data, int(msg.layout.data_offset),
+                                    [(d.label, d.size) for d in msg.layout.dim]))
 
     @guarded('/uav/reward')
     def on_reward(self, msg):

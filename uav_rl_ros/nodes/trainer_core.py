@@ -40,7 +40,8 @@ import time
 
 import numpy as np
 
-from .common import BadMessage, LateCopies, parse_episode_start, parse_rss, RssSample
+from .common import (BadMessage, LateCopies, layout_mismatch, parse_episode_start, parse_rss,
+                     RssSample)
 from ..features import RATE_STATES, DifferenceWindow
 from ..learner.agent import build_state, load_agent
 from ..learner.checkpoint import CheckpointError, save_checkpoint
@@ -154,12 +155,15 @@ class TrainerCore:
             for item in heard[1:]:
                 self._arrive(*item)
 
-    def on_rss(self, data, data_offset: int = 2):
+    def on_rss(self, data, data_offset: int = 2, dims=()):
         try:
             s = parse_rss(data, data_offset)
         except BadMessage as exc:
             self.warn(f'rss_{exc.key}', str(exc))
             return
+        mismatch = layout_mismatch(dims, s)
+        if mismatch:
+            self.warn('rss_dims', mismatch)
         self._copies[s.key] = self._copies.get(s.key, 0) + 1
         while len(self._copies) > 4:                # oldest first: dicts keep order
             del self._copies[next(iter(self._copies))]
@@ -319,8 +323,9 @@ class TrainerCore:
         self._forget(heard)
         if before:
             self._rewards.appendleft(before[-1])
-        if not s.finite:
-            self.warn('rss_nonfinite', f'/uav/rss {s.key} holds NaN or inf: episode skipped')
+        bad = s.unusable
+        if bad:
+            self.warn(bad[0], f'/uav/rss {s.key} {bad[1]}: episode skipped')
             return
         if self.horizon is None:
             # Wait for it (on_episode takes this rss again), up to MAX_DEFERRED more rss.
@@ -346,8 +351,9 @@ class TrainerCore:
         self._replay()             # what came after the gap: the next episode, perhaps
 
     def _next(self, s: RssSample):
-        if not s.finite:
-            self._drop(f'/uav/rss {s.key} holds NaN or inf')
+        bad = s.unusable
+        if bad:
+            self._drop(f'/uav/rss {s.key} {bad[1]}')
             return
         if s.num_users != self.window.num_users:
             self._drop(f'/uav/rss {s.key} has {s.num_users} users, not '

@@ -198,7 +198,8 @@ class TrainerNode:
 
     @guarded('/uav/rss')
     def on_rss(self, msg):
-        self.core.on_rss(msg.data, int(msg.layout.data_offset))
+        self.core.on_rss(msg.data, int(msg.layout.data_offset),
+                         [(d.label, d.size) for d in msg.layout.dim])
 
     @guarded('/uav/cmd_move')
     def on_move(self, msg):
