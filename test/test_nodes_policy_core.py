@@ -169,31 +169,24 @@ def test_a_stray_newer_sample_does_not_stall_a_writer_that_re_publishes(ckpts):
     assert log.keys()[-2:] == ["rss_older", "rss_reanchor"]
 
 
-@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
-def test_nonfinite_rss_is_a_hover_and_restarts_the_window(ckpts, bad):
+@pytest.mark.parametrize("bad,key", [
+    (float("nan"), "rss_nonfinite"), (float("inf"), "rss_nonfinite"),
+    (-float("inf"), "rss_nonfinite"),
+    (1e308, "rss_range"), (-1e4, "rss_range"), (1001.0, "rss_range"),  # finite, no reading
+])
+def test_an_unusable_rss_is_a_hover_naming_it_and_restarts_the_window(ckpts, bad, key):
     rows = _samples()
     core, log = _core("dpg", ckpts[0])
     _feed(core, 0, range(2), rows)
     poisoned = list(rows[2])
     poisoned[4] = bad
     m = core.on_rss(rss_data(0, 2, poisoned))
-    assert (m.z, m.theta) == (0.0, 0.0) and log.keys() == ["rss_nonfinite"]
-    nxt = core.on_rss(rss_data(0, 3, rows[3]))
-    assert nxt is not None and core.policy.window.slot == 0 and len(log.warnings) == 1
-
-
-@pytest.mark.parametrize("bad", [1e308, -1e4, 1001.0])
-def test_an_absurd_but_finite_rss_is_a_hover_naming_it(ckpts, bad):
-    rows = _samples()
-    core, log = _core("dpg", ckpts[0])
-    _feed(core, 0, range(2), rows)
-    poisoned = list(rows[2])
-    poisoned[1] = bad
-    m = core.on_rss(rss_data(0, 2, poisoned))
-    assert (m.z, m.theta) == (0.0, 0.0) and log.keys() == ["rss_range"]
-    assert f"{abs(bad):g} dBW" in log.warnings[0][1]
+    assert (m.z, m.theta) == (0.0, 0.0) and log.keys() == [key]
+    if key == "rss_range":
+        assert f"{abs(bad):g} dBW" in log.warnings[0][1]
     nxt = core.on_rss(rss_data(0, 3, rows[3]))
     assert nxt is not None and math.isfinite(nxt.z) and core.policy.window.slot == 0
+    assert len(log.warnings) == 1
 
 
 def test_a_layout_dim_that_disagrees_is_named_and_the_values_fly(ckpts):
