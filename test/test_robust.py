@@ -21,7 +21,7 @@ import torch
 
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.evaluate import eval_users, rollout
-from uav_rl_ros.features import DifferenceWindow, state_dim
+from uav_rl_ros.features import EDGE_DB, DifferenceWindow, state_dim
 from uav_rl_ros.learner.agent import DpgPolicy, load_dpg_policy
 from uav_rl_ros.learner.config import ConfigError, TrainConfig
 from uav_rl_ros.learner.dpg import DPGAgent
@@ -70,7 +70,9 @@ def _level_change(steps, level):
     w = DifferenceWindow(4, rss_rate=False)
     _walk(w, grad, 0.0, steps, np.random.default_rng(0))
     pos = w.position[0] + [1.5, 0.0]
-    w.push(np.zeros((1, 1)), np.array([[1.5, 0.0]]), np.exp([0.5 + level + grad @ pos]))
+    # The RSS the change comes with: a link turning LoS is a user's RSS up by tens of dB.
+    w.push(np.full((1, 1), EDGE_DB + 10.0), np.array([[1.5, 0.0]]),
+           np.exp([0.5 + level + grad @ pos]))
     g, _, _, _, valid = w.rate_fit()
     assert valid[0] and np.allclose(g[0], grad, atol=1e-6)
     return w
@@ -108,12 +110,36 @@ def test_a_steep_smooth_map_is_a_slope_not_a_level_change():
     assert np.all(np.abs(w.d_log_rate[0]) > 0.1) and np.all(w.shift[0] == 0.0)
     g, _, _, _, valid = w.rate_fit()
     assert valid[0] and np.allclose(g[0], grad, atol=1e-6)
-    # the same map and a level change of 0.5 on top of a move: still shifted
+    # the same map and a level change of 0.5 on top of a move, with the RSS's edge: shifted
     pos = w.position[0] + [1.5, 0.0]
-    w.push(np.zeros((1, 1)), np.array([[1.5, 0.0]]), np.exp([0.5 + 0.5 + grad @ pos]))
+    w.push(np.full((1, 1), 30.0), np.array([[1.5, 0.0]]), np.exp([0.5 + 0.5 + grad @ pos]))
     assert np.any(w.shift[0] != 0.0)
     g, _, _, _, valid = w.rate_fit()
     assert valid[0] and np.allclose(g[0], grad, atol=1e-6)
+
+
+def test_passing_over_a_user_on_a_steep_map_is_a_slope_not_an_edge():
+    """Found off the suite: at 5 m altitude log R rises and falls near a user by more than
+    the level-change bar; taken for LoS edges and shifted out, the fit missed the peak and
+    kept climbing past it, out to the area's edge (0.34 of one episode lost). No user's RSS
+    jumped: it was the slope."""
+    users = np.array([[30.0, 0.4]] + [[40.0, 15.0]] * 5)     # one on the path, a group aside
+    w = DifferenceWindow(4)
+    pos, shifted = np.zeros(2), False
+
+    def read(at):
+        snr = 1.0 / (((at - users) ** 2).sum(axis=1) + 5.0 ** 2)
+        return 10.0 * np.log10(snr)[None], np.array([np.log2(1.0 + snr).sum()])
+
+    w.reset(*read(pos))
+    while pos[0] < 36.0:                   # straight over the first user and 6 m past it
+        move = np.array([2.0, 0.2 if w.slot % 2 else -0.2])
+        pos = pos + move
+        w.push(read(pos)[0], move[None], read(pos)[1])
+        shifted |= bool(np.any(w.shift[0] != 0.0))
+    assert not shifted
+    g, _, _, _, valid = w.rate_fit()
+    assert valid[0] and g[0, 0] < 0.0     # back towards the user
 
 
 def _shannon_walk(window, rng, steps=14, rate_noise=0.0, rss_noise_db=0.0, sigma_db=10.0,

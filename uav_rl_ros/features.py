@@ -68,6 +68,11 @@ SHIFT_NOISE_K = 12.0
 # SHIFT_FLOOR, and a level change is what stands out from its neighbours (5 m: 0.78 -> 0.88).
 SHIFT_STEEP_K = 1.5
 SHIFT_STEEP_N = 8
+# ... and, below the users-moved jump, some user's RSS must have jumped by more than EDGE_DB:
+# a link turning LoS/NLoS moves its RSS by 19-32 dB (Al-Hourani's eta_NLoS - eta_LoS), a
+# move on a smooth map by at most 10 alpha log10(1 + V / H) (2.9 dB at 5 m, alpha 2). Flat
+# in 6-15 dB; 5 m altitude 0.875 -> 0.888, high-rise mean-excess clusters 0.61 -> 0.70.
+EDGE_DB = 10.0
 # Newton-like step V-capped: z = gain * |grad log R| (settles near the peak), m^2 on the
 # paper's 100 m area; |grad log R| scales as 1 / length, so the gain goes with the area's
 # side squared (length_scale): a map scaled by s in every length flies the same, scaled.
@@ -253,6 +258,16 @@ class DifferenceWindow:
                              np.maximum(floor, SHIFT_NOISE_K * self.rate_noise()),
                              JUMP_LOG)
             jumped &= np.abs(step) > np.minimum(limit, JUMP_LOG)
+        if jumped.any():
+            # An edge (a link turning LoS/NLoS) is one user's RSS jumping by tens of dB; on a
+            # smooth map no user's RSS changes by more than 10 alpha log10(1 + V / H), ~3 dB
+            # at 5 m altitude. Without such a jump a large change is the slope itself (the
+            # UAV passed a peak on a steep map): shifting it out kept the fit climbing past
+            # the peak, out to the area's edge (5 m altitude: -0.34 on one episode).
+            with np.errstate(divide="ignore", invalid="ignore"):
+                d_db = np.abs(10.0 * np.log10(e / self.rss_w[:, 0]))
+            edge = ~np.isfinite(d_db).all(axis=1) | (d_db.max(axis=1, initial=0.0) > EDGE_DB)
+            jumped &= edge | (np.abs(step) > JUMP_LOG)
         # A users-moved jump says nothing about either fit; a smaller level change still counts
         # against both, which favours the short fit on maps with edges (high-rise 0.83 -> 0.85).
         small = had & (np.abs(step) <= JUMP_LOG)
