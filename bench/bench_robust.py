@@ -40,6 +40,7 @@ import numpy as np
 import yaml
 
 from uav_rl_ros.baselines import make_baseline
+from uav_rl_ros.commands.common import unwritable
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.learner.agent import load_agent, resolve_checkpoint, shipped_policy_path
 from uav_rl_ros.learner.checkpoint import CheckpointError
@@ -271,6 +272,18 @@ def main(argv=None) -> int:
                   f"(names: {', '.join(c['name'] for c in cases)})", file=sys.stderr)
             return 2
         cases = [c for c in cases if any(wanted(c, o) for o in a.only)]
+    for c in cases:
+        if len(c["counts"] or ()) > a.episodes:
+            print(f"bench_robust: --episodes {a.episodes}: case {c['name']} flies one block of "
+                  f"episodes per K ({len(c['counts'])} of them); give at least that many",
+                  file=sys.stderr)
+            return 2
+    for flag, path in (("--out", a.out), ("--markdown", a.markdown)):
+        # Checked now: a suite of many minutes must not end in a path it cannot write.
+        why = path and ("is a directory" if Path(path).is_dir() else unwritable(path))
+        if why:
+            print(f"bench_robust: {flag} {path!r}: {why}", file=sys.stderr)
+            return 2
     rows, skipped, cache = [], [], {}
     print(f"{len(cases)} cases, {a.episodes} episodes each, seed {a.seed}, policy {a.policy}")
     print("| case | dpg | es | es_filtered | oracle | hover | random "

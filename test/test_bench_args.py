@@ -38,6 +38,13 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
     ("study_heading_bound.py", ["--case", "homogeneous/identity"], "'homogeneous"),
     ("study_heading_bound.py", ["--episodes", "0"], "--episodes 0"),
     ("study_heading_bound.py", ["--seed", "-1"], "--seed -1"),
+    # a walkthrough's: 3 episodes for K_varies' 5 blocks crashed; an unwritable --out only
+    # failed after the whole suite had run
+    ("bench_robust.py", ["--episodes", "3", "--only", "K_varies"], "--episodes 3"),
+    ("bench_robust.py", ["--episodes", "2", "--only", "K1", "--out", __file__ + "/x.json"],
+     "is a file, not a folder"),
+    ("bench_robust.py", ["--episodes", "2", "--only", "K1", "--markdown", str(BENCH)],
+     "is a directory"),
 ])
 def test_bad_argument_is_one_line_and_exit_2(script, args, word):
     proc = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True,

@@ -38,10 +38,11 @@ def files(tmp_path_factory):
     json_run = root / "json.mcap"
     _reencode(run, json_run, "json")
     (root / "a_file").write_text("x")
+    (root / "empty.yaml").write_text("\n")
     (root / "a_dir").mkdir()
     (root / "BROKEN.safetensors").write_bytes(b"\xff" * 64)
     return {"RUN": run, "JSONRUN": json_run, "FILE": root / "a_file", "DIR": root / "a_dir",
-            "BROKEN": root / "BROKEN.safetensors", "CONFIG": config_dir() / "train_default.yaml"}
+            "BROKEN": root / "BROKEN.safetensors", "EMPTY": root / "empty.yaml", "CONFIG": config_dir() / "train_default.yaml"}
 
 
 def _reencode(src, dst, encoding):
@@ -89,7 +90,16 @@ CASES = [
     ("figures-not-a-learned-policy", CLI + ["figures", "--policy", "es"],
      ["uav-rl figures: error:", "'es'", "dpg:PATH"]),
     ("figures-out-below-a-file", CLI + ["figures", "--out", "FILE/sub", "--scenario", "heterogeneous"],
-     ["uav-rl figures: error:", "a_file/sub", "cannot create"]),
+     ["uav-rl figures: error:", "a_file/sub", "is a file, not a folder"]),
+    # found by a walkthrough: these made the folder only after the work, with a traceback
+    ("demo-out-below-a-file", CLI + ["demo", "--out", "FILE/sub"],
+     ["uav-rl demo: error:", "a_file/sub", "is a file, not a folder"]),
+    ("train-out-below-a-file", CLI + ["train", "--config", "CONFIG", "--out", "FILE/sub"],
+     ["uav-rl train: error:", "a_file/sub", "is a file, not a folder"]),
+    ("plot-below-a-file", CLI + ["replay", "RUN", "--no-optimal", "--plot", "FILE/x.png"],
+     ["uav-rl replay: error:", "a_file/x.png", "is a file, not a folder"]),
+    ("train-empty-config", CLI + ["train", "--config", "EMPTY", "--out", "DIR"],
+     ["uav-rl train: error:", "empty.yaml", "is empty"]),
     # checked before the figures are drawn: no folder is made (test below)
     ("figures-run-without-a-curve", CLI + ["figures", "--out", "DIR/figs", "--run", "DIR"],
      ["uav-rl figures: error:", "a_dir", "no curve.json"]),

@@ -247,6 +247,26 @@ def test_the_initial_policy_is_kept_until_a_learned_one_scores_higher(tmp_path, 
     assert t.best_at == {"episodes": 0, "updates": 300} and t.best_val == 0.995
 
 
+def test_the_untrained_start_is_scored_before_the_first_batch_updates_it(tmp_path, monkeypatch):
+    """A walkthrough's config (learning_starts below one batch) updated the actor within the
+    first batch, so the start was never validated and a worse learned policy was kept."""
+    cfg = TrainConfig(**dict(TINY, episodes=32, val_every_episodes=16, val_every_s=0.0))
+    t = Trainer(cfg, tmp_path, log=lambda m: None, show_progress=False)
+    seen = []
+
+    def validate():
+        seen.append(t.agent.updates)
+        t.val_score = 0.9 if t.agent.updates == 0 else 0.5     # learning only made it worse
+        return t.val_score, t.val_score
+
+    monkeypatch.setattr(t, "validate", validate)
+    t.train()
+    assert seen[0] == 0 and max(seen) > 0
+    kept = json.loads(read_checkpoint(tmp_path / "policy.safetensors")[1]["progress"])
+    assert kept["updates"] == 0 and t.best_at == {"episodes": 0, "updates": 0}
+    assert t.best_val == 0.9
+
+
 def _agent():
     torch.manual_seed(0)
     return DPGAgent(TrainConfig(hidden=[8, 8]), state_dim("pooled", 4, 15))

@@ -92,10 +92,33 @@ def existing_file(text: str) -> str:
     return text
 
 
+def unwritable(path: str) -> str | None:
+    """Say why no file or folder could be created at ``path``, or None.
+
+    Its nearest existing ancestor is a file, or not writable. Checked before the work.
+    """
+    here = os.path.abspath(path)
+    while not os.path.exists(here):
+        up = os.path.dirname(here)
+        if up == here:
+            return None
+        here = up
+    if here == os.path.abspath(path):
+        return None
+    if not os.path.isdir(here):
+        return f"{here!r} is a file, not a folder"
+    if not os.access(here, os.W_OK):
+        return f"cannot write in {here!r}"
+    return None
+
+
 def out_dir(text: str) -> str:
     """Argparse type: an output folder, existing or not, but not an existing file."""
     if os.path.exists(text) and not os.path.isdir(text):
         raise argparse.ArgumentTypeError(f"{text!r}: exists and is not a directory")
+    why = unwritable(text)
+    if why:
+        raise argparse.ArgumentTypeError(f"{text!r}: {why}")
     return text
 
 
@@ -104,6 +127,9 @@ def figure_file(text: str) -> str:
     if os.path.isdir(text):
         raise argparse.ArgumentTypeError(
             f"{text!r}: is a directory; give a file name such as run.png")
+    why = unwritable(text)
+    if why:
+        raise argparse.ArgumentTypeError(f"{text!r}: {why}")
     ext = os.path.splitext(text)[1]
     if not ext:
         # What matplotlib writes anyway, so the path printed is the file written.
@@ -150,5 +176,5 @@ def add_json_argument(p: argparse.ArgumentParser) -> None:
 
 
 __all__ = ["CliError", "Subcommand", "POLICIES", "positive_int", "positive_float", "seed_int",
-           "existing_file", "out_dir", "figure_file", "scenario_arg", "policy_arg",
+           "existing_file", "out_dir", "unwritable", "figure_file", "scenario_arg", "policy_arg",
            "add_scenario_argument", "add_seed_argument", "add_json_argument"]

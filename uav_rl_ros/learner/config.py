@@ -284,10 +284,15 @@ class TrainConfig:
             raise ConfigError(f"config file {str(p)!r}: not found")
         try:
             # loaders.load_yaml reads 1e-3 as a number (YAML 1.2), as the scenario loader does.
-            data = load_yaml(p.read_text()) or {}
+            data = load_yaml(p.read_text())
         except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as e:
             raise ConfigError(f"config file {str(p)!r}: cannot be parsed: "
                               f"{parse_problem(e)}") from None
+        if data is None:
+            # An empty file is a mistake, not a wish for every built-in default (those are
+            # not the shipped recipe); `{}` says so explicitly.
+            raise ConfigError(f"config file {str(p)!r}: is empty (start from "
+                              "config/train_default.yaml; {} takes every built-in default)")
         if not isinstance(data, dict):
             raise ConfigError(f"config file {str(p)!r}: top level must be a mapping")
         return cls.from_dict(data)

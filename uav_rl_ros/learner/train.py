@@ -352,6 +352,22 @@ class Trainer:
         self._write_curve()
         return row
 
+    def validate_start(self) -> None:
+        """Score the untrained start and keep it as policy.safetensors, before any update.
+
+        A config whose first batch already updates the actor (a small learning_starts) had
+        its start never scored, and kept a learned policy worse than it.
+        """
+        vm, _ = self.validate()
+        if np.isfinite(self.val_score):
+            self.best_val = self.val_score
+            self.best_at = {"episodes": 0, "updates": 0}
+            save_checkpoint(self.out / POLICY, self.agent,
+                            {"episodes": 0, "updates": 0, "val_mean_ratio": vm,
+                             "val_score": self.val_score, "best_val_score": self.val_score,
+                             "best_at": self.best_at}, full=False)
+            self.log(f"start (untrained): val ratio {vm:.4f}, score {self.val_score:.6g}")
+
     def save_between(self) -> None:
         """Write the resumable checkpoint between validations (the last validation's figures)."""
         progress = dict(self._last_progress, episodes=self.episodes,
@@ -386,6 +402,8 @@ class Trainer:
         bar = progress(cfg.episodes, desc="train", enabled=self.show_progress, unit="ep")
         bar(min(self.episodes, cfg.episodes))
         row = None
+        if self.episodes == 0 and not np.isfinite(self.best_val):
+            self.validate_start()
         while self.episodes < cfg.episodes and self.wall_s - start_wall < budget_s:
             t0 = time.monotonic()
             ret = self.run_batch()
