@@ -62,11 +62,13 @@ cases = {
         replace(h, area=((0.0, 300.0), (0.0, 50.0)), start=(10.0, 25.0),
                 region=((120.0, 140.0), (15.0, 35.0)),
                 channel=replace(ch, rss_noise_std_db=2.0, rate_noise_std_rel=0.03)),
-    # A steep smooth map of two groups: es_filtered takes the slope near a group for LoS
-    # level changes and shifts it out of its history, and stops on the nearer group.
+    # A steep smooth map of two groups: es_filtered took the slope near a group for LoS
+    # level changes (0.638; mended by the RSS edge test), and its long fit still lags there.
     "found since: 8 users in two 10 m clusters, high-rise mean-excess LoS":
         replace(h, placement="cluster", clusters=2, cluster_size=10.0, num_users=8,
                 channel=replace(ch, los_model="mean_excess", los_environment="high_rise")),
+    # A step large for the area: the long fit's 12 slots span 180 m of a 100 m map.
+    "found since: 15 m per slot": replace(h, max_step=15.0),
 }
 print("| case (50 episodes, seed 1) | dpg (new default) | es | es_filtered | oracle |")
 print("|---|---|---|---|---|")

@@ -369,3 +369,29 @@ def test_the_optimum_of_a_3_km_shadowed_area_fits_in_memory(tmp_path, cli_env):
                          env=env, timeout=280, preexec_fn=limit)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "hover point" in out.stdout
+
+
+def test_eval_says_when_a_yardstick_is_the_path_loss_sca_alone(tmp_path, monkeypatch):
+    """A walkthrough's: users moving over a shadowed map are beyond GRID_BUDGET, so the
+    yardstick is the SCA's path on path loss alone (es scored 1.86 of it) -- eval said
+    nothing of it. The count of such episodes is in the summary; none on a static map."""
+    from dataclasses import replace
+
+    from uav_rl_ros import evaluate as ev
+    from uav_rl_ros.baselines import make_baseline
+    from uav_rl_ros.scenarios import scenario_from_dict
+
+    monkeypatch.setenv("UAV_RL_CACHE", str(tmp_path))     # nothing solved here is reused
+    data = {"horizon": 8, "users": {"count": 3, "region": [[70, 90], [30, 50]]},
+            "channel": {"shadowing": {"model": "correlated", "std_db": 8,
+                                      "decorrelation_m": 20}}}
+    moving = scenario_from_dict(dict(data, mobility={"model": "random_waypoint",
+                                                     "speed": 1.0, "pause": 0}))
+    assert "path_loss_only_optima" not in ev.evaluate(make_baseline("es", moving), moving, 2, 1).summary()
+    monkeypatch.setattr(ev, "GRID_BUDGET", 1.0)
+    assert ev.evaluate(make_baseline("es", moving), moving, 2, 1).summary()["path_loss_only_optima"] == 2
+    static = scenario_from_dict(data)
+    assert "path_loss_only_optima" not in ev.evaluate(make_baseline("es", static), static, 2, 1).summary()
+    paper = replace(static, channel=replace(static.channel, shadowing_model="none",
+                                            shadowing_std_db=0.0))
+    assert not ev.path_loss_only(paper, np.zeros((9, 3, 2)), None)

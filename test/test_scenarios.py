@@ -90,6 +90,8 @@ BAD = [
     ("switch after the end", "horizon: 75\nmobility: {model: two_stage, switch_slot: 500}\n",
      "mobility.switch_slot", "500"),
     ("name not a string", "name: [1, 2]\n", "name", "[1, 2]"),
+    # a walkthrough's: accepted, then the SCA asked for 75 GB with a traceback
+    ("horizon beyond the optimum's reach", "horizon: 100001\n", "horizon", "100001"),
     ("huge noise power", "noise_power_db: 5000\n", "noise_power_db", "5000"),
     ("tiny noise power", "noise_power_db: -5000\n", "noise_power_db", "-5000"),
     ("huge ref gain", "ref_gain_db: 5000\n", "ref_gain_db", "5000"),

@@ -252,6 +252,21 @@ def _grid_affordable(points: int, tracks, draw) -> bool:
     return points * per * runs <= GRID_BUDGET
 
 
+def path_loss_only(scenario: Scenario, tracks, draw) -> bool:
+    """True where the episode's yardstick is the SCA's path on path loss alone.
+
+    That is on a channel the SCA cannot model (shadowing, LoS) whose candidates with full
+    knowledge are over GRID_BUDGET (users moving over a shadowed map): a ratio above 1 is
+    then possible, and the reports say so.
+    """
+    if scenario.channel.is_paper_large_scale:
+        return False
+    from .channel import area_grid
+
+    xs, ys, _ = area_grid(scenario.area, HOVER_GRID_M)
+    return not _grid_affordable(len(xs) * len(ys), tracks, draw)
+
+
 def _best_hover(scenario: Scenario, tracks, powers, start, draw):
     """(J, trajectory): fly at V to the best point of the true large-scale map, hover there.
 
@@ -410,4 +425,10 @@ def evaluate(policy: Policy | str, scenario: Scenario, episodes: int, seed: int,
     if policy == "optimal":
         policy = OptimalReplay(opt_q, scenario.max_step)
     ro = rollout(policy, scenario, users, seed)
-    return EvalResult(scenario.name, policy.name, episodes, seed, ro.returns, opt_j)
+    res = EvalResult(scenario.name, policy.name, episodes, seed, ro.returns, opt_j)
+    sca_only = sum(path_loss_only(scenario, users.tracks[i], None if users.channel is None
+                                  else users.channel.select(slice(i, i + 1)))
+                   for i in range(episodes))
+    if sca_only:
+        res.extra["path_loss_only_optima"] = int(sca_only)
+    return res

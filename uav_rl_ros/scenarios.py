@@ -42,6 +42,9 @@ _MOBILITY_USES = {"switch_slot": ("two_stage",), "region": ("two_stage",),
 """Which mobility models read each mobility field (any other is refused: it would do nothing)."""
 MAX_WINDOW = 1000
 """Largest L (slots in the difference window): the state is L x K numbers per slot."""
+MAX_HORIZON = 10_000
+"""Largest T: the SCA's optimum of one episode takes ~95 s at 10,000 slots and more memory
+than a machine has beyond (50,000 slots asked for 75 GB)."""
 MAX_COORD_M = 1e7
 """Area coordinates and max_step beyond this (10,000 km) are refused: no real flight, and the
 optimum's arithmetic degenerates (an area of 1e200 m, a step of 1e300 m)."""
@@ -277,7 +280,8 @@ def scenario_from_dict(data: dict) -> Scenario:
                                       ("max_step", 0, False, True)):
         if key in data:
             kw[key] = _num(data[key], key, lo=lo, integer=integer, lo_open=lo_open,
-                           hi={"max_step": MAX_COORD_M, "window": MAX_WINDOW}.get(key))
+                           hi={"max_step": MAX_COORD_M, "window": MAX_WINDOW,
+                               "horizon": MAX_HORIZON}.get(key))
     if "bounds" in data:
         if not isinstance(data["bounds"], bool):
             raise ScenarioError(f"scenario field 'bounds': expected true/false, "

@@ -164,6 +164,11 @@ def _run_eval(args: argparse.Namespace) -> int:
           f"p05 {summary['p05_ratio']:.4f}  min {summary['min_ratio']:.4f}")
     print(f"mean J {summary['mean_return']:.6g}  "
           f"mean J optimal {summary['mean_optimal_return']:.6g}")
+    n = summary.get("path_loss_only_optima")
+    if n:
+        print(f"note: J optimal of {n} episode(s) is the SCA optimum on path loss only (users "
+              "moving over a shadowed map: the candidates with full knowledge are beyond "
+              "evaluate.GRID_BUDGET), so a ratio above 1 is possible; docs/channels.md")
     return 0
 
 
