@@ -253,7 +253,7 @@ def _grid_affordable(points: int, tracks, draw) -> bool:
 
 
 def path_loss_only(scenario: Scenario, tracks, draw) -> bool:
-    """True where the episode's yardstick is the SCA's path on path loss alone.
+    """Tell whether the episode's yardstick is the SCA's path on path loss alone.
 
     That is on a channel the SCA cannot model (shadowing, LoS) whose candidates with full
     knowledge are over GRID_BUDGET (users moving over a shadowed map): a ratio above 1 is
