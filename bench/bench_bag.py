@@ -32,7 +32,6 @@ Prints, as medians of ``--repeats`` runs:
 Usage: python bench/bench_bag.py [--messages N] [--episodes E] [--horizon T] [--users K]
 """
 
-import argparse
 import json
 from pathlib import Path
 import statistics
@@ -45,6 +44,7 @@ import numpy as np
 # Run as a script from anywhere: make the repository's package importable.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from uav_rl_ros.cli import OneLineParser  # noqa: E402
 from uav_rl_ros.bag import BagWriter, open_bag, read_tracking_run  # noqa: E402,I100
 from uav_rl_ros.bag.cdr import (  # noqa: E402
     decode_float64_multiarray_rows, decode_float64_rows, decode_point_stamped_rows, decode_rss,
@@ -211,7 +211,7 @@ def bench_tracking(path, episodes, horizon):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument('--messages', type=int, default=200_000)
     parser.add_argument('--episodes', type=int, default=10_000)
     parser.add_argument('--horizon', type=int, default=75)

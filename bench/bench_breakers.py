@@ -24,13 +24,14 @@ printed as a markdown table (docs/research_notes.md keeps the earlier default's 
 import argparse
 
 from dataclasses import replace
+from uav_rl_ros.cli import OneLineParser
 from uav_rl_ros.scenarios import load_scenario
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.learner.agent import load_dpg_policy
 
-ap = argparse.ArgumentParser(description=__doc__,
-                             formatter_class=argparse.RawDescriptionHelpFormatter)
+ap = OneLineParser(description=__doc__,
+                   formatter_class=argparse.RawDescriptionHelpFormatter)
 ap.add_argument("--policy", default="dpg", help="dpg (the shipped default) or dpg:PATH")
 ap.add_argument("--only", default="", help="fly only the cases whose name contains this")
 args = ap.parse_args()

@@ -41,6 +41,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from uav_rl_ros.cli import OneLineParser  # noqa: E402
 from uav_rl_ros import transport as tp  # noqa: E402
 from uav_rl_ros.transport.testing import loopback_env  # noqa: E402
 
@@ -193,7 +194,7 @@ def run(mode: str, count: int, warmup: int, horizon: int):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument('--mode', choices=('ping', 'slot'), default='ping')
     parser.add_argument('--count', type=int, default=5000)
     parser.add_argument('--warmup', type=int, default=300)

@@ -29,7 +29,6 @@ Usage: python bench/bench_env.py [--num-envs 1 16 256] [--steps 200] [--repeats 
        [--scenario heterogeneous] [--state pooled] [--json]
 """
 
-import argparse
 import json
 from pathlib import Path
 import statistics
@@ -43,6 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import gymnasium as gym  # noqa: E402
 
+from uav_rl_ros.cli import OneLineParser  # noqa: E402
 from uav_rl_ros.env import ENV_ID  # noqa: E402  (registers the id)
 
 
@@ -60,7 +60,7 @@ def steps_per_second(mode: str, n: int, steps: int, scenario: str, state: str, s
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--num-envs", type=int, nargs="+", default=[1, 16, 256])
     p.add_argument("--steps", type=int, default=200, help="vector steps per run (default 200)")
     p.add_argument("--repeats", type=int, default=5)

@@ -32,6 +32,7 @@ import sys
 import numpy as np
 
 from bench_robust import base, make, merge
+from uav_rl_ros.cli import OneLineParser
 from uav_rl_ros import features
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.scenarios import scenario_from_dict
@@ -69,8 +70,8 @@ def cases() -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = OneLineParser(description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--only", nargs="*", help="case names")

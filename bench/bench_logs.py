@@ -41,6 +41,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from uav_rl_ros.cli import OneLineParser  # noqa: E402
 from uav_rl_ros.bag import open_bag, read_tracking_run  # noqa: E402
 from uav_rl_ros.bag.cdr import decode_float64_multiarray_rows  # noqa: E402
 from uav_rl_ros.baselines import make_baseline  # noqa: E402
@@ -95,8 +96,8 @@ def messages_each(path: Path) -> tuple[float, int]:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = OneLineParser(description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=10_000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--keep", type=Path, help="write the log into this directory and keep it")

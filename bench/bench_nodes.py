@@ -35,7 +35,6 @@ K = 15; >= 100 slots/s at K = 500.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import sys
@@ -50,6 +49,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "test"))
 
 from helpers.nodes import NodeProc, Wire, make_checkpoint, node_env, take  # noqa: E402
+from uav_rl_ros.cli import OneLineParser  # noqa: E402
 from uav_rl_ros.nodes.common import rss_data  # noqa: E402
 from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyFactory  # noqa: E402
 from uav_rl_ros.nodes.sim_core import SimCore  # noqa: E402
@@ -137,7 +137,7 @@ def inference(k: int, ckpt: Path, slots: int = 1500) -> dict:
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--users", type=int, nargs="+", default=[15, 500])
     ap.add_argument("--episodes", type=int, default=12, help="per run, the first is warm-up")
     ap.add_argument("--repeats", type=int, default=3)

@@ -25,12 +25,12 @@ problem for that T (the first-call time is printed separately).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
 import numpy as np
 
+from uav_rl_ros.cli import OneLineParser
 from uav_rl_ros.optimal import OptimalSolveError, solve_optimal
 
 
@@ -75,7 +75,7 @@ def run(name, make, draws, solver, seed):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(description=__doc__.splitlines()[0])
     ap.add_argument("--draws", type=int, default=20)
     ap.add_argument("--large-draws", type=int, default=3)
     ap.add_argument("--solvers", default="CLARABEL,SCS")

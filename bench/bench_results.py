@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+from uav_rl_ros.cli import OneLineParser
 from uav_rl_ros.policy_registry import PolicySpecError, check_policy_spec, make_policy
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.learner.agent import shipped_policy_names
@@ -41,8 +42,8 @@ POLICIES = ("dpg", "dpg/scenario", "es", "es_filtered", "oracle", "random", "hov
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = OneLineParser(description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--policy", default="dpg",

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from uav_rl_ros.cli import OneLineParser
 from uav_rl_ros.baselines import make_baseline
 from uav_rl_ros.commands.common import unwritable
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
@@ -235,8 +236,8 @@ def verdict(row: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = OneLineParser(description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--policy", default="dpg",

@@ -33,6 +33,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from uav_rl_ros.cli import OneLineParser
 from uav_rl_ros.scenarios import draw_users, load_scenario
 from uav_rl_ros.sim import BatchedSim
 
@@ -100,8 +101,8 @@ def timed(fn, repeats: int) -> tuple[float, object]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = OneLineParser(description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="spread")
     ap.add_argument("--episodes", type=int, default=1024, help="N for the batched simulator")
     ap.add_argument("--naive-episodes", type=int, default=128,

@@ -28,7 +28,6 @@ The loads of issue 7 are the defaults: 50 Hz with K = 15 users and 10 Hz with K 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -44,6 +43,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "test"))
 
 from helpers.nodes import NodeProc, Wire, make_checkpoint, node_env  # noqa: E402
+from uav_rl_ros.cli import OneLineParser  # noqa: E402
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI  # noqa: E402
 
 HORIZON = 75
@@ -213,7 +213,7 @@ def print_result(r: dict):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=10.0, help="length of each load (default 10)")
     ap.add_argument("--loads", nargs="+", default=["50:15", "10:500"],
                     help="RATE_HZ:USERS pairs (default 50:15 10:500)")

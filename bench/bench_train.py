@@ -47,7 +47,6 @@ Budgets are not stopped mid-step: ours checks its clock after each batch of epis
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -61,6 +60,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from uav_rl_ros.cli import OneLineParser
 from uav_rl_ros.baselines import Policy
 from uav_rl_ros.env import UavTrackingEnv, UavTrackingVectorEnv, to_sb3
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
@@ -355,7 +355,7 @@ def fail(msg: str) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = OneLineParser(description=__doc__.split("\n")[0])
     ap.add_argument("--budget-min", type=float, default=10.0,
                     help="training minutes per learner (default 10)")
     ap.add_argument("--seed", type=int, default=0)

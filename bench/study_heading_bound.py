@@ -36,7 +36,6 @@ that slot on is the case's ceiling for a passive approach.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -47,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_robust import suite  # noqa: E402
 from study_user_model import UserModelExtremumSeeking  # noqa: E402
 
+from uav_rl_ros.cli import OneLineParser  # noqa: E402
 from uav_rl_ros.baselines import make_baseline  # noqa: E402
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout  # noqa: E402
 from uav_rl_ros.scenarios import scenario_from_dict  # noqa: E402
@@ -106,7 +106,7 @@ def _deg(rad: float) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = OneLineParser(description=__doc__.split("\n")[0])
     ap.add_argument("--case", default="fading_M100",
                     help="a fading case of bench_robust.py's suite (default fading_M100)")
     ap.add_argument("--episodes", type=int, default=20, help="seeded episodes (default 20)")

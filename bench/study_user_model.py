@@ -33,7 +33,6 @@ the model.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -42,6 +41,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_robust import base, merge, suite  # noqa: E402
 
+from uav_rl_ros.cli import OneLineParser  # noqa: E402
 from uav_rl_ros.baselines import FilteredExtremumSeeking, make_baseline  # noqa: E402
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout  # noqa: E402
 from uav_rl_ros.features import ES_DITHER, JUMP_DB, total_power_db  # noqa: E402
@@ -236,7 +236,7 @@ DEFAULT_CASES = ("fading_M100,fading_M10,rate_noise5pct,rss_noise1.0dB,homogeneo
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = OneLineParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cases", default=DEFAULT_CASES,
                     help="comma-separated case names: any of bench_robust.py's suite but "
                          "K_varies, and " + ", ".join(c["name"] for c in held_out())

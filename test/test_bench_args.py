@@ -54,6 +54,21 @@ def test_bad_argument_is_one_line_and_exit_2(script, args, word):
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.parametrize("script", sorted(p.name for p in BENCH.glob("*.py")
+                                           if "OneLineParser(" in p.read_text()))
+def test_every_bench_script_refuses_a_bad_flag_in_one_line(script):
+    # A walkthrough's: argparse's usage block came before the error ("--episodes abc").
+    proc = subprocess.run([sys.executable, str(BENCH / script), "--no-such-flag"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "--no-such-flag" in proc.stderr
+
+
+def test_every_bench_script_with_arguments_uses_the_one_line_parser():
+    plain = [p.name for p in BENCH.glob("*.py") if "argparse.ArgumentParser(" in p.read_text()]
+    assert not plain
+
+
 def test_bench_train_gives_sb3_the_learners_reward(monkeypatch):
     """The SB3 row "given our inputs" learns from the learner's reward: log_diff x scale,
     whose sum over an episode telescopes to scale * (log R_T - log R_0)."""

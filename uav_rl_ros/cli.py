@@ -36,14 +36,18 @@ from .scenarios import ScenarioError
 PROG = "uav-rl"
 SUBCOMMANDS: dict[str, Subcommand] = load_commands()
 
-__all__ = ["PROG", "SUBCOMMANDS", "CliError", "Subcommand", "build_parser", "main"]
+__all__ = ["PROG", "SUBCOMMANDS", "CliError", "OneLineParser", "Subcommand", "build_parser",
+           "main"]
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
     """argparse, but an error is one line (the usage block would bury the bad value)."""
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+_Parser = OneLineParser
 
 
 def build_parser() -> argparse.ArgumentParser:
