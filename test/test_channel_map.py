@@ -28,6 +28,23 @@ def test_rss_map_figure_is_written(tmp_path):
     assert path.is_file() and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
 
 
+def test_a_long_thin_area_is_drawn_as_two_stacked_panels_not_two_slivers(tmp_path):
+    # A walkthrough's 1000 x 20 m corridor: two 50:1 slivers side by side on a 10.5 x 4.8 in
+    # canvas. Stacked (and stretched beyond 8:1) the canvas is taller than it is wide / 2.
+    from dataclasses import replace
+
+    import matplotlib.image
+
+    from uav_rl_ros.scenarios import load_scenario
+    scn = replace(load_scenario("heterogeneous"), area=((0.0, 1000.0), (0.0, 20.0)),
+                  start=(10.0, 10.0), region=((500.0, 600.0), (0.0, 20.0)))
+    h, w = matplotlib.image.imread(rss_map_figure(tmp_path / "c.png", scn, 1, step_m=5.0)).shape[:2]
+    assert h > 0.55 * w
+    h, w = matplotlib.image.imread(rss_map_figure(tmp_path / "s.png", "heterogeneous", 1,
+                                                  step_m=5.0)).shape[:2]
+    assert h < 0.5 * w                     # a square area: side by side, as before
+
+
 def test_total_power_map_of_the_paper_channel_is_the_path_loss():
     scn = load_scenario("heterogeneous")
     users = eval_users(scn, 1, 2)

@@ -73,7 +73,18 @@ def rss_map_figure(path, scenario: str | Scenario = "heterogeneous", seed: int =
             total_power_map(scn, users, step_m=step_m)]
     lo = min(m[2].min() for m in maps)
     hi = max(m[2].max() for m in maps)
-    fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.8), dpi=110, sharey=True)
+    (x0, x1), (y0, y1) = scn.area
+    wide = (x1 - x0) / (y1 - y0)
+    # A long, thin area drawn to scale side by side is two slivers: stack the panels, and
+    # beyond 8:1 (or 1:8) stretch the short side (said on its axis).
+    stretched = not 1 / 8 <= wide <= 8
+    if wide > 2:
+        tall = 6.4 if stretched else 1.2 + 2 * (0.45 + 8.5 / wide)    # panels of 8.5 in
+        fig, axes = plt.subplots(2, 1, figsize=(10.5, tall), dpi=110, sharex=True,
+                                 layout="constrained")
+    else:
+        fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.8), dpi=110, sharey=True,
+                                 layout="constrained")
     ch = scn.channel
     titles = ["path loss only (the paper)", _channel_title(ch)]
     for ax, (xs, ys, db), title in zip(axes, maps, titles):
@@ -83,10 +94,13 @@ def rss_map_figure(path, scenario: str | Scenario = "heterogeneous", seed: int =
                    label="users")
         ax.plot(*users.start_points(scn)[0], marker="o", ms=8, mfc="white", mec="k", ls="",
                 label="start $q_0$")
-        ax.set_aspect("equal")
+        ax.set_aspect("auto" if stretched else "equal")
         ax.set_title(title, fontsize=9)
-        ax.set_xlabel("x (m)")
-    axes[0].set_ylabel("y (m)")
+    short = "y" if wide > 1 else "x"
+    for ax in (axes[1:] if wide > 2 else axes):
+        ax.set_xlabel("x (m)" + (", stretched" if stretched and short == "x" else ""))
+    for ax in (axes if wide > 2 else axes[:1]):
+        ax.set_ylabel("y (m)" + (", stretched" if stretched and short == "y" else ""))
     axes[0].legend(fontsize=7.5, loc="best", framealpha=0.7)
     fig.colorbar(im, ax=axes, label=f"total received power at H = {ch.altitude:g} m (dBW)",
                  shrink=0.85)
