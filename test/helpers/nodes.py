@@ -323,7 +323,8 @@ class Wire:
         """A /uav/rss; ``users``: the size its layout claims (default: the true one)."""
         t = self.t
         values = [float(v) for v in values]
-        k = len(values) if users is None else users
+        # values hold (z, theta) before the RSS where data_offset is 4: not users
+        k = len(values) - (data_offset - 2) if users is None else users
         layout = t['Layout'](dim=[t['Dim'](label='users', size=k, stride=k)],
                              data_offset=data_offset)
         return t['F64Array'](layout=layout, data=[float(episode), float(slot)] + values)

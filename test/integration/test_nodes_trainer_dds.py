@@ -227,6 +227,7 @@ def test_a_stop_takes_what_was_already_heard(tmp_path, monkeypatch, backend):
         time.sleep(0.1)
         # (Without the drain at the stop this kept 11 of the 30 here.)
         assert trainer.stop() == 0 and "Traceback" not in trainer.stderr
+        assert "disagrees" not in trainer.stderr      # the layout sent is the true one
         _, progress = load_agent(out / "checkpoint.safetensors")
         assert progress["transitions"] == 30 and progress["episodes"] == 3, trainer.stderr
         assert f"transport: {'rclpy' if backend == 'rclpy' else 'cyclonedds'}" in trainer.stderr
