@@ -124,22 +124,24 @@ def rate_figure(path, title: str, rewards: dict) -> Path:
 
 def learning_curve_figure(path, curves: dict) -> Path:
     """curves: label -> list of rows with 'wall_s', 'episodes', 'val_mean_ratio'."""
-    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6), dpi=120)
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6 + 0.22 * len(curves)), dpi=120,
+                             layout="constrained")
     for label, rows in curves.items():
         ep = [r["episodes"] for r in rows]
         wall = [r["wall_s"] / 60 for r in rows]
         ratio = [r["val_mean_ratio"] for r in rows]
         axes[0].plot(ep, ratio, marker=".", label=label)
-        axes[1].plot(wall, ratio, marker=".", label=label)
+        axes[1].plot(wall, ratio, marker=".")
     axes[0].set_xlabel("training episodes")
     axes[1].set_xlabel("training wall time (min)")
     for ax in axes:
         ax.set_ylabel("validation J / J optimal")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="best", framealpha=0.7)
+    # One legend under both panels: a legend per panel covered the curves and the next
+    # panel's axis labels (long validation-set names).
+    fig.legend(fontsize=8, loc="outside lower center", ncols=1, frameon=False)
     fig.suptitle("DPG learning curves (each run on its own validation set, in brackets)",
                  fontsize=10)
-    fig.tight_layout()
     return _save(fig, path)
 
 
