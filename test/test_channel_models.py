@@ -366,11 +366,15 @@ def test_bad_channel_option_is_one_line_naming_the_field(tmp_path, text, field):
     assert "\n" not in msg and f"'{field}'" in msg, msg
 
 
-@pytest.mark.parametrize("text,field", [("horizon: 1.0e+12", "horizon"), ("users: {count: 100000000}", "users.count")])
-def test_what_cannot_fit_is_refused_before_allocating_with_the_memory(tmp_path, text, field):
+@pytest.mark.parametrize("text,match", [
+    ("users: {count: 100000000}", r"'users.count'.*needs [0-9.]+ [KMGTP]iB of memory"),
+    # a horizon is capped before its tracks are sized (the SCA's memory runs out first)
+    ("horizon: 1.0e+12", r"'horizon': must be <= 10000"),
+])
+def test_what_cannot_fit_is_refused_before_allocating_with_the_memory(tmp_path, text, match):
     path = tmp_path / "huge.yaml"
     path.write_text(text + "\n")
-    with pytest.raises(ScenarioError, match=rf"'{field}'.*needs [0-9.]+ [KMGTP]iB of memory"):
+    with pytest.raises(ScenarioError, match=match):
         load_scenario(path)
 
 

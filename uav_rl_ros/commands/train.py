@@ -73,7 +73,9 @@ def _run(args: argparse.Namespace) -> int:
     resumed = ""
     if trainer.start_wall_s > 0:
         # A run that had reached its budget trains nothing more ("-0 s" read as a bug).
-        resumed = (f" ({this_run:.0f} s this run)" if this_run >= 0.5
+        # Judged by the episodes, not the seconds: a tiny run trains 32 episodes in 0.4 s.
+        resumed = (f" ({this_run:.{0 if this_run >= 10 else 1}f} s this run)"
+                   if row['episodes'] > trainer.start_episodes
                    else " (already complete: nothing more to train)")
     print(f"trained {row['episodes']} episodes, {row['updates']} updates, "
           f"{row['wall_s']:.0f} s of training in all{resumed}; "

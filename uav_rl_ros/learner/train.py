@@ -105,6 +105,7 @@ class Trainer:
         self._val = None            # [(users, optimal returns, es ratio)] per validation scenario
         self.val_score = float("nan")   # what model selection compares (see val_select)
         self.start_wall_s = 0.0         # training time of earlier runs of this --out
+        self.start_episodes = 0         # ... and their episodes
         self._last_progress: dict = {}  # the last validation's figures, for save_between
 
     def _check_num_users(self) -> int:
@@ -396,6 +397,7 @@ class Trainer:
         budget_s = cfg.time_budget_min * 60.0 if cfg.time_budget_min > 0 else float("inf")
         start_wall = self.wall_s
         self.start_wall_s = start_wall
+        self.start_episodes = self.episodes
         last_val, last_val_ep = -float("inf"), -float("inf")
         last_save = time.monotonic()
         ret = float("nan")
