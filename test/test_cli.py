@@ -350,3 +350,16 @@ def test_optimal_on_a_map_too_far_to_reach_says_so(run_cli, tmp_path):
     assert 0 < j["objective"] < 1e-3 and f"{j['objective']:.6g}" in proc.stdout
     assert "0.000000" not in proc.stdout
     assert "reached at slot" not in proc.stdout and "still flying at slot 20" in proc.stdout
+
+
+def test_the_demo_table_keeps_its_columns_for_a_long_scenario_path():
+    # A walkthrough's: '/tmp/wr/offset.yaml dpg   0.1564' ran its columns together.
+    from uav_rl_ros.demo import results_table
+
+    pols = {"dpg": {"return": 0.1564, "ratio": 0.99}, "es": {"return": 0.15, "ratio": 0.95}}
+    rows = results_table([{"scenario": "heterogeneous", "policies": pols},
+                          {"scenario": "/tmp/a/very/long/path/offset.yaml", "policies": pols}])
+    lines = rows.splitlines()
+    starts = {line.index(" dpg ") for line in lines if " dpg " in line}
+    assert len(lines) == 5 and len(starts) == 1           # the policy column lines up
+    assert len({len(line) for line in lines}) == 1

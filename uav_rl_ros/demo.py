@@ -224,6 +224,21 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help="seconds allowed per episode")
 
 
+def results_table(results: list) -> str:
+    """The demo's table: scenario, policy, J and J / J optimal, one row per policy flown.
+
+    Columns are as wide as their longest entry (a scenario file's path, a dpg:FILE policy).
+    """
+    ws = max([14] + [len(str(r["scenario"])) for r in results])
+    wp = max([8] + [len(p) for r in results for p in r["policies"]])
+    lines = [f"{'scenario':{ws}s} {'policy':{wp}s} {'J':>8s} {'J/J_opt':>8s}"]
+    for r in results:
+        for pol, v in r["policies"].items():
+            lines.append(f"{str(r['scenario']):{ws}s} {pol:{wp}s} {v['return']:8.4f} "
+                         f"{v['ratio']:8.4f}")
+    return "\n".join(lines)
+
+
 def _run(args) -> int:
     from .scenarios import load_scenario
     from .transport.testing import claim_domain_id, loopback_env
@@ -264,10 +279,7 @@ def _run(args) -> int:
     summary = {"seed": args.seed, "policy": args.policy, "wall_s": round(time.monotonic() - t0, 1),
                "results": results}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    print(f"{'scenario':14s} {'policy':8s} {'J':>8s} {'J/J_opt':>8s}")
-    for r in results:
-        for pol, v in r["policies"].items():
-            print(f"{r['scenario']:14s} {pol:8s} {v['return']:8.4f} {v['ratio']:8.4f}")
+    print(results_table(results))
     print(f"\nrecordings (MCAP, ros2 bag compatible): {', '.join(r['bag'] for r in results)}")
     print(f"figures: {', '.join(f for r in results for f in r['figures'])}")
     print(f"summary: {out / 'summary.json'}  ({summary['wall_s']:.0f} s)")
