@@ -225,7 +225,7 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 
 def results_table(results: list) -> str:
-    """The demo's table: scenario, policy, J and J / J optimal, one row per policy flown.
+    """Format the demo's table: scenario, policy, J and J / J optimal per policy flown.
 
     Columns are as wide as their longest entry (a scenario file's path, a dpg:FILE policy).
     """
