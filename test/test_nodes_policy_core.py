@@ -241,6 +241,13 @@ def test_no_move_after_the_horizon_and_event_sets_t_and_v(ckpts):
                      "num_users": 15, "max_step": 1.5})
     assert core.horizon == 3 and log.keys()[-1] == "episode_horizon"
     assert _feed(core, 1, [0], rows)[0] is not None
+    # A bad start was dropped in silence (a ROS walkthrough's); 1e308 is no place to fly from.
+    for start in ([1e308, -1e308], [1.0, float("nan")], "x"):
+        fresh, flog = _core("es")
+        fresh.on_episode({"event": "start", "episode": 0, "slot": 0, "horizon": 3,
+                          "max_step": 1.5, "start": start})
+        assert flog.keys() == ["episode_start"] and repr(start) in flog.warnings[-1][1]
+        assert fresh._start is None
 
 
 def test_es_pairs_each_reward_with_its_rss_in_either_order():
@@ -577,3 +584,14 @@ def test_an_empty_or_unreadable_announcement_keeps_the_policy_flown(ckpts, tmp_p
     (key, text), = log.warnings[2:]
     assert "cannot be read" in text and len(text) < 400 and len(key) < 200
     assert core.factory.checkpoint == str(ckpts[0])
+
+
+def test_a_first_rss_heard_mid_episode_names_its_own_missing_reward():
+    # A ROS walkthrough's: a restarted policy_node heard (8, 42) first, without its reward,
+    # and the warning said R_0. (The shipped dpg climbs the rate: it waits for the reward.)
+    rows = _samples()
+    core, log = _core("dpg")
+    assert core.on_rss(rss_data(8, 42, rows[0])) is None          # waits for its reward
+    m = core.on_rss(rss_data(8, 42, rows[0]))                      # re-published: fly
+    assert m is not None and log.keys() == ["reward_missing"]
+    assert "(8, 42) (R_42)" in log.warnings[0][1]

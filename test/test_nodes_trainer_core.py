@@ -314,7 +314,9 @@ def test_nonfinite_or_resized_rss_and_missing_horizon(tmp_path):
     for slot in (1, 2, 3):                                 # ... but not forever
         core.on_rss(rss_data(0, slot, [-80.0] * 15))
     assert log.keys() == ["no_horizon"]
-    core.on_episode({"event": "start", "episode": 0, "horizon": 5, "max_step": 2.0})
+    core.on_episode({"event": "start", "episode": 0, "horizon": 5, "max_step": 2.0,
+                     "start": [1e308, 0.0]})
+    assert log.keys()[-1] == "episode_start" and core.start.tolist() == [10.0, 10.0]
     core.on_rss(rss_data(0, 0, [float("nan")] + [-80.0] * 14))
     assert log.keys()[-1] == "rss_nonfinite"
     core.on_rss(rss_data(0, 0, [1e300] + [-80.0] * 14))   # finite, not a reading

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from ..loaders import RSS_LIMIT_DBW, json_area
+from ..loaders import MAX_AREA_M, RSS_LIMIT_DBW, json_area
 
 __all__ = [
     'RSS_OFFSET', 'RSS_MOVE_OFFSET', 'THROTTLE_S', 'BadMessage', 'RssSample', 'parse_rss',
@@ -212,7 +212,8 @@ def parse_episode_start(event: dict):
         return None
     bad = []
     start = event.get('start')
-    if not (isinstance(start, list) and len(start) == 2 and all(map(_number, start))):
+    if not (isinstance(start, list) and len(start) == 2 and all(map(_number, start))
+            and all(abs(v) <= MAX_AREA_M for v in start)):
         if start is not None:
             bad.append(('start', start))
         start = None

@@ -238,6 +238,10 @@ class PolicyCore:
         # a random start per episode, when the event names it
         self._start = None if parsed.start is None else np.array(parsed.start)
         bad = dict(parsed.bad)
+        if 'start' in bad:
+            self.warn('episode_start', f'/uav/episode start with a bad start {bad["start"]!r} '
+                      '(not two finite numbers within 1e7 m); flying from the policy\'s own '
+                      'start')
         if parsed.horizon is not None:
             self.horizon = parsed.horizon
         else:
@@ -298,11 +302,12 @@ class PolicyCore:
         if sample.key == self.last_key:
             if (self._pending is not None and self._pending[1] != 'next'
                     and self._pending[0].key == sample.key):
-                # R_0 went out before this node heard sim_node (it is not re-published):
-                # fly without it rather than wait forever; the rate fit starts at slot 1.
+                # Its reward went out before this node heard sim_node (a reward is not
+                # re-published): fly without it rather than wait forever; the rate fit
+                # starts at the next slot. (Slot 0 after a start, any slot after a restart.)
                 (first, kind), self._pending = self._pending, None
-                self.warn('reward_missing', f'no /uav/reward for {first.key} (R_0) by its '
-                          're-publication: flying without it')
+                self.warn('reward_missing', f'no /uav/reward for {first.key} (R_{first.slot}) '
+                          'by its re-publication: flying without it')
                 return self._act(first, kind, None)
             return self._duplicate(sample)
         kind = self._classify(sample)
