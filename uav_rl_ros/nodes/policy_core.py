@@ -40,6 +40,7 @@ import time
 import numpy as np
 
 from .common import BadMessage, layout_mismatch, parse_episode_start, parse_rss, RssSample
+from ..loaders import MAX_AREA_M
 from ..scenarios import Scenario
 from ..sim import Observation, polar_to_xy, sanitize_move
 
@@ -240,8 +241,8 @@ class PolicyCore:
         bad = dict(parsed.bad)
         if 'start' in bad:
             self.warn('episode_start', f'/uav/episode start with a bad start {bad["start"]!r} '
-                      '(not two finite numbers within 1e7 m); flying from the policy\'s own '
-                      'start')
+                      f'(not two finite numbers within {MAX_AREA_M:g} m); flying from the '
+                      'policy\'s own start')
         if parsed.horizon is not None:
             self.horizon = parsed.horizon
         else:

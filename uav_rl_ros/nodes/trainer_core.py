@@ -140,9 +140,9 @@ class TrainerCore:
     def _apply_start(self, parsed):
         if parsed.start is not None:
             self.start = np.array(parsed.start)    # where the UAV begins: its first probe
-        elif 'start' in dict(parsed.bad):
+        elif 'start' in (bad := dict(parsed.bad)):
             self.warn('episode_start', f'/uav/episode start with a bad start '
-                      f'{dict(parsed.bad)["start"]!r}; keeping {self.start.tolist()}')
+                      f'{bad["start"]!r}; keeping {self.start.tolist()}')
         if parsed.horizon is not None:
             self.horizon = parsed.horizon
         if parsed.max_step is not None:
