@@ -111,6 +111,11 @@ def suite() -> list[dict]:
                "noise on the reported sum rate, the reading the policy climbs (a clean RSS "
                "can filter it)",
                merge(het, {"channel": {"rate_noise_std_rel": r}})) for r in (0.02, 0.05)],
+        *[case(f"both_noisy{s:g}dB_{int(r * 100)}pct",
+               "both readings noisy, as a real receiver's are: neither can filter the other, "
+               "so the fit climbs a noisy rate (the approach's heading is what it costs)",
+               merge(het, {"channel": {"rss_noise_std_db": s, "rate_noise_std_rel": r}}))
+          for s, r in ((0.5, 0.02), (1.0, 0.05))],
         *[case(f"shadow{s}dB_{d}m",
                "spatially correlated shadowing: a rugged map with local peaks",
                merge(het, {"channel": {"shadowing": {"model": "correlated", "std_db": s,
@@ -180,6 +185,7 @@ GROUPS = (("homogeneous/", "homogeneous, 8 symmetries"),
           ("clusters", "2 and 3 clusters"), ("waypoint", "random waypoint 0.5 / 1 m per slot"),
           ("rss_noise", "RSS noise 0.5 / 1 / 3 dB"),
           ("rate_noise", "sum-rate noise 2 / 5 %"),
+          ("both_noisy", "both noisy: RSS 0.5 dB + rate 2 %, 1 dB + 5 %"),
           ("shadow", "correlated shadowing 4 / 8 dB, 20 / 50 m"),
           ("los_", "LoS/NLoS: suburban ... high-rise"),
           ("fading", "Rayleigh averaged over M = 10 / 100"),

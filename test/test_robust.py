@@ -391,3 +391,30 @@ def test_a_learned_policy_replaces_the_untrained_one_only_by_scoring_higher(tmp_
     tr.agent.updates = cfg.critic_warmup + 1
     tr.checkpoint(0.0)
     assert tr.val_score < tr.best_val and tr.best_at["updates"] == 0
+
+
+def test_the_suite_holds_every_case_the_issue_asks_for_and_each_loads(bench_script):
+    br = bench_script("bench_robust")
+    cases = br.suite()
+    names = {c["name"] for c in cases}
+    wanted = ({f"{p}/{s}" for p in ("homogeneous", "heterogeneous", "two-stage") for s in SYMMETRIES}
+              | {"start_anywhere", "K_varies", "clusters2", "clusters3", "waypoint0.5",
+                 "waypoint1.0", "horizon50", "horizon150", "fading_M10", "fading_M100",
+                 "both_noisy0.5dB_2pct", "both_noisy1dB_5pct"}
+              | {f"K{k}" for k in (1, 5, 15, 50, 100)}
+              | {f"spread{s}dB" for s in (0, 10, 20)}
+              | {f"rss_noise{s}dB" for s in (0.5, 1.0, 3.0)}
+              | {f"shadow{s}dB_{d}m" for s in (4, 8) for d in (20, 50)}
+              | {f"los_{e}" for e in ("suburban", "urban", "dense_urban", "high_rise")}
+              | {"altitude50", "altitude100", "pathloss2.5", "pathloss3.0"})
+    assert wanted <= names, sorted(wanted - names)
+    assert len(names) == len(cases)                     # no name flies twice
+    from uav_rl_ros.scenarios import scenario_from_dict
+    for c in cases:
+        assert c["why"]
+        scenario_from_dict(dict(c["scenario"], name=c["name"]))     # raises on a bad case
+    both = [c for c in cases if c["name"].startswith("both_noisy")]
+    assert all(c["scenario"]["channel"]["rss_noise_std_db"] > 0
+               and c["scenario"]["channel"]["rate_noise_std_rel"] > 0 for c in both)
+    # Every case is in one row of the compact table.
+    assert all(any(n.startswith(p) for p, _ in br.GROUPS) for n in names)
