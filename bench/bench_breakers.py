@@ -22,20 +22,33 @@ Issue 11's table and the maps found after it, flown by today's policies.
 printed as a markdown table (docs/research_notes.md keeps the earlier default's row).
 """
 import argparse
+import sys
 
 from dataclasses import replace
 from uav_rl_ros.cli import OneLineParser
 from uav_rl_ros.scenarios import load_scenario
 from uav_rl_ros.evaluate import eval_users, optimal_returns, rollout
 from uav_rl_ros.baselines import make_baseline
-from uav_rl_ros.learner.agent import load_dpg_policy
+from uav_rl_ros.learner.agent import load_agent, load_dpg_policy, resolve_checkpoint
+from uav_rl_ros.learner.checkpoint import CheckpointError
+from uav_rl_ros.policy_registry import PolicySpecError, check_dpg_spec
 
 ap = OneLineParser(description=__doc__,
                    formatter_class=argparse.RawDescriptionHelpFormatter)
-ap.add_argument("--policy", default="dpg", help="dpg (the shipped default) or dpg:PATH")
+ap.add_argument("--policy", default="dpg",
+                help="the learned policy: dpg (shipped default), dpg:PATH or dpg:NAME")
 ap.add_argument("--only", default="", help="fly only the cases whose name contains this")
 args = ap.parse_args()
-spec = args.policy.partition(":")[2] or None
+try:
+    # Checked and read before any case flies, as bench_robust does.
+    spec = resolve_checkpoint(check_dpg_spec(
+        args.policy, "the table compares a learned policy with the baselines").partition(":")[2])
+    if spec:
+        load_agent(spec)
+except (PolicySpecError, CheckpointError) as e:
+    print(f"bench_breakers: {e}", file=sys.stderr)
+    sys.exit(2)
+spec = spec or None
 h = load_scenario("heterogeneous")
 ch = h.channel
 cases = {
@@ -71,11 +84,14 @@ cases = {
     # A step large for the area: the long fit's 12 slots span 180 m of a 100 m map.
     "found since: 15 m per slot": replace(h, max_step=15.0),
 }
+chosen = {name: scn for name, scn in cases.items() if args.only in name}
+if not chosen:
+    print(f"bench_breakers: --only {args.only!r} matches no case (the cases: "
+          f"{'; '.join(cases)})", file=sys.stderr)
+    sys.exit(2)
 print("| case (50 episodes, seed 1) | dpg (new default) | es | es_filtered | oracle |")
 print("|---|---|---|---|---|")
-for name, scn in cases.items():
-    if args.only not in name:
-        continue
+for name, scn in chosen.items():
     users = eval_users(scn, 50, 1)
     opt = optimal_returns(scn, users)[0]
     r = {p: (rollout(load_dpg_policy(spec, scn, seed=0) if p == "dpg" else make_baseline(p, scn),

@@ -45,6 +45,12 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
      "is a file, not a folder"),
     ("bench_robust.py", ["--episodes", "2", "--only", "K1", "--markdown", str(BENCH)],
      "is a directory"),
+    # a walkthrough's: any --policy flew the shipped default under "dpg", a missing file
+    # failed after every case had flown, and an --only that matched nothing printed no rows
+    ("bench_breakers.py", ["--policy", "es"], "'es'"),
+    ("bench_breakers.py", ["--policy", "foo"], "'foo'"),
+    ("bench_breakers.py", ["--policy", "dpg:/no/such.safetensors"], "/no/such.safetensors"),
+    ("bench_breakers.py", ["--only", "zzz"], "'zzz' matches no case"),
 ])
 def test_bad_argument_is_one_line_and_exit_2(script, args, word):
     proc = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True,

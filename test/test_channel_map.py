@@ -177,3 +177,13 @@ def test_a_long_area_gets_a_canvas_of_its_shape_with_the_legend_outside(tmp_path
         h, w = mpimg.imread(path).shape[:2]
         shapes[name] = w / h
     assert shapes["wide"] > 2.0 and shapes["tall"] < 0.9 and 0.9 < shapes["square"] < 1.2
+
+
+def test_a_map_with_nothing_beyond_path_loss_is_one_panel(tmp_path):
+    # A walkthrough's: the paper's channel drew the same "path loss only" panel twice.
+    import matplotlib.image
+    h1, w1 = matplotlib.image.imread(rss_map_figure(tmp_path / "one.png", "heterogeneous", 1,
+                                                    channel_params={}, step_m=5.0)).shape[:2]
+    h2, w2 = matplotlib.image.imread(rss_map_figure(tmp_path / "two.png", "heterogeneous", 1,
+                                                    step_m=5.0)).shape[:2]
+    assert w1 < 0.7 * w2 and h1 == h2

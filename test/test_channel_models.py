@@ -405,3 +405,35 @@ def test_options_load_from_a_file_into_the_channel(tmp_path):
     iid = scenario_from_dict({"channel": {"shadowing_std_db": 3}}).channel
     assert (iid.shadowing_model, iid.iid_shadowing_std_db) == ("iid", 3.0)
     assert scenario_from_dict({"channel": {"shadowing": {"std_db": 3}}}).channel == iid
+
+
+@pytest.mark.parametrize("damage", ["cut", "empty", "no_trajectory", "wrong_shape", "nan"])
+@pytest.mark.parametrize("shadowed", [False, True])
+def test_a_damaged_cache_entry_is_solved_again(fresh_cache, damage, shadowed):
+    """Found by a walkthrough: a cut or empty entry (what a killed writer or a full disk
+    leaves) raised BadZipFile / EOFError from every later eval instead of being solved again."""
+    d = {"horizon": 12, "users": {"count": 3, "region": [[20, 40], [20, 40]]}}
+    if shadowed:
+        d["channel"] = CORRELATED          # two entries: the SCA's, and the true map's best
+    scn = scenario_from_dict(d)
+    users = eval_users(scn, 1, 5)
+    want = optimal_returns(scn, users)
+    entries = sorted(fresh_cache.rglob("*.npz"))
+    assert len(entries) == (2 if shadowed else 1)
+    for f in entries:
+        if damage == "cut":
+            f.write_bytes(f.read_bytes()[:50])
+        elif damage == "empty":
+            f.write_bytes(b"")
+        elif damage == "no_trajectory":
+            np.savez(f, objective=1.0)
+        elif damage == "wrong_shape":
+            np.savez(f, objective=1.0, trajectory=np.zeros((3, 2)))
+        else:
+            np.savez(f, objective=float("nan"), trajectory=np.zeros((13, 2)))
+    got = optimal_returns(scn, users)
+    # Solved again, to the solver's tolerance (a cut entry's J is not the old one's bits)
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-6)
+    np.testing.assert_allclose(got[1], want[1], atol=1e-4)
+    again = optimal_returns(scn, users)             # the entries were written anew
+    np.testing.assert_array_equal(again[0], got[0])

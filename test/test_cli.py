@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import os
 import sys
 
 import numpy as np
@@ -229,6 +230,10 @@ BAD_FILES = {
     "unknown.yaml": ("speed_of_light: 3e8\n", "speed_of_light", "unknown key"),
     "malformed.yaml": ("users: {count: 3\nhorizon: 5\n", "cannot be parsed", "line"),
     "malformed.json": ('{"horizon": 5,,}', "cannot be parsed", "malformed.json"),
+    # a walkthrough's: accepted, then cvxpy called the SCA's surrogate problem unbounded
+    "tiny_V.yaml": ("max_step: 1.0e-6\n", "max_step", "1e-06 m is below"),
+    "tiny_V_wide_area.yaml": ("area: [[0, 5.0e+6], [0, 10]]\nstart: [5, 5]\n"
+                              "users: {region: [[0, 10], [0, 10]]}\n", "max_step", "(5e+06 m)"),
 }
 
 
@@ -245,6 +250,32 @@ def test_bad_scenario_files(run_cli, tmp_path, fname, cmd):
 def test_missing_scenario_file(run_cli, tmp_path):
     missing = tmp_path / "nope.yaml"
     _one_line_error(run_cli("optimal", "--scenario", missing), str(missing))
+
+
+@pytest.mark.parametrize("arg, needle", [("", "empty; give"), ("/dev/null", "is empty")])
+def test_an_empty_scenario_argument_or_file_says_so(run_cli, arg, needle):
+    # A walkthrough's: '' was called a directory and /dev/null "no such file"
+    if arg and not os.path.exists(arg):
+        pytest.skip(f"no {arg} here")
+    _one_line_error(run_cli("optimal", "--scenario", arg), needle)
+
+
+def test_a_scenario_from_a_pipe_is_read(run_cli, tmp_path):
+    """`--scenario <(...)` names a pipe, not a regular file: it is read like one."""
+    if not hasattr(os, "mkfifo"):
+        pytest.skip("no named pipes here")
+    fifo = tmp_path / "scenario.fifo"
+    os.mkfifo(fifo)
+    import threading
+
+    def feed():
+        with open(fifo, "w") as f:
+            f.write("horizon: 5\nusers: {count: 2}\n")
+    t = threading.Thread(target=feed)
+    t.start()
+    proc = run_cli("optimal", "--scenario", fifo)
+    t.join(timeout=30)
+    assert proc.returncode == 0, proc.stderr
 
 
 @pytest.mark.parametrize("episodes", ["0", "-4", "2.5", "ten", ""])

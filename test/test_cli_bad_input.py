@@ -17,6 +17,7 @@
 Every case runs the real program in a subprocess, on real files (an MCAP run written by
 the package's own bag writer, a real checkpoint-shaped file, real directories).
 """
+import os
 import subprocess
 import sys
 from dataclasses import replace
@@ -41,7 +42,13 @@ def files(tmp_path_factory):
     (root / "empty.yaml").write_text("\n")
     (root / "a_dir").mkdir()
     (root / "BROKEN.safetensors").write_bytes(b"\xff" * 64)
-    return {"RUN": run, "JSONRUN": json_run, "FILE": root / "a_file", "DIR": root / "a_dir",
+    base = (config_dir() / "train_paper.yaml").read_text()
+    for name, line in (("SEEDNEG", "seed: -1"), ("SEEDFLOAT", "seed: 1.5"), ("SEEDSTR", "seed: abc"),
+                       ("SEEDHUGE", "seed: 99999999999999999999999"),
+                       ("THREADS", "torch_threads: 100000")):
+        (root / f"{name}.yaml").write_text(base + "\n" + line + "\n")
+    extra = {n: root / f"{n}.yaml" for n in ("SEEDNEG", "SEEDFLOAT", "SEEDSTR", "SEEDHUGE", "THREADS")}
+    return {**extra, "RUN": run, "JSONRUN": json_run, "FILE": root / "a_file", "DIR": root / "a_dir",
             "BROKEN": root / "BROKEN.safetensors", "EMPTY": root / "empty.yaml", "CONFIG": config_dir() / "train_default.yaml"}
 
 
@@ -112,6 +119,25 @@ CASES = [
      ["uav-rl replay: error:", "--bogus"]),
     ("json-channel", CLI + ["replay", "JSONRUN", "--no-optimal"],
      ["uav-rl replay: error:", "json.mcap", "/uav/", "'json'"]),
+    # a walkthrough's: a config's seed was never checked (tracebacks from numpy and torch),
+    # nor a huge --seed, nor torch_threads beyond any machine
+    *[(f"train-config-{n.lower()}", CLI + ["train", "--config", n, "--out", "DIR/t"],
+       ["uav-rl train: error:", "'seed'", "[0, 4294967295]"])
+      for n in ("SEEDNEG", "SEEDFLOAT", "SEEDSTR", "SEEDHUGE")],
+    ("train-huge-seed", CLI + ["train", "--config", "CONFIG", "--out", "DIR/t", "--seed",
+                               "99999999999999999999999"],
+     ["uav-rl train: error:", "--seed", "<= 4294967295"]),
+    ("train-config-threads", CLI + ["train", "--config", "THREADS", "--out", "DIR/t"],
+     ["uav-rl train: error:", "'torch_threads'", "<= 1024"]),
+    # a walkthrough's, as root: permission bits let /proc pass, and the work then failed
+    # with a traceback; a probe file says what can really be written
+    *([("train-out-in-proc", CLI + ["train", "--config", "CONFIG", "--out", "/proc/self"],
+        ["uav-rl train: error:", "'/proc/self'", "cannot write"]),
+       ("demo-out-in-proc", CLI + ["demo", "--out", "/proc/uav-rl-demo"],
+        ["uav-rl demo: error:", "'/proc/uav-rl-demo'", "cannot write in '/proc'"]),
+       ("plot-in-proc", CLI + ["replay", "RUN", "--no-optimal", "--plot", "/proc/x.png"],
+        ["uav-rl replay: error:", "'/proc/x.png'", "cannot write"])]
+      if os.path.isdir("/proc/self") else []),
 ]
 
 

@@ -505,3 +505,21 @@ def test_a_budget_that_is_not_a_multiple_of_num_envs_is_announced_as_flown(tmp_p
     assert t.notices == ["episodes 20 is flown as 32: num_envs 16 episodes at a time"]
     assert t.train()["episodes"] == 32
     assert not Trainer(TrainConfig(**TINY), tmp_path / "b", show_progress=False).notices
+
+
+def test_torch_threads_beyond_the_cores_are_capped_and_the_trainer_says_so(tmp_path):
+    """A walkthrough's: torch_threads 64 on 2 cores made a 9 s run take 81 s."""
+    from uav_rl_ros.learner.config import usable_threads
+    from uav_rl_ros.learner.train import Trainer
+    from uav_rl_ros.scenarios import config_dir
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert usable_threads(1) == 1
+    assert usable_threads(1000) == cores
+    cfg = TrainConfig.from_yaml(config_dir() / "train_paper.yaml")
+    before = torch.get_num_threads()
+    try:
+        t = Trainer(replace(cfg, torch_threads=cores + 7, episodes=1), tmp_path / "run")
+        assert torch.get_num_threads() == cores
+    finally:
+        torch.set_num_threads(before)
+    assert any(f"torch_threads {cores + 7}" in m and f"{cores} threads" in m for m in t.notices)

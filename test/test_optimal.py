@@ -395,3 +395,28 @@ def test_eval_says_when_a_yardstick_is_the_path_loss_sca_alone(tmp_path, monkeyp
     paper = replace(static, channel=replace(static.channel, shadowing_model="none",
                                             shadowing_std_db=0.0))
     assert not ev.path_loss_only(paper, np.zeros((9, 3, 2)), None)
+
+
+def test_optimal_says_when_its_trajectory_is_the_path_loss_sca_alone(tmp_path, monkeypatch, capsys):
+    """A walkthrough's: `uav-rl optimal` called that J "on the episode's true channel" and
+    said nothing of its being the path-loss SCA's path, as eval now does."""
+    import json
+
+    import yaml
+
+    from uav_rl_ros import cli
+    from uav_rl_ros import evaluate as ev
+
+    monkeypatch.setenv("UAV_RL_CACHE", str(tmp_path / "cache"))
+    data = {"horizon": 8, "users": {"count": 3, "region": [[70, 90], [30, 50]]},
+            "channel": {"shadowing": {"model": "correlated", "std_db": 8, "decorrelation_m": 20}},
+            "mobility": {"model": "random_waypoint", "speed": 1.0, "pause": 0}}
+    path = tmp_path / "moving.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert cli.main(["optimal", "--scenario", str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["path_loss_only"] is False
+    monkeypatch.setattr(ev, "GRID_BUDGET", 1.0)
+    assert cli.main(["optimal", "--scenario", str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["path_loss_only"] is True
+    assert cli.main(["optimal", "--scenario", str(path)]) == 0
+    assert "SCA's on path loss only" in capsys.readouterr().out

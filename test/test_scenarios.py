@@ -131,7 +131,7 @@ BAD = [
      "users.region", "cannot be combined"),
     ("malformed YAML", "start: [1, 2\nhorizon: 3\n", "cannot be parsed", "line 2"),
     ("not a mapping", "- 1\n- 2\n", "top level must be a mapping", ""),
-    ("empty file", "", "top level must be a mapping", ""),
+    ("empty file", "", "is empty", ""),
 ]
 
 

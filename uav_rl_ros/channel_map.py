@@ -59,7 +59,10 @@ def _channel_title(ch: ChannelParams) -> str:
 
 def rss_map_figure(path, scenario: str | Scenario = "heterogeneous", seed: int = 1,
                    channel_params: dict | None = None, step_m: float = 1.0) -> Path:
-    """Two panels of one seeded episode: path loss only, and the episode's large-scale channel."""
+    """Two panels of one seeded episode: path loss only, and the episode's large-scale channel.
+
+    One panel where that channel is path loss only.
+    """
     from .plots import _save, plt
 
     base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -69,8 +72,11 @@ def rss_map_figure(path, scenario: str | Scenario = "heterogeneous", seed: int =
     plain = replace(scn, channel=ChannelParams(altitude=scn.channel.altitude,
                                                path_loss_exponent=scn.channel.path_loss_exponent,
                                                ref_gain_db=scn.channel.ref_gain_db))
-    maps = [total_power_map(plain, users, step_m=step_m),
-            total_power_map(scn, users, step_m=step_m)]
+    ch = scn.channel
+    # Nothing on the map beyond path loss: one panel, not the same one twice.
+    maps = ([total_power_map(scn, users, step_m=step_m)] if ch.is_paper_large_scale else
+            [total_power_map(plain, users, step_m=step_m),
+             total_power_map(scn, users, step_m=step_m)])
     lo = min(m[2].min() for m in maps)
     hi = max(m[2].max() for m in maps)
     (x0, x1), (y0, y1) = scn.area
@@ -78,15 +84,19 @@ def rss_map_figure(path, scenario: str | Scenario = "heterogeneous", seed: int =
     # A long, thin area drawn to scale side by side is two slivers: stack the panels, and
     # beyond 8:1 (or 1:8) stretch the short side (said on its axis).
     stretched = not 1 / 8 <= wide <= 8
+    n = len(maps)
     if wide > 2:
-        tall = 6.4 if stretched else 1.2 + 2 * (0.45 + 8.5 / wide)    # panels of 8.5 in
-        fig, axes = plt.subplots(2, 1, figsize=(10.5, tall), dpi=110, sharex=True,
-                                 layout="constrained")
+        tall = 6.4 if stretched else 1.2 + n * (0.45 + 8.5 / wide)    # panels of 8.5 in
+        fig, axes = plt.subplots(n, 1, figsize=(10.5, tall / (2 if stretched and n == 1 else 1)),
+                                 dpi=110, sharex=True, layout="constrained", squeeze=False)
     else:
-        fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.8), dpi=110, sharey=True,
-                                 layout="constrained")
-    ch = scn.channel
-    titles = ["path loss only (the paper)", _channel_title(ch)]
+        fig, axes = plt.subplots(1, n, figsize=(10.5 if n == 2 else 6.0, 4.8), dpi=110,
+                                 sharey=True, layout="constrained", squeeze=False)
+    axes = list(axes.ravel())
+    iid = (f"\n(its {ch.shadowing_std_db:g} dB i.i.d. shadowing is per slot, not on the map)"
+           if ch.shadowing_std_db > 0 else "")
+    titles = ([f"path loss only: the episode's large-scale channel{iid}"] if n == 1
+              else ["path loss only (the paper)", _channel_title(ch)])
     for ax, (xs, ys, db), title in zip(axes, maps, titles):
         im = ax.pcolormesh(xs, ys, db, shading="auto", cmap="viridis", vmin=lo, vmax=hi)
         w = users.tracks[0, 0]

@@ -34,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -163,11 +164,7 @@ def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray,
     if cache is not None:
         path = cache / f"{_truth_key(scenario, tracks, powers, start)}.npz"
         if path.is_file():
-            try:
-                with np.load(path) as z:
-                    objective, traj = float(z["objective"]), z["trajectory"]
-            except (OSError, ValueError, KeyError):
-                pass  # a damaged cache entry is recomputed
+            objective, traj = _read_entry(path, scenario.horizon)
     if traj is None:
         static = bool(np.all(tracks == tracks[:1]))
         ch = scenario.channel
@@ -185,7 +182,8 @@ def optimal_episode(scenario: Scenario, tracks: np.ndarray, powers: np.ndarray,
                 pass
     if not scenario.channel.is_paper_large_scale:
         objective = large_scale_return(traj, tracks, powers, scenario.channel, draw)
-        objective, traj = _cached(path, _channel_key(scenario, draw), lambda: max(
+        key = _channel_key(scenario, draw)
+        objective, traj = _cached(path, key, scenario.horizon, lambda: max(
             [(objective, traj)] + [c for c in (
                 _best_hover(scenario, tracks, powers, start, draw),
                 _grid_path(scenario, tracks, powers, start, draw)) if c],
@@ -204,16 +202,34 @@ def _channel_key(scenario: Scenario, draw) -> str:
     return h.hexdigest()[:16]
 
 
-def _cached(path: Path | None, key: str, compute):
+def _read_entry(path: Path, horizon: int):
+    """(J, trajectory) of a cache entry, or (None, None) where it is damaged: recomputed then.
+
+    Damaged means anything a killed writer, a full disk or a stray edit can leave: an
+    empty or cut file (EOFError, BadZipFile), a missing array, a J that is not finite, a
+    trajectory of the wrong shape.
+    """
+    try:
+        with np.load(path) as z:
+            objective, traj = float(z["objective"]), np.asarray(z["trajectory"], float)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None, None
+    rows = traj.shape[0] if traj.ndim == 2 else -1
+    if (not np.isfinite(objective) or traj.ndim != 2 or traj.shape[1] != 2
+            or not np.all(np.isfinite(traj)) or rows != horizon + 1):
+        return None, None
+    return objective, traj
+
+
+def _cached(path: Path | None, key: str, horizon: int, compute):
     """(J, trajectory) from the cache entry `path` + key, else computed and stored."""
     if path is None:
         return compute()
     path = path.with_name(f"{path.stem}-{key}.npz")
-    try:
-        with np.load(path) as z:
-            return float(z["objective"]), z["trajectory"]
-    except (OSError, ValueError, KeyError):
-        pass
+    if path.is_file():
+        objective, traj = _read_entry(path, horizon)
+        if traj is not None:
+            return objective, traj
     objective, traj = compute()
     try:
         tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")

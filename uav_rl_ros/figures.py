@@ -182,7 +182,8 @@ def _run(args) -> int:
     for scn, js in summary.items():
         opt = js["optimal"]
         label = {"dpg": flown[scn]} if scn in flown else {}
-        print(f"{scn:14s} " + "  ".join(f"{label.get(k, k)} J={v:.4f} ({v / opt:.3f})"
+        # Significant digits, not places: a far map's J of 3e-5 is not 0.0000.
+        print(f"{scn:14s} " + "  ".join(f"{label.get(k, k)} J={v:.5g} ({v / opt:.3f})"
                                         for k, v in js.items()))
     print(f"figures in {out}/")
     return 0

@@ -51,6 +51,12 @@ optimum's arithmetic degenerates (an area of 1e200 m, a step of 1e300 m)."""
 MAX_POWER_DB = 300.0
 MAX_POWER_W = 1e30
 """User powers: +-300 dB (a range) or at most 1e30 W, as the link-budget fields (dB +-300)."""
+MIN_STEP_FRACTION = 1e-6
+"""max_step below this fraction of the area's longer side is refused: the SCA's surrogate
+problem turns unbounded in cvxpy from ~3e-8 (a 3 um step on 100 m); 1e-7 still solves."""
+MAX_SEED = 2**32 - 1
+"""Largest seed taken (the CLI's --seed, a training config's seed): numpy takes any, but
+torch's generator overflows past 2^64, and seeds are offset per episode and per worker."""
 FADING = ("none", "rayleigh", "rician")
 
 
@@ -139,6 +145,9 @@ def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
     if isinstance(name_or_path, dict):
         return scenario_from_dict(name_or_path)
     s = str(name_or_path)
+    if not s.strip():
+        raise ScenarioError(f"scenario {s!r}: empty; give a YAML/JSON scenario file or a "
+                            f"built-in name ({', '.join(BUILTIN)})")
     if s in BUILTIN:
         path = config_dir() / f"scenario_{s}.yaml"
     else:
@@ -146,7 +155,8 @@ def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
         if path.is_dir():
             raise ScenarioError(f"scenario {s!r}: is a directory; give a YAML/JSON scenario "
                                 f"file or a built-in name ({', '.join(BUILTIN)})")
-        if not path.is_file():
+        # exists(), not is_file(): a pipe (--scenario <(...)) is a file to read too
+        if not path.exists():
             raise ScenarioError(f"scenario {s!r}: no such built-in ({', '.join(BUILTIN)}) or file")
     try:
         text = path.read_text()
@@ -154,6 +164,9 @@ def load_scenario(name_or_path: str | os.PathLike | dict) -> Scenario:
     except (OSError, UnicodeDecodeError, yaml.YAMLError, ValueError, RecursionError) as e:
         raise ScenarioError(f"scenario file {str(path)!r}: cannot be parsed: "
                             f"{parse_problem(e)}") from None
+    if not text.strip():
+        raise ScenarioError(f"scenario file {str(path)!r}: is empty (start from a built-in "
+                            f"one: config/scenario_heterogeneous.yaml)")
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario file {str(path)!r}: top level must be a mapping")
     data.setdefault("name", path.stem.replace("scenario_", ""))
@@ -282,6 +295,13 @@ def scenario_from_dict(data: dict) -> Scenario:
             kw[key] = _num(data[key], key, lo=lo, integer=integer, lo_open=lo_open,
                            hi={"max_step": MAX_COORD_M, "window": MAX_WINDOW,
                                "horizon": MAX_HORIZON}.get(key))
+    if "max_step" in kw or "area" in kw:
+        side = max(hi - lo for lo, hi in area)
+        step = kw.get("max_step", d.max_step)
+        if step < MIN_STEP_FRACTION * side:
+            raise ScenarioError(f"scenario field 'max_step': {step!r} m is below "
+                                f"{MIN_STEP_FRACTION:g} of the area's side ({side:g} m): the "
+                                f"optimum's solver cannot resolve so small a move")
     if "bounds" in data:
         if not isinstance(data["bounds"], bool):
             raise ScenarioError(f"scenario field 'bounds': expected true/false, "

@@ -25,11 +25,12 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import tempfile
 from dataclasses import dataclass
 from typing import Callable
 
 from ..policy_registry import POLICIES, PolicySpecError, check_policy_spec, file_problem
-from ..scenarios import BUILTIN, Scenario, ScenarioError, load_scenario
+from ..scenarios import BUILTIN, MAX_SEED, Scenario, ScenarioError, load_scenario
 
 
 class CliError(Exception):
@@ -55,7 +56,7 @@ class Subcommand:
 
 # ---------------------------------------------------------------------------- argument types
 
-def _int_at_least(low: int, what: str):
+def _int_at_least(low: int, what: str, high: int | None = None):
     def parse(text: str) -> int:
         try:
             v = int(text)
@@ -63,14 +64,16 @@ def _int_at_least(low: int, what: str):
             raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
         if v < low:
             raise argparse.ArgumentTypeError(f"must be >= {low}, got {text!r}")
+        if high is not None and v > high:
+            raise argparse.ArgumentTypeError(f"must be <= {high}, got {text!r}")
         return v
     return parse
 
 
 positive_int = _int_at_least(1, "a positive integer")
 """argparse type: an integer >= 1."""
-seed_int = _int_at_least(0, "an integer >= 0")
-"""argparse type: a seed, an integer >= 0 (what numpy's generators accept)."""
+seed_int = _int_at_least(0, "an integer >= 0", MAX_SEED)
+"""argparse type: a seed, an integer in [0, MAX_SEED]."""
 
 
 def positive_float(text: str) -> float:
@@ -93,22 +96,34 @@ def existing_file(text: str) -> str:
 
 
 def unwritable(path: str) -> str | None:
-    """Say why no file or folder could be created at ``path``, or None.
+    """Say why no file or folder could be written at ``path``, or None.
 
-    Its nearest existing ancestor is a file, or not writable. Checked before the work.
+    Its nearest existing ancestor is a file, or nothing can be created in it (tried with a
+    probe file, removed at once: permission bits say nothing for root, nor for /proc or a
+    read-only mount). An existing file must open for appending; an existing folder must
+    take a file. Checked before the work.
     """
     here = os.path.abspath(path)
+    if os.path.isfile(here):
+        try:
+            with open(here, "ab"):
+                pass
+        except OSError as e:
+            return f"cannot write {here!r} ({e.strerror or e})"
+        return None
     while not os.path.exists(here):
         up = os.path.dirname(here)
         if up == here:
             return None
         here = up
-    if here == os.path.abspath(path):
-        return None
     if not os.path.isdir(here):
         return f"{here!r} is a file, not a folder"
-    if not os.access(here, os.W_OK):
-        return f"cannot write in {here!r}"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".uav-rl-probe-", dir=here)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        return f"cannot write in {here!r} ({e.strerror or e})"
     return None
 
 

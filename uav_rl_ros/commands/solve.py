@@ -45,7 +45,7 @@ def _hover_slot(traj: np.ndarray, tol_m: float = 1e-3) -> int:
 
 
 def _run_optimal(args: argparse.Namespace) -> int:
-    from ..evaluate import eval_users, optimal_episode
+    from ..evaluate import eval_users, optimal_episode, path_loss_only
     from ..optimal import OptimalSolveError, solve_optimal
 
     scn: Scenario = args.scenario
@@ -60,6 +60,7 @@ def _run_optimal(args: argparse.Namespace) -> int:
     except OptimalSolveError as e:
         raise _solve_error(e) from None
     objective, traj, source = float(res.objective), res.trajectory, "sca"
+    sca_only = False
     if not ch.is_paper_large_scale:
         # The SCA sees path loss only; the yardstick is scored on the episode's true channel,
         # and there it may be the best hover point of the true map instead: print the
@@ -69,11 +70,15 @@ def _run_optimal(args: argparse.Namespace) -> int:
         objective, traj = float(objective), np.asarray(traj, float)
         if not np.allclose(traj, res.trajectory):
             source = "best_hover"
+        sca_only = path_loss_only(scn, tracks, draw)
     hover = traj[-1]
     out = {
         "scenario": scn.name, "seed": args.seed, "objective": objective,
         "start": [float(v) for v in start],
         "trajectory_source": source,
+        # The candidates with full knowledge of the map were beyond evaluate.GRID_BUDGET: J is
+        # the path-loss SCA's trajectory on the true channel, which a policy may beat.
+        "path_loss_only": sca_only,
         "iterations": int(res.iterations), "status": str(res.status),
         "solve_time_s": float(res.solve_time_s),
         "hover_point": [float(hover[0]), float(hover[1])],
@@ -93,6 +98,10 @@ def _run_optimal(args: argparse.Namespace) -> int:
     print(f"  J           {objective:.6g} bit/s/Hz summed over {scn.horizon} slots"
           + ("" if ch.is_paper_large_scale
              else " (on the episode's true channel; see docs/channels.md)"))
+    if sca_only:
+        print("  note        the trajectory is the SCA's on path loss only: with users moving "
+              "over this map, the candidates with full knowledge of it are beyond "
+              "evaluate.GRID_BUDGET, so a policy may score above this J; docs/channels.md")
     if source == "best_hover":
         print("  trajectory  the best hover point of the true map, flown straight to (it beats "
               "the path-loss SCA's trajectory on this channel)")

@@ -25,7 +25,7 @@ import torch
 from ..baselines import Policy
 from ..features import DifferenceWindow, state_dim
 from .checkpoint import CheckpointError, checkpoint_config, load_into, read_checkpoint
-from .config import TrainConfig
+from .config import TrainConfig, usable_threads
 from .dpg import DPGAgent
 from .networks import to_move
 
@@ -130,6 +130,6 @@ def load_dpg_policy(path: str | None, scenario, seed: int | None = None,
         raise CheckpointError(f"checkpoint {str(p)!r}: trained for state size {agent.state_dim}, "
                               f"scenario {scenario.name!r} gives {need} "
                               f"(K = {scenario.num_users})")
-    torch.set_num_threads(max(1, cfg.torch_threads))
+    torch.set_num_threads(usable_threads(cfg.torch_threads))
     return DpgPolicy(agent, scenario.horizon, scenario.max_step, seed, noise_std,
                      start=scenario.start, area=scenario.area)

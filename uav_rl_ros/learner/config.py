@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -23,11 +24,26 @@ import yaml
 
 from ..features import STATES, state_dim
 from ..loaders import load_yaml, parse_problem, too_big
-from ..scenarios import MAX_WINDOW, Scenario
+from ..scenarios import MAX_SEED, MAX_WINDOW, Scenario
 
 
 MAX_WIDTH = 4096
 """Widest layer a configuration may ask for."""
+
+MAX_THREADS = 1024
+"""Most torch_threads a config may ask for; beyond the machine's cores they only slow it."""
+
+
+def usable_threads(asked: int) -> int:
+    """Return the torch threads for a config's torch_threads: at most this process's cores.
+
+    More only slow it: 64 threads on 2 cores made a 9 s run take 81 s.
+    """
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    return max(1, min(int(asked), cores))
 
 
 class ConfigError(ValueError):
@@ -194,12 +210,17 @@ class TrainConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 bad(name, "must be an integer >= 1")
+        if self.torch_threads > MAX_THREADS:
+            bad("torch_threads", f"must be <= {MAX_THREADS}")
         if self.buffer_size < self.batch_size:
             bad("buffer_size", f"must be at least batch_size ({self.batch_size}): a batch would "
                                "draw the same few transitions many times over")
         for name in ("random_warmup", "residual_dither", "twin_critic"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, "must be true or false")
+        if (isinstance(self.seed, bool) or not isinstance(self.seed, int)
+                or not 0 <= self.seed <= MAX_SEED):
+            bad("seed", f"must be an integer in [0, {MAX_SEED}] (as --seed)")
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) \
                 or self.episodes < 1:
             bad("episodes", "must be an integer >= 1 (as --episodes)")

@@ -38,7 +38,7 @@ from .agent import DpgPolicy, build_state
 from .buffer import ReplayBuffer
 from .checkpoint import (CheckpointError, atomic_write, checkpoint_config, load_into,
                          read_checkpoint, save_checkpoint)
-from .config import ConfigError, TrainConfig
+from .config import ConfigError, TrainConfig, usable_threads
 from .dpg import DPGAgent, learning_reward
 from .family import draw_family_scenario
 from .networks import to_move
@@ -76,12 +76,16 @@ class Trainer:
         self.out = Path(out_dir)
         self.log = log
         self.show_progress = show_progress
-        torch.set_num_threads(max(1, cfg.torch_threads))
+        threads = usable_threads(cfg.torch_threads)
+        torch.set_num_threads(threads)
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
         self.scenarios = [load_scenario(s) for s in cfg.train_scenarios]
         self.notices: list[str] = []
         """What the caller should tell the user before training (a scenario's K overridden)."""
+        if threads < cfg.torch_threads:
+            self.notices.append(f"torch_threads {cfg.torch_threads}: this machine lets the run "
+                                f"use {threads} cores, so {threads} threads")
         k_max = self._check_num_users()
         self.state_dim = state_dim(cfg.state, cfg.window, k_max)
         self.agent = DPGAgent(cfg, self.state_dim)

@@ -139,13 +139,14 @@ class PolicyFactory:
 
         from ..features import state_dim
         from ..learner.agent import DpgPolicy
+        from ..learner.config import usable_threads
 
         cfg = self.agent.cfg
         need = state_dim(cfg.state, cfg.window, num_users)
         if need != self.agent.state_dim:
             raise PolicyError(f'checkpoint {self.checkpoint!r}: trained for state size '
                               f'{self.agent.state_dim}, K = {num_users} users give {need}')
-        torch.set_num_threads(max(1, cfg.torch_threads))
+        torch.set_num_threads(usable_threads(cfg.torch_threads))
         seed = policy_seed(self.seed) if self.noise_std > 0 else None
         return DpgPolicy(self.agent, int(horizon), float(max_step), seed, self.noise_std,
                          start=self.start, area=self.area)
