@@ -70,6 +70,9 @@ def test_every_parameter_is_described_and_documented(node):
     ("sim_node", ["-p", "frame_id:=/map"], ["'frame_id' = '/map'", "leading '/'"]),
     ("policy_node", ["-p", "checkpoint:=/nonexistent"], ["'checkpoint'", "/nonexistent"]),
     ("policy_node", ["-p", "policy:=oracle"], ["'oracle'", "truth"]),
+    # a walkthrough's: uav-rl's dpg:PATH spelling got the list of policies, not the way
+    ("policy_node", ["-p", "policy:=dpg:/x.safetensors"],
+     ["'dpg:/x.safetensors'", "-p policy:=dpg -p checkpoint:=/x.safetensors"]),
     ("policy_node", ["-p", "exploration_noise:=-0.1"], ["'exploration_noise'"]),
     ("policy_node", ["-p", "area:=[0.0, 100.0, 50.0]"], ["'area'"]),
     ("policy_node", ["-p", "area:=[0.0, 0.0, 0.0, 0.0]"], ["'area'", "xmin < xmax"]),

@@ -61,6 +61,10 @@ def check_parameters(v: dict):
     if v['policy'] not in POLICIES:
         why = (' (it needs the hidden truth, which policy_node never sees)'
                if v['policy'] in ('oracle', 'optimal') else '')
+        if v['policy'].startswith('dpg:'):
+            # uav-rl's dpg:PATH spelling: the node takes the file as its own parameter
+            why = (f" (a learned policy's file goes in its own parameter: -p policy:=dpg "
+                   f"-p checkpoint:={v['policy'][4:]})")
         return (f"parameter 'policy' = {v['policy']!r}: use one of "
                 f"{', '.join(POLICIES)}{why}")
     if v['checkpoint'] and v['policy'] != 'dpg':
