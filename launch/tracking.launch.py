@@ -74,10 +74,16 @@ def read_params_file(argument, path):
 
 def _parameters(name, namespace, context):
     argument = f'{name}_params'
-    data = read_params_file(argument, LaunchConfiguration(argument).perform(context))
+    path = LaunchConfiguration(argument).perform(context)
+    data = read_params_file(argument, path)
     fqn = f'/{namespace.strip("/")}/{name}' if namespace.strip('/') else f'/{name}'
     # its full name and its bare name: a /sim_node: file still applies under namespace:=/uav2
-    return [params_for_node(data, fqn, f'/{name}')]
+    try:
+        return [params_for_node(data, fqn, f'/{name}')]
+    except ValueError as e:
+        # which argument and file, as for a file that cannot be read (a training config
+        # given as a params file said only "'name' is neither a node name ...")
+        raise BadParamsFile(f'{argument}:={path}: {e}') from None
 
 
 class BadLaunchArgument(RuntimeError):

@@ -223,6 +223,19 @@ def test_malformed_samples_are_refused_with_a_warning(ckpts, data, offset):
     assert core.last_key is None
 
 
+@pytest.mark.parametrize("z", [1e308, 2e7, -0.5])
+def test_a_flown_move_no_uav_could_make_is_refused_with_a_warning_naming_it(ckpts, z):
+    """Found on the real Jazzy: /uav/rss [0, 6, 1e308, 0.5, ...] was taken as flown, the
+    dead-reckoned position went inf, and the warning blamed the policy's move."""
+    core, log = _core("dpg", ckpts[0])
+    assert core.on_rss([0.0, 0.0, 0.0, 0.0, -60.0, -61.0], 4) is not None
+    assert core.on_rss([0.0, 1.0, z, 0.5, -60.0, -61.0], 4) is None
+    assert log.keys() == ["rss_move"], log.keys()
+    assert repr(z) in log.warnings[-1][1] and "1e+07" in log.warnings[-1][1]
+    m = core.on_rss([0.0, 2.0, 2.0, 0.5, -60.0, -61.0], 4)       # the next real slot flies
+    assert m is not None and math.isfinite(m.z) and math.isfinite(m.theta) and m.slot == 2
+
+
 def test_no_move_after_the_horizon_and_event_sets_t_and_v(ckpts):
     rows = _samples()
     core, log = _core("es")

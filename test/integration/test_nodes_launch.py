@@ -218,6 +218,17 @@ def test_a_params_file_that_is_not_parameters_is_refused(tmp_path):
     empty.write_text("")
     assert module.read_params_file("sim_node_params", str(empty)) == {}
 
+    # Found on the real Jazzy: a training config given as a params file said only "'name' is
+    # neither a node name nor ros__parameters", without the argument or the file.
+    from launch import LaunchContext
+    config = tmp_path / "train.yaml"
+    config.write_text("name: default\nepisodes: 10\n")
+    context = LaunchContext()
+    context.launch_configurations["policy_node_params"] = str(config)
+    with pytest.raises(module.BadParamsFile, match="neither a node name") as e:
+        module._parameters("policy_node", "", context)
+    assert str(e.value).startswith(f"policy_node_params:={config}: ")
+
 
 def _sourced_workspace():
     import shutil

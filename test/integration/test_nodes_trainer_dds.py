@@ -174,6 +174,10 @@ def test_trainer_node_prefills_replay_from_recorded_runs(tmp_path):
         trainer.wait_line(rf"replay buffer: 18 transitions from {tmp_path / 'logs'}")
         trainer.wait_line("replay 18 transitions")
         assert trainer.stop() == 0 and "Traceback" not in trainer.stderr
+        # A walkthrough's: nothing live heard, nothing written, and no word of it
+        assert "no live transitions since the last checkpoint: nothing written to " \
+               f"{tmp_path / 'run'}" in trainer.stderr, trainer.stderr
+        assert not (tmp_path / "run" / "checkpoint.safetensors").exists()
     finally:
         trainer.kill()
 

@@ -118,9 +118,10 @@ def parse_rss(data, data_offset: int = RSS_OFFSET) -> RssSample:
     move = None
     if data_offset == RSS_MOVE_OFFSET:
         z, theta = float(values[2]), float(values[3])
-        if not (math.isfinite(z) and math.isfinite(theta) and z >= 0):
-            raise BadMessage(f'/uav/rss move ({z!r}, {theta!r}) is not a finite step >= 0 '
-                             'and heading', 'move')
+        # A step beyond MAX_AREA_M is no move (1e308 made the dead-reckoned position inf)
+        if not (math.isfinite(z) and math.isfinite(theta) and 0 <= z <= MAX_AREA_M):
+            raise BadMessage(f'/uav/rss move ({z!r}, {theta!r}) is not a step in '
+                             f'[0, {MAX_AREA_M:g}] m and a finite heading', 'move')
         move = (z, theta)
     return RssSample(_stamp(values[0], 'episode'), _stamp(values[1], 'slot'),
                      values[data_offset:].copy(), move)

@@ -230,6 +230,11 @@ class TrainerNode:
                                  'before the stop')
             if self.core.unsaved > 0:
                 self.save(announce=False)
+            else:
+                # A walkthrough's: an empty out_dir after a run that heard nothing live,
+                # and not a word of why.
+                self.logger.info(f'no live transitions since the last checkpoint: nothing '
+                                 f'written to {self.core.out}')
         finally:
             self.node.shutdown()
 
