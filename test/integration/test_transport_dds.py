@@ -82,11 +82,11 @@ PINGER = textwrap.dedent('''
     F64MA = tp.msg('std_msgs/msg/Float64MultiArray')
     Layout = tp.msg('std_msgs/msg/MultiArrayLayout')
     Dim = tp.msg('std_msgs/msg/MultiArrayDimension')
-    replies = []
+    replies = {}
     pub = node.create_publisher('std_msgs/msg/Float64MultiArray', 'rss', tp.RELIABLE)
     sub = node.create_subscription(
         'geometry_msgs/msg/Twist', 'cmd',
-        lambda m: replies.append((m.linear.x, m.angular.z)), tp.RELIABLE)
+        lambda m: replies.setdefault(int(m.angular.z), (m.linear.x, m.angular.z)), tp.RELIABLE)
     deadline = time.monotonic() + 20
     while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
         node.spin_once(0.05)
@@ -94,13 +94,20 @@ PINGER = textwrap.dedent('''
     sent = []
     for slot in range(25):
         rss = [-90.0 + slot, -80.5, -70.25 * (slot % 3)]
-        pub.publish(F64MA(layout=Layout(dim=[Dim(label='users', size=3, stride=3)], data_offset=2),
-                          data=[0.0, float(slot)] + rss))
+        msg = F64MA(layout=Layout(dim=[Dim(label='users', size=3, stride=3)], data_offset=2),
+                    data=[0.0, float(slot)] + rss)
         sent.append((slot, rss))
-        while len(replies) <= slot:
-            node.spin_once(0.5)
-            assert time.monotonic() < deadline, f'no reply to slot {slot}'
-    print(json.dumps({'sent': sent, 'replies': replies}), flush=True)
+        # Seeing the match is not the far reader's being ready: on a loaded machine the
+        # first sample could go before it was (volatile), so a slot unanswered for 2 s is
+        # sent again; the replies are keyed by slot.
+        again = 0.0
+        while slot not in replies:
+            if time.monotonic() >= again:
+                pub.publish(msg)
+                again = time.monotonic() + 2.0
+            node.spin_once(0.1)
+            assert time.monotonic() < deadline + 20, f'no reply to slot {slot}'
+    print(json.dumps({'sent': sent, 'replies': [replies[k] for k in sorted(replies)]}), flush=True)
     node.shutdown()
 ''')
 
