@@ -260,3 +260,17 @@ def test_a_recorded_rss_beyond_any_receiver_ends_the_clean_prefix():
     assert got[0].shape == (4, 3) and got[1].shape == (3, 2)
     rss[4, 1] = np.nan
     assert episode_arrays(ep)[0].shape == (4, 3)
+
+
+def test_a_recorded_negative_reward_ends_the_clean_prefix():
+    """No sum rate is negative; stored under log_diff it would be a -270 reward."""
+    from types import SimpleNamespace
+    from uav_rl_ros.learner.logs import episode_arrays
+    reward = np.ones(5) * 0.1
+    reward[3] = -5.0                        # the reward of slot 4's transition
+    ep = SimpleNamespace(rss_db=np.full((6, 3), -90.0), moves=np.ones((5, 2)), reward=reward,
+                         slot=np.arange(6), start_event=None)
+    got = episode_arrays(ep)
+    assert got[0].shape == (4, 3) and got[2].tolist() == [0.1, 0.1, 0.1]
+    reward[3] = 0.0                         # zero is a rate (nothing heard above the noise)
+    assert episode_arrays(ep)[0].shape == (6, 3)

@@ -608,3 +608,24 @@ def test_a_first_rss_heard_mid_episode_names_its_own_missing_reward():
     m = core.on_rss(rss_data(8, 42, rows[0]))                      # re-published: fly
     assert m is not None and log.keys() == ["reward_missing"]
     assert "(8, 42) (R_42)" in log.warnings[0][1]
+
+
+def test_a_negative_reward_is_named_and_flown_as_not_heard():
+    """No sum rate is negative: es flies as it does when that reward never came, and says so."""
+    rows = _samples()
+    rewards = [0.010, 0.011, 0.012, -5.0, 0.014, 0.0152]
+    log = Log()
+    core, _ = _core("es", log=log)
+    ref, _ = _core("es")
+    got, want = [], []
+    for s in range(6):
+        core.on_reward(rewards[s])
+        got.append(core.on_rss(rss_data(0, s, rows[s])))
+        if rewards[s] >= 0:
+            ref.on_reward(rewards[s])
+        else:
+            ref.on_reward(float("nan"))
+        want.append(ref.on_rss(rss_data(0, s, rows[s])))
+    assert _zt(got) == _zt(want)
+    assert "reward_negative" in log.keys()
+    assert "-5.0" in dict(log.warnings)["reward_negative"]

@@ -249,6 +249,24 @@ def test_dropped_slot_drops_the_rest_of_the_episode_only(tmp_path):
     assert log.keys() == ["transition_drop"] and "jumped" in log.warnings[0][1]
 
 
+def test_a_negative_reward_drops_the_rest_of_its_episode_only(tmp_path):
+    """No sum rate is negative: stored under log_diff it would be a -270 reward."""
+    scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=6)
+    log = Log()
+    core = TrainerCore(_cfg(), tmp_path, resume=False, warn=log.warn)
+    heard, real = [], core.on_reward
+
+    def on_reward(r):
+        heard.append(r)
+        return real(-5.0 if len(heard) == 4 else r)     # R_3 of episode 0
+    core.on_reward = on_reward
+    _fly(SimCore(scn, 1, 2), core, _moves(12))
+    assert core.transitions == 2 + 6 and core.trainer.episodes == 1
+    assert log.keys() == ["transition_drop"]
+    assert "negative /uav/reward -5.0" in log.warnings[0][1]
+    assert (core.buffer.reward[:len(core.buffer)] > -50).all()
+
+
 def test_missing_move_nonfinite_and_duplicates(tmp_path):
     scn = dataclasses.replace(load_scenario("heterogeneous"), horizon=4)
     log = Log()

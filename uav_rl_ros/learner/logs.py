@@ -75,7 +75,9 @@ def episode_arrays(ep, max_step_default: float = 2.0):
         return None
     with np.errstate(invalid='ignore'):       # NaN compares False: not ok either way
         ok = np.isfinite(rss).all(axis=1) & (np.abs(rss) <= RSS_LIMIT_DBW).all(axis=1)
-    ok[1:] &= np.isfinite(moves).all(axis=1) & np.isfinite(reward) & (np.diff(ep.slot) == 1)
+    # A negative sum rate is not one (log_diff would store it as a -270 reward).
+    ok[1:] &= (np.isfinite(moves).all(axis=1) & np.isfinite(reward) & (reward >= 0)
+               & (np.diff(ep.slot) == 1))
     bad = np.flatnonzero(~ok)
     m = int(bad[0]) if bad.size else n
     if m < 2:

@@ -269,6 +269,12 @@ class PolicyCore:
         value = float(reward)
         if not math.isfinite(value):
             self.warn('reward_nonfinite', f'non-finite /uav/reward {value!r}')
+        elif value < 0:
+            # No sum rate is negative: taken as a reward not heard, as a NaN one is (plain es
+            # fitted log(1e-300) = -690 through it).
+            self.warn('reward_negative', f'negative /uav/reward {value!r}: a sum rate is >= 0; '
+                      f'taken as not heard')
+            value = math.nan
         if self._owed:
             # sim_node sends one reward per slot, in order, just before that slot's rss; on
             # another topic it can arrive after it. This one belongs to a slot already taken

@@ -274,6 +274,10 @@ class TrainerCore:
         if not math.isfinite(r):
             self._drop(f'non-finite /uav/reward {r!r}')
             return
+        if r < 0:
+            # No sum rate is negative; stored, log_diff would make it a -270 reward.
+            self._drop(f'negative /uav/reward {r!r} (a sum rate is >= 0)')
+            return
         self._rewards.append((self._heard - 1, r))
         if self._cur is not None and self._need_reward:
             self._assign(self._rewards.popleft()[1])
