@@ -55,7 +55,7 @@ def test_check_env_passes(state):
 
 
 def test_single_env_terminates_at_horizon_and_never_truncates():
-    env = UavTrackingEnv("anywhere", window=L)
+    env = UavTrackingEnv("anywhere", state="pooled", window=L)   # TIME_LEFT: pooled's layout
     obs, _ = env.reset(seed=3)
     assert obs[TIME_LEFT] == 1.0
     rng = np.random.default_rng(0)
@@ -372,3 +372,60 @@ def test_an_action_of_the_wrong_shape_is_refused_in_one_line():
         vec.step(np.array([[0.0, 0.0], [np.inf, 0.0], [0.0, 0.0]]))
     env.step(np.zeros(2))            # still flies after a refused action
     vec.step(np.zeros((3, 2)))
+
+
+@pytest.mark.parametrize("name", [None, "two-stage"], ids=["default", "two-stage"])
+def test_a_shipped_policy_flies_the_env_as_eval_flies_it(name):
+    """GymPolicy on the env's observations: the J eval reports for the same users and seed
+    (to float32 observations), one episode or a batch of them."""
+    from uav_rl_ros.env import GymPolicy
+    from uav_rl_ros.evaluate import eval_users, rollout
+    from uav_rl_ros.learner.agent import load_dpg_policy
+
+    policy = GymPolicy(name)
+    scn = load_scenario("heterogeneous")
+    want = rollout(load_dpg_policy(policy.path, scn, seed=0), scn, eval_users(scn, 1, 3), 3)
+    env = UavTrackingEnv("heterogeneous", **policy.env_kwargs)
+    obs, _ = env.reset(seed=3)
+    j, done = 0.0, False
+    while not done:
+        obs, r, done, _, _ = env.step(policy(obs))
+        j += r
+    assert j == pytest.approx(want.returns[0], rel=1e-7)
+    venv = UavTrackingVectorEnv(4, "heterogeneous", **policy.env_kwargs)
+    obs, _ = venv.reset(seed=3)
+    a = policy(obs)
+    assert a.shape == (4, 2) and np.isfinite(a).all() and (np.abs(a) <= 1).all()
+
+
+def test_a_policy_shown_the_wrong_state_says_how_to_make_the_env():
+    from uav_rl_ros.env import GymPolicy
+
+    policy = GymPolicy()
+    env = UavTrackingEnv("heterogeneous", state="robust", window=3)
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"window 4, 27 numbers .*env_kwargs"):
+        policy(obs)
+
+
+def test_reset_options_it_does_not_take_are_refused_by_name():
+    with pytest.raises(ValueError, match="reset options .*scenario.*takes none"):
+        UavTrackingEnv("heterogeneous").reset(seed=0, options={"scenario": "homogeneous"})
+    UavTrackingEnv("heterogeneous").reset(seed=0, options={})
+    vec = UavTrackingVectorEnv(2, "heterogeneous")
+    with pytest.raises(ValueError, match=r"reset options \['start'\]"):
+        vec.reset(seed=0, options={"start": (1, 1)})
+    vec.reset(seed=0, options={"reset_mask": np.ones(2, bool)})
+
+
+def test_the_readmes_python_snippet_runs(tmp_path):
+    """What a researcher pastes first: the README's gymnasium block, as written."""
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = readme.split("**From Python**", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    code = block + "assert env.observation_space.contains(obs) and reward > 0\nprint('ok')\n"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                       cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-1] == "ok"

@@ -29,6 +29,10 @@ observation: J is a finite-horizon return, so nothing should be bootstrapped pas
     envs = gym.make_vec("uav_rl_ros.env:uav_rl_ros/Tracking-v0", num_envs=256,
                         vectorization_mode="vector_entry_point")   # one numpy step for all 256
 
+The state is 'robust' (the shipped default's) unless `state=` says otherwise. A trained
+policy acts on these observations through `GymPolicy` (made with `**policy.env_kwargs`, so
+the env shows it the state and window it was trained on).
+
 (`module:id` makes gymnasium import this module, which registers the id; gymnasium 1.x
 loads no plugins by entry point.) `render_mode="rgb_array"` returns the demo's trajectory
 plot (the UAV so far, the users, the start) as an (H, W, 3) uint8 array; `"human"` shows
@@ -48,7 +52,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from .features import STATES, DifferenceWindow, state_dim
-from .learner.networks import to_move
+from .learner.networks import DISC_FULL, to_move
 from .scenarios import MAX_WINDOW, Scenario, draw_users, load_scenario
 from .sim import BatchedSim
 
@@ -186,7 +190,7 @@ class UavTrackingEnv(gym.Env):
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 4}
 
-    def __init__(self, scenario="heterogeneous", state: str = "pooled", window: int | None = None,
+    def __init__(self, scenario="heterogeneous", state: str = "robust", window: int | None = None,
                  rss_unit: str = "db", render_mode: str | None = None):
         self.core = _Core(scenario, 1, state, window, rss_unit, render_mode)
         self.render_mode = render_mode
@@ -194,6 +198,10 @@ class UavTrackingEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
 
     def reset(self, *, seed=None, options=None):
+        if options:
+            # Ignored silently, a scenario or a start passed here would look applied.
+            raise ValueError(f"reset options {options!r}: this env takes none (the scenario, "
+                             "start and channel are set when it is made)")
         super().reset(seed=seed)
         return self.core.reset(self.np_random)[0], {}
 
@@ -223,7 +231,7 @@ class UavTrackingVectorEnv(VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": RENDER_MODES,
                 "render_fps": 4}
 
-    def __init__(self, num_envs: int = 8, scenario="heterogeneous", state: str = "pooled",
+    def __init__(self, num_envs: int = 8, scenario="heterogeneous", state: str = "robust",
                  window: int | None = None, rss_unit: str = "db", render_mode: str | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP):
         try:
@@ -250,6 +258,10 @@ class UavTrackingVectorEnv(VectorEnv):
                 raise ValueError(f"seed {seed!r}: the batched env takes one integer seed for all "
                                  f"{self.num_envs} episodes")
             self._rng = np.random.default_rng(seed)
+        extra = sorted(set(options or {}) - {"reset_mask"})
+        if extra:
+            raise ValueError(f"reset options {extra}: this env takes only 'reset_mask' (the "
+                             "scenario, start and channel are set when it is made)")
         mask = (options or {}).get("reset_mask")
         if mask is not None and not np.all(mask):
             raise ValueError("reset_mask: the batched simulator restarts all episodes together; "
@@ -286,6 +298,61 @@ class UavTrackingVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs):
         self.core.close()
+
+
+class GymPolicy:
+    """A trained DPG policy acting on this env's observations: ``policy(obs)`` -> action.
+
+    ``path``: a checkpoint file or a shipped policy's name ('two-stage'); None is the shipped
+    default. The env must show it the state it was trained on: make it with
+    ``**policy.env_kwargs`` (state, window, rss_unit). Batched ``(N, D)`` observations give
+    ``(N, 2)`` actions (float64). Inference runs in float64, as ``uav-rl eval`` does, so an
+    episode flown through the env has the J that eval reports for it.
+
+        policy = GymPolicy()
+        env = gym.make("uav_rl_ros.env:uav_rl_ros/Tracking-v0", scenario="heterogeneous",
+                       **policy.env_kwargs)
+    """
+
+    def __init__(self, path: str | None = None):
+        import copy
+
+        import torch
+
+        from .learner.agent import load_agent, resolve_checkpoint, shipped_policy_path
+
+        self.path = resolve_checkpoint(path) if path else str(shipped_policy_path())
+        agent, _ = load_agent(self.path)
+        self.cfg, self.state_dim = agent.cfg, agent.state_dim
+        self.lo, self.hi = agent.lo, agent.hi
+        self._torch = torch
+        self._feature = copy.deepcopy(agent.feature).double().eval()
+        self._actor = copy.deepcopy(agent.actor).double().eval()
+
+    @property
+    def env_kwargs(self) -> dict:
+        return {"state": self.cfg.state, "window": self.cfg.window, "rss_unit": self.cfg.rss_unit}
+
+    def __call__(self, obs) -> np.ndarray:
+        x = np.asarray(obs, np.float64)
+        one = x.ndim == 1
+        x = x.reshape(1, -1) if one else x
+        if x.ndim != 2 or x.shape[1] != self.state_dim:
+            raise ValueError(
+                f"observation of shape {np.shape(obs)}: this policy reads state "
+                f"{self.cfg.state!r} with window {self.cfg.window}, {self.state_dim} numbers "
+                f"per episode; make the env with **policy.env_kwargs ({self.env_kwargs})")
+        if self.cfg.state == "paper":
+            x = x * self.cfg.input_scale         # the env shows the unscaled differences
+        with self._torch.no_grad():
+            u = self._actor(self._feature(self._torch.as_tensor(x))).numpy()
+        u = np.clip(u, self.lo, self.hi)
+        if self.cfg.action != "disc":
+            # The env's action is 'disc': the same move (step, heading), spelled as the env reads it.
+            z, th = to_move(u, self.cfg.action, 1.0)
+            u = np.stack([z * np.cos(th), z * np.sin(th)], -1) * DISC_FULL
+        # float64, as eval flies it (a float32 action moves the UAV by ~1e-7 m otherwise).
+        return u[0] if one else u
 
 
 def to_sb3(env: UavTrackingVectorEnv):
