@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from uav_rl_ros import channel
 from uav_rl_ros.channel_map import rss_map_figure, total_power_map
@@ -75,6 +76,51 @@ def test_figures_of_your_own_scenario_draw_its_own_channel(tmp_path, monkeypatch
         "figures.json", "mine.png", "mine_rate.png", "mine_rss_map.png"]
     own = seen[-1]
     assert own.shadowing_std_db == 8.0 and own.los_model == "none"
+
+
+def test_figures_of_two_files_that_share_a_name_keep_both(tmp_path):
+    """Found by a researcher: a copy of a file with one field changed overwrote the first."""
+    import json
+
+    import yaml
+    from uav_rl_ros import cli
+    from uav_rl_ros.scenarios import config_dir
+    data = yaml.safe_load((config_dir() / "scenario_heterogeneous.yaml").read_text())
+    data.update(name="mine", horizon=5)
+    (tmp_path / "mine.yaml").write_text(yaml.safe_dump(data))
+    data.update(start=[90.0, 90.0])
+    (tmp_path / "mine_v2.yaml").write_text(yaml.safe_dump(data))
+    out = tmp_path / "figs"
+    a, b = str(tmp_path / "mine.yaml"), str(tmp_path / "mine_v2.yaml")
+    assert cli.main(["figures", "--scenario", a, "--scenario", b, "--scenario", b,
+                     "--out", str(out)]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    for stem in ("mine_mine", "mine_mine_v2", "mine_mine_v2_3"):
+        assert {f"{stem}.png", f"{stem}_rate.png", f"{stem}_rss_map.png"} <= set(names), names
+    summary = json.loads((out / "figures.json").read_text())
+    assert list(summary) == [f"mine [{a}]", f"mine [{b}]", f"mine [{b}] (3)"]
+    assert summary[f"mine [{a}]"] != summary[f"mine [{b}]"]
+
+
+@pytest.mark.parametrize("fmt", ["svg", "pdf"])
+def test_figures_for_a_paper_come_as_vector_files_with_es_filtered_drawn(tmp_path, fmt):
+    import json
+
+    import yaml
+    from uav_rl_ros import cli
+    from uav_rl_ros.scenarios import config_dir
+    data = yaml.safe_load((config_dir() / "scenario_heterogeneous.yaml").read_text())
+    data.update(name="mine", horizon=5)
+    (tmp_path / "mine.yaml").write_text(yaml.safe_dump(data))
+    out = tmp_path / "figs"
+    assert cli.main(["figures", "--scenario", str(tmp_path / "mine.yaml"), "--format", fmt,
+                     "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        "figures.json", f"mine.{fmt}", f"mine_rate.{fmt}", f"mine_rss_map.{fmt}"]
+    head = (out / f"mine.{fmt}").read_bytes()[:400]
+    assert (b"<svg" in head) if fmt == "svg" else head.startswith(b"%PDF")
+    assert set(json.loads((out / "figures.json").read_text())["mine"]) == {
+        "optimal", "dpg", "es", "es_filtered"}
 
 
 def test_figures_draw_the_episodes_own_start_the_whole_flight_and_honest_labels(tmp_path,

@@ -32,8 +32,10 @@ FIGURES = (("fig3_homogeneous", "homogeneous", "Fig. 3: homogeneous users"),
 
 
 def scenario_figures(out: Path, scenario_name: str, stem: str, title: str, seed: int,
-                     policies=("dpg", "es"), policy_specs: dict | None = None) -> dict:
-    """One episode of `scenario_name`: trajectory and per-slot rate PNGs; returns J per policy."""
+                     policies=("dpg", "es", "es_filtered"), policy_specs: dict | None = None,
+                     fmt: str = "png") -> dict:
+    """One episode of `scenario_name`: trajectory and per-slot rate figures (`fmt`: png, pdf
+    or svg); returns J per policy."""
     from .plots import rate_figure, trajectory_figure
 
     scn = scenario_name if isinstance(scenario_name, Scenario) else load_scenario(scenario_name)
@@ -54,9 +56,9 @@ def scenario_figures(out: Path, scenario_name: str, stem: str, title: str, seed:
     switch = scn.mobility.switch_slot if scn.mobility.model == "two_stage" else None
     start = scn.start if users.starts is None else users.starts[0]     # start: uniform draws it
     label = f"{title} (seed {seed}{''.join('; ' + o for o in other)})"
-    trajectory_figure(out / f"{stem}.png", label, trajs, users.tracks[0], start, scn.area,
+    trajectory_figure(out / f"{stem}.{fmt}", label, trajs, users.tracks[0], start, scn.area,
                       returns, switch)
-    rate_figure(out / f"{stem}_rate.png", f"{title}: per-slot sum rate", rates)
+    rate_figure(out / f"{stem}_rate.{fmt}", f"{title}: per-slot sum rate", rates)
     return returns
 
 
@@ -64,16 +66,24 @@ def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=out_dir,
                    help="output folder (default: a new figures-<time> folder here)")
     p.add_argument("--seed", type=seed_int, default=1,
-                   help="episode seed (the same users for every policy)")
+                   help="episode seed (the same users for every policy; default 1)")
     p.add_argument("--policy", default="dpg", type=_dpg_spec,
                    help="learned policy: dpg (the shipped ones: per scenario where there is one, "
                         "else the default), dpg:PATH or dpg:NAME")
-    p.add_argument("--scenario", type=scenario_arg, action="append", default=[], metavar="S",
+    p.add_argument("--scenario", type=_scenario_given, action="append", default=[], metavar="S",
                    help="your own scenario (a YAML/JSON file or a built-in name; repeatable): "
                         "its trajectory, rate and RSS-map figures instead of Figs. 3-5")
+    p.add_argument("--format", choices=FORMATS, default="png",
+                   help="file format of the figures: png (120 dpi), or pdf / svg (vector, for a "
+                        "paper); default png")
     p.add_argument("--run", action="append", default=[], metavar="DIR",
                    help="training run folder(s) (uav-rl train --out DIR: curve.json, curve.csv) "
                         "for the learning-curve figure (repeatable)")
+
+
+def _scenario_given(text: str) -> tuple[str, Scenario]:
+    """Argparse type: (the argument as given, its scenario): files may share a `name`."""
+    return text, scenario_arg(text)
 
 
 def _dpg_spec(text: str) -> str:
@@ -83,6 +93,9 @@ def _dpg_spec(text: str) -> str:
                                     f"--policy {text} scores any policy)")
     except PolicySpecError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
+
+
+FORMATS = ("png", "pdf", "svg")
 
 
 def _stem(name: str) -> str:
@@ -119,6 +132,7 @@ def _read_run(run: str, path: Path) -> tuple[dict, list]:
 def _run(args) -> int:
     from .plots import learning_curve_figure, margin_curve_figure
 
+    fmt = args.format
     runs = []
     for run in args.run:        # read and checked before any work, so a typo costs nothing
         p = Path(run) / "curve.json"
@@ -140,25 +154,32 @@ def _run(args) -> int:
             return None
     from .channel_map import rss_map_figure
     if args.scenario:
-        for own in args.scenario:
-            stem = _stem(own.name)
-            summary[own.name] = scenario_figures(out, own, stem, own.name, args.seed,
-                                                 policy_specs={"dpg": args.policy})
+        given, stems = [own.name for _, own in args.scenario], set()
+        for i, (text, own) in enumerate(args.scenario, 1):
+            # Files that share a `name` (a copy with one field changed) are each named by the
+            # argument too, as runs of one config are below, so that none overwrites another.
+            label = own.name if given.count(own.name) == 1 else f"{own.name} [{text}]"
+            stem = _stem(own.name if label == own.name else f"{own.name}_{Path(text).stem}")
+            if stem in stems or label in summary:          # the same argument twice
+                label, stem = f"{label} ({i})", f"{stem}_{i}"
+            stems.add(stem)
+            summary[label] = scenario_figures(out, own, stem, label, args.seed,
+                                              policy_specs={"dpg": args.policy}, fmt=fmt)
             if args.policy != "dpg":
-                flown[own.name] = args.policy
+                flown[label] = args.policy
             # Its own large-scale channel beside the paper's path loss.
-            rss_map_figure(out / f"{stem}_rss_map.png", own, args.seed, channel_params={})
+            rss_map_figure(out / f"{stem}_rss_map.{fmt}", own, args.seed, channel_params={})
     else:
         for stem, scn, title in FIGURES:
             # dpg alone: the policy trained on this scenario where one is shipped (uav-rl demo).
             spec = (f"dpg:{scn}" if args.policy == "dpg" and scenario_policy_path(scn)
                     else args.policy)
             summary[scn] = scenario_figures(out, scn, stem, title, args.seed,
-                                            policy_specs={"dpg": spec})
+                                            policy_specs={"dpg": spec}, fmt=fmt)
             if spec != "dpg":
                 flown[scn] = spec
         # A non-default channel, as the UAV meets it: the RSS map of one episode.
-        rss_map_figure(out / "rss_map_correlated_shadowing.png", "heterogeneous", args.seed)
+        rss_map_figure(out / f"rss_map_correlated_shadowing.{fmt}", "heterogeneous", args.seed)
     curves, margins = {}, {}
     names = [cfg["name"] for _, (cfg, _) in runs]
     for run, (cfg, rows) in runs:
@@ -175,9 +196,9 @@ def _run(args) -> int:
         if cfg.get("val_select") == "margin_es" and all("val_score" in r for r in rows):
             margins[name] = rows
     if curves:
-        learning_curve_figure(out / "learning_curve.png", curves)
+        learning_curve_figure(out / f"learning_curve.{fmt}", curves)
     for label, rows in margins.items():     # runs selected by their margin over a baseline
-        margin_curve_figure(out / f"margin_{_stem(label)}.png", rows, label)
+        margin_curve_figure(out / f"margin_{_stem(label)}.{fmt}", rows, label)
     (out / "figures.json").write_text(json.dumps(summary, indent=1))
     for scn, js in summary.items():
         opt = js["optimal"]
@@ -191,9 +212,10 @@ def _run(args) -> int:
 
 COMMAND = Subcommand(
     "figures",
-    help="regenerate the paper's Figs. 3-5 and the learning curve as PNGs",
+    help="regenerate the paper's Figs. 3-5 and the learning curve (PNG, PDF or SVG)",
     description=(
-        "Fly the learned policy, the extremum-seeking baseline and the SCA optimum on one "
+        "Fly the learned policy, the extremum-seeking baselines (es and es_filtered) and the "
+        "SCA optimum on one "
         "seeded episode of the homogeneous (Fig. 3), heterogeneous (Fig. 4) and two-stage "
         "mobile (Fig. 5) scenarios and draw the trajectories with the users and the start "
         "point, plus per-slot sum rates, and an RSS map of correlated shadowing; with\n"
