@@ -118,6 +118,13 @@ def test_optimal_prints_the_trajectory_that_earns_its_j(run_cli, tmp_path, chan)
     assert out["objective"] == pytest.approx(float(j), rel=1e-9)
     assert out["hover_point"] == q[-1].tolist()
     assert out["trajectory_source"] in ("sca", "best_hover")
+    # Found by a researcher: where the hover point won, the SCA's iterations, status and time
+    # were printed as if they were the printed trajectory's.
+    text = run_cli("optimal", "--scenario", str(f), "--seed", "1").stdout
+    if out["trajectory_source"] == "best_hover":
+        assert "beaten SCA  the path-loss SCA's:" in text and "\n  iterations" not in text
+    else:
+        assert "\n  iterations" in text and "beaten SCA" not in text
 
 
 def test_optimal_human_output(run_cli):

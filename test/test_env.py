@@ -291,6 +291,14 @@ def test_invalid_arguments_are_named():
                          ({"render_mode": "ansi"}, "render_mode"), ({"autoreset_mode": "often"}, "autoreset_mode")):
         with pytest.raises(ValueError, match=f"^{name} "):
             UavTrackingVectorEnv(**{"num_envs": 2, **kwargs})
+    # Found by a researcher: rss_unit was accepted and ignored by every state but 'paper'.
+    with pytest.raises(ValueError, match="rss_unit 'linear': only state 'paper' reads it"):
+        UavTrackingEnv("heterogeneous", state="robust", rss_unit="linear")
+    lin, db = (UavTrackingEnv("heterogeneous", state="paper", rss_unit=u) for u in ("linear", "db"))
+    for env in (lin, db):
+        env.reset(seed=1)
+    move = np.array([0.8, 0.0], np.float32)
+    assert not np.allclose(lin.step(move)[0], db.step(move)[0])     # 'paper' reads it
 
 
 def test_rgb_array_render_is_the_trajectory_plot():

@@ -177,6 +177,9 @@ def test_config_rejects_bad_values_with_field_name(tmp_path):
     # Found by a user: buffer_size 10 with batch_size 64 trained on.
     with pytest.raises(ConfigError, match=r"'buffer_size': must be at least batch_size \(64\)"):
         TrainConfig(buffer_size=10, batch_size=64).validate()
+    # Found by a researcher: the message named actor_base's value, not the state that broke it.
+    with pytest.raises(ConfigError, match="not state 'pooled' and action 'disc'"):
+        TrainConfig(actor_base="es", state="pooled", action="disc").validate()
     p = tmp_path / "c.yaml"
     p.write_text("nonsense_key: 1\n")
     with pytest.raises(ConfigError, match="nonsense_key"):

@@ -89,8 +89,14 @@ class _Core:
     def __init__(self, scenario, num_envs, state, window, rss_unit, render_mode=None):
         if state not in STATES:
             raise ValueError(f"state {state!r}: must be one of {', '.join(STATES)}")
-        if rss_unit not in RSS_UNITS:
+        if rss_unit is None:
+            rss_unit = "db"
+        elif rss_unit not in RSS_UNITS:
             raise ValueError(f"rss_unit {rss_unit!r}: must be one of {', '.join(RSS_UNITS)}")
+        elif state != "paper":
+            # Accepted and ignored, 'linear' would look applied.
+            raise ValueError(f"rss_unit {rss_unit!r}: only state 'paper' reads it (the "
+                             f"{state!r} state is built from dB and the observed rate)")
         self.scenario: Scenario = (scenario if isinstance(scenario, Scenario)
                                    else load_scenario(scenario))
         self.num_envs = _check_int("num_envs", num_envs, 1)
@@ -191,7 +197,7 @@ class UavTrackingEnv(gym.Env):
     metadata = {"render_modes": RENDER_MODES, "render_fps": 4}
 
     def __init__(self, scenario="heterogeneous", state: str = "robust", window: int | None = None,
-                 rss_unit: str = "db", render_mode: str | None = None):
+                 rss_unit: str | None = None, render_mode: str | None = None):
         self.core = _Core(scenario, 1, state, window, rss_unit, render_mode)
         self.render_mode = render_mode
         self.observation_space = _obs_space(state, self.core.window, self.core.scenario.num_users)
@@ -232,7 +238,8 @@ class UavTrackingVectorEnv(VectorEnv):
                 "render_fps": 4}
 
     def __init__(self, num_envs: int = 8, scenario="heterogeneous", state: str = "robust",
-                 window: int | None = None, rss_unit: str = "db", render_mode: str | None = None,
+                 window: int | None = None, rss_unit: str | None = None,
+                 render_mode: str | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP):
         try:
             mode = AutoresetMode(autoreset_mode)
@@ -305,7 +312,7 @@ class GymPolicy:
 
     ``path``: a checkpoint file or a shipped policy's name ('two-stage'); None is the shipped
     default. The env must show it the state it was trained on: make it with
-    ``**policy.env_kwargs`` (state, window, rss_unit). Batched ``(N, D)`` observations give
+    ``**policy.env_kwargs`` (state, window; rss_unit for the paper's state). Batched ``(N, D)`` observations give
     ``(N, 2)`` actions (float64). Inference runs in float64, as ``uav-rl eval`` does, so an
     episode flown through the env has the J that eval reports for it.
 
@@ -331,7 +338,8 @@ class GymPolicy:
 
     @property
     def env_kwargs(self) -> dict:
-        return {"state": self.cfg.state, "window": self.cfg.window, "rss_unit": self.cfg.rss_unit}
+        kw = {"state": self.cfg.state, "window": self.cfg.window}
+        return {**kw, "rss_unit": self.cfg.rss_unit} if self.cfg.state == "paper" else kw
 
     def __call__(self, obs) -> np.ndarray:
         x = np.asarray(obs, np.float64)

@@ -346,8 +346,12 @@ def _check(users, powers, start, horizon, max_step, altitude, beta, snr_ref, end
     return users, powers, start, end
 
 
+SCA_TOL = 1e-6
+"""Relative gain of J per SCA iteration below which it has converged (solve_optimal's default)."""
+
+
 def solve_optimal(users, powers, start, horizon, max_step, altitude, path_loss_exponent=2.0,
-                  snr_ref=1.0, end=None, *, tol=1e-6, max_iters=100, multi_start=True,
+                  snr_ref=1.0, end=None, *, tol=SCA_TOL, max_iters=100, multi_start=True,
                   solver=SOLVER) -> OptimalResult:
     """Maximise J over q_1..q_T (problem (1)) by SCA; keep the best of several starts.
 

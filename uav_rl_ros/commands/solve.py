@@ -46,7 +46,7 @@ def _hover_slot(traj: np.ndarray, tol_m: float = 1e-3) -> int:
 
 def _run_optimal(args: argparse.Namespace) -> int:
     from ..evaluate import eval_users, optimal_episode, path_loss_only
-    from ..optimal import OptimalSolveError, solve_optimal
+    from ..optimal import SCA_TOL, OptimalSolveError, solve_optimal
 
     scn: Scenario = args.scenario
     users = eval_users(scn, 1, args.seed)
@@ -111,9 +111,15 @@ def _run_optimal(args: argparse.Namespace) -> int:
         # Still flying when the horizon ends (users too far to reach in T slots).
         where = ("end point", f"({hover[0]:.2f}, {hover[1]:.2f}) m, still flying at slot "
                               f"{scn.horizon}: no hover point within the horizon")
-    for label, value in (
-            ("iterations", res.iterations), ("status", res.status),
-            ("solve time", f"{res.solve_time_s:.3f} s"), where):
+    converged = f"converged (relative gain below {SCA_TOL:g})"
+    if source == "sca":
+        rows = (("iterations", f"{res.iterations}, {converged}"), ("status", res.status),
+                ("solve time", f"{res.solve_time_s:.3f} s"), where)
+    else:
+        # The SCA's figures are of the trajectory the hover point beat, not of the one printed.
+        rows = (where, ("beaten SCA", f"the path-loss SCA's: {res.iterations} iterations, "
+                                      f"{converged}, {res.status}, {res.solve_time_s:.3f} s"))
+    for label, value in rows:
         print(f"  {label:<11} {value}")
     return 0
 

@@ -257,7 +257,8 @@ class TrainConfig:
                                           and x >= 1 for x in r) and r[0] <= r[1]):
             bad("num_users_range", "must be [min, max] with 1 <= min <= max, or left out")
         if self.actor_base == "es" and (self.state != "robust" or self.action != "disc"):
-            bad("actor_base", "'es' needs state 'robust' and action 'disc'")
+            bad("actor_base", f"'es' needs state 'robust' and action 'disc', not state "
+                              f"{self.state!r} and action {self.action!r}")
         if not (isinstance(self.val_family, int) and 0 <= self.val_family <= 64):
             bad("val_family", "must be an integer in [0, 64]")
         if self.state == "paper" and r is not None and r[0] != r[1]:
