@@ -437,3 +437,28 @@ def test_the_readmes_python_snippet_runs(tmp_path):
                        cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split()[-1] == "ok"
+
+
+def test_a_seeded_episode_on_a_noisy_channel_is_evals_episode():
+    """Found by a researcher: the env drew the channel's noise from the users' generator, so
+    reset(seed=s) flew other readings than eval --seed s (the users were the same)."""
+    import dataclasses
+
+    from uav_rl_ros.env import GymPolicy
+    from uav_rl_ros.evaluate import eval_users, rollout
+    from uav_rl_ros.learner.agent import load_dpg_policy
+
+    base = load_scenario("heterogeneous")
+    scn = dataclasses.replace(base, channel=dataclasses.replace(
+        base.channel, rss_noise_std_db=1.0, rate_noise_std_rel=0.02))
+    policy = GymPolicy()
+    want = rollout(load_dpg_policy(None, scn, seed=0), scn, eval_users(scn, 1, 4), 4)
+    env = UavTrackingEnv(scn, **policy.env_kwargs)
+    obs, _ = env.reset(seed=4)
+    heard, done = [], False
+    while not done:
+        obs, r, done, _, _ = env.step(policy(obs))
+        heard.append(r)
+    np.testing.assert_allclose(heard, want.observed[0], rtol=1e-6)
+    again, _ = env.reset(seed=4)
+    assert np.array_equal(again, env.reset(seed=4)[0])

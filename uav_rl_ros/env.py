@@ -55,6 +55,7 @@ from .features import STATES, DifferenceWindow, state_dim
 from .learner.networks import DISC_FULL, to_move
 from .scenarios import MAX_WINDOW, Scenario, draw_users, load_scenario
 from .sim import BatchedSim
+from .evaluate import channel_seed
 
 ENV_ID = "uav_rl_ros/Tracking-v0"
 RENDER_MODES = ["rgb_array", "human"]
@@ -109,9 +110,14 @@ class _Core:
         self._figure = None
         self._warned_headless = False
 
-    def reset(self, rng: np.random.Generator) -> np.ndarray:
-        self.sim.rng = rng
-        obs = self.sim.reset(draw_users(self.scenario, self.num_envs, rng))
+    def reset(self, rng: np.random.Generator, seed: int | None = None) -> np.ndarray:
+        users = draw_users(self.scenario, self.num_envs, rng)
+        # The channel's draws (noise, fading, shadowing fields) from their own generator, as
+        # `uav-rl eval` draws them: reset(seed=s) flies the episode eval --seed s flies, on a
+        # noisy channel too; later resets take theirs from the env's generator.
+        self.sim.rng = np.random.default_rng(
+            channel_seed(seed) if seed is not None else int(rng.integers(2 ** 63)))
+        obs = self.sim.reset(users)
         self.start = obs.start
         self.win.reset(obs.rss_dbw, obs.reward)
         self.last_reward = obs.reward    # R_t of the newest slot (R_0 here), for reward shaping
@@ -209,7 +215,7 @@ class UavTrackingEnv(gym.Env):
             raise ValueError(f"reset options {options!r}: this env takes none (the scenario, "
                              "start and channel are set when it is made)")
         super().reset(seed=seed)
-        return self.core.reset(self.np_random)[0], {}
+        return self.core.reset(self.np_random, seed)[0], {}
 
     def step(self, action):
         obs, reward, done = self.core.step(action)
@@ -274,7 +280,7 @@ class UavTrackingVectorEnv(VectorEnv):
             raise ValueError("reset_mask: the batched simulator restarts all episodes together; "
                              "pass no mask or an all-True one")
         self._ended = False
-        return self.core.reset(self._rng), {}
+        return self.core.reset(self._rng, seed), {}
 
     def _batched(self, info: dict) -> dict:
         out = {}
