@@ -21,7 +21,9 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "uav_rl_ros"
 FROM_ROS = {"rclpy", "rcl_interfaces"}           # package.xml's exec_depend, not pip
-OPTIONAL = {"stable_baselines3": "bench"}         # env.to_sb3 only: an extra
+# env.to_sb3 only: an extra, (extra, distribution), named here since it may not be installed
+# (a ROS user's `colcon test` without it: the test failed with KeyError instead of passing).
+OPTIONAL = {"stable_baselines3": ("bench", "stable-baselines3")}
 
 
 def _imported_top_level() -> set:
@@ -45,7 +47,11 @@ def _requirements():
 
 
 def _dist(module: str) -> str:
-    return packages_distributions()[module][0].lower().replace("_", "-")
+    if module in OPTIONAL:
+        return OPTIONAL[module][1]
+    found = packages_distributions().get(module)
+    assert found, f"uav_rl_ros imports {module!r}, which no installed distribution provides"
+    return found[0].lower().replace("_", "-")
 
 
 def test_every_imported_package_is_declared():
@@ -53,7 +59,7 @@ def test_every_imported_package_is_declared():
     missing = []
     for module in sorted(_imported_top_level() - FROM_ROS):
         dist = _dist(module)
-        want = extras.get(OPTIONAL[module], set()) if module in OPTIONAL else core
+        want = extras.get(OPTIONAL[module][0], set()) if module in OPTIONAL else core
         if dist not in want:
             missing.append(f"{module} ({dist})")
     assert not missing, f"imported but not in setup.py install_requires: {missing}"
