@@ -77,6 +77,10 @@ def test_every_parameter_is_described_and_documented(node):
     ("policy_node", ["-p", "area:=[0.0, 100.0, 50.0]"], ["'area'"]),
     ("policy_node", ["-p", "area:=[0.0, 0.0, 0.0, 0.0]"], ["'area'", "xmin < xmax"]),
     ("policy_node", ["-p", "policy:=es", "-p", "checkpoint:=x.safetensors"], ["only policy dpg"]),
+    # Found on the real Jazzy: V = 1e308 m was flown where no start event bounded it.
+    ("policy_node", ["-p", "max_step:=1.0e+308"], ["'max_step' = 1e+308", "(0, 10000]"]),
+    ("policy_node", ["-p", "area:=[0.0, 1.0e+300, 0.0, 100.0]"], ["'area'", "within 1e+07"]),
+    ("policy_node", ["-p", "start:=[1.0e+300, 0.0]"], ["'start'", "<= 1e+07"]),
     ("trainer_node", ["-p", "checkpoint_every_s:=0.0"], ["'checkpoint_every_s'"]),
     ("trainer_node", ["-p", "config:=/nonexistent.yaml"], ["'config'", "/nonexistent.yaml"]),
     ("trainer_node", ["-p", "logs_dir:=/nonexistent/logs"], ["'logs_dir'", "/nonexistent/logs"]),

@@ -27,7 +27,8 @@ hidden truth. The logic is :class:`~uav_rl_ros.nodes.policy_core.PolicyCore`.
 import math
 import sys
 
-from .common import bad_parameter, guarded, parse_event, THROTTLE_S
+from ..loaders import MAX_AREA_M
+from .common import MAX_STEP_LIMIT, bad_parameter, guarded, parse_event, THROTTLE_S
 from .policy_core import POLICIES, PolicyCore, PolicyError, PolicyFactory
 from .. import transport
 
@@ -75,15 +76,20 @@ def check_parameters(v: dict):
         return f"parameter 'exploration_noise' = {noise!r}: must be a std >= 0"
     if v['seed'] < 0:
         return f"parameter 'seed' = {v['seed']}: must be >= 0"
-    if not math.isfinite(v['max_step']) or v['max_step'] <= 0:
-        return f"parameter 'max_step' = {v['max_step']!r}: must be a finite number > 0 (m)"
-    if len(v['start']) != 2 or not all(math.isfinite(c) for c in v['start']):
-        return f"parameter 'start' = {v['start']!r}: expected [x, y] in metres"
+    # The bounds a start event's V and a message's coordinates have: 1e308 m was taken and
+    # flown as 1e308 m moves where no start event said otherwise.
+    if not math.isfinite(v['max_step']) or not 0 < v['max_step'] <= MAX_STEP_LIMIT:
+        return (f"parameter 'max_step' = {v['max_step']!r}: must be a number in "
+                f"(0, {MAX_STEP_LIMIT:g}] (m)")
+    if len(v['start']) != 2 or not all(math.isfinite(c) and abs(c) <= MAX_AREA_M
+                                       for c in v['start']):
+        return (f"parameter 'start' = {v['start']!r}: expected [x, y] in metres, "
+                f"|x|, |y| <= {MAX_AREA_M:g}")
     area = v['area']
-    if (len(area) != 4 or not all(math.isfinite(c) for c in area)
+    if (len(area) != 4 or not all(math.isfinite(c) and abs(c) <= MAX_AREA_M for c in area)
             or area[0] >= area[1] or area[2] >= area[3]):
         return (f"parameter 'area' = {area!r}: expected [xmin, xmax, ymin, ymax] in metres, "
-                "xmin < xmax and ymin < ymax")
+                f"xmin < xmax and ymin < ymax, each within {MAX_AREA_M:g}")
     if v['horizon'] < 1:
         return f"parameter 'horizon' = {v['horizon']}: must be >= 1 slot"
     return None
