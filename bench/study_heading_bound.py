@@ -63,8 +63,12 @@ def true_gradient(q, users, powers, beta, h2, snr):
     return (de / (1.0 + e)[:, None]).sum(0)
 
 
-def heading_bound(path, users, powers, beta, h2, snr, var_ln):
-    """Cramer-Rao s.e. (radians) of the gradient's heading at path[-1] from RSS at path."""
+def heading_bound(path, users, powers, beta, h2, snr, var_ln, var_rate=None):
+    """Cramer-Rao s.e. (radians) of the gradient's heading at path[-1] from RSS at path.
+
+    `var_rate`: the variance of ln R as heard, where the heard sum rate is a second reading
+    with noise of its own (independent of the RSS's); None: the RSS alone.
+    """
     if len(path) < 3:       # three unknowns per user: fewer readings cannot pin them
         return np.inf
     q = path[-1]
@@ -73,12 +77,23 @@ def heading_bound(path, users, powers, beta, h2, snr, var_ln):
     s = h2 + (d ** 2).sum(-1)
     jac = np.concatenate([np.ones(s.shape + (1,)), beta * d / s[..., None]], -1)   # (T, K, 3)
     fim = np.einsum("tki,tkj->kij", jac, jac) / var_ln
+    if var_rate is not None:
+        # The heard rate couples the users: one information matrix over all 3K unknowns.
+        k = len(users)
+        e = snr * powers[None] * s ** (-beta / 2)                  # (T, K)
+        rate = np.log1p(e).sum(-1)                                 # ln 2 cancels in ln R
+        jr = (e / (1.0 + e) / rate[:, None])[..., None] * jac      # d ln R / d theta_k
+        jr = jr.reshape(len(path), 3 * k)
+        full = np.einsum("ti,tj->ij", jr, jr) / var_rate
+        for i in range(k):
+            full[3 * i:3 * i + 3, 3 * i:3 * i + 3] += fim[i]
+        fim = full
 
     # The heading's sensitivity to each user's parameters, by central differences.
     def heading(u, p):
         g = true_gradient(q, u, p, beta, h2, snr)
         return np.arctan2(g[1], g[0])
-    var = 0.0
+    var, grads = 0.0, []
     for k in range(len(users)):
         grad = np.zeros(3)
         for i in range(3):
@@ -93,8 +108,16 @@ def heading_bound(path, users, powers, beta, h2, snr, var_ln):
                 um[k, i - 1] -= eps
             hp, hm = heading(up, pp), heading(um, pm)
             grad[i] = np.angle(np.exp(1j * (hp - hm))) / (2 * eps)
+        grads.append(grad)
+        if var_rate is None:
+            try:
+                var += grad @ np.linalg.solve(fim[k], grad)
+            except np.linalg.LinAlgError:
+                return np.inf
+    if var_rate is not None:
+        g = np.concatenate(grads)
         try:
-            var += grad @ np.linalg.solve(fim[k], grad)
+            var = g @ np.linalg.solve(fim, g)
         except np.linalg.LinAlgError:
             return np.inf
     return float(np.sqrt(max(var, 0.0))) if np.isfinite(var) else np.inf
@@ -108,17 +131,24 @@ def _deg(rad: float) -> str:
 def main(argv=None) -> int:
     ap = OneLineParser(description=__doc__.split("\n")[0])
     ap.add_argument("--case", default="fading_M100",
-                    help="a fading case of bench_robust.py's suite (default fading_M100)")
+                    help="a fading or both-noisy case of bench_robust.py's suite (default "
+                         "fading_M100)")
     ap.add_argument("--episodes", type=int, default=20, help="seeded episodes (default 20)")
     ap.add_argument("--seed", type=int, default=1, help="seed of the episodes (default 1)")
     a = ap.parse_args(argv)
     cases = {c["name"]: c for c in suite() if not c["counts"] and not c["symmetry"]}
-    fading = [n for n, c in cases.items()
-              if c["scenario"].get("channel", {}).get("fading") == "rayleigh"]
+
+    def noisy(c):
+        ch = c["scenario"].get("channel", {})
+        both = ch.get("rss_noise_std_db", 0) > 0 and ch.get("rate_noise_std_rel", 0) > 0
+        smooth = (not ch.get("shadowing_std_db") and "shadowing" not in ch and "los" not in ch
+                  and ch.get("fading", "none") in ("none", "rayleigh"))    # eq. 1's shape
+        return smooth and (ch.get("fading") == "rayleigh" or both)
+    known = [n for n, c in cases.items() if noisy(c)]
     why = (f"--episodes {a.episodes}: need at least 1" if a.episodes < 1 else
            f"--seed {a.seed}: must be >= 0" if a.seed < 0 else
-           f"--case {a.case!r}: not a fading case of the suite ({', '.join(fading)})"
-           if a.case not in fading else None)
+           f"--case {a.case!r}: not a fading or both-noisy case of the suite "
+           f"({', '.join(known)})" if a.case not in known else None)
     if why:
         print(f"study_heading_bound: {why}", file=sys.stderr)
         return 2
@@ -129,12 +159,20 @@ def main(argv=None) -> int:
         return 2
     users = eval_users(scn, a.episodes, a.seed)
     opt = optimal_returns(scn, users)[0]
-    var_ln = float(polygamma(1, ch.fading_samples))
+    # ln RSS scatters by trigamma(M) under fading, by (sigma_dB ln 10 / 10)^2 with noise in
+    # dB; the heard rate is a reading of its own only where its noise is its own (under
+    # fading it comes from the same pilots as the RSS: left out, the RSS alone).
+    var_ln = ((float(polygamma(1, ch.fading_samples)) if ch.fading == "rayleigh" else 0.0)
+              + (ch.rss_noise_std_db * np.log(10.0) / 10.0) ** 2)
+    var_rate = (ch.rate_noise_std_rel ** 2 if ch.fading != "rayleigh"
+                and ch.rate_noise_std_rel > 0 else None)
     h2, beta, snr = ch.altitude ** 2, ch.path_loss_exponent, ch.snr_ref
     flown = {"es_filtered": make_baseline("es_filtered", scn, 0),
              "user model": UserModelExtremumSeeking(scn, known_exponent=True, always=True)}
     print(f"{a.case}: {a.episodes} episodes, seed {a.seed}; std of ln RSS per reading "
-          f"{np.sqrt(var_ln):.4f} (M = {ch.fading_samples})")
+          f"{np.sqrt(var_ln):.4f}" + (f" (M = {ch.fading_samples})" if ch.fading == "rayleigh"
+                                      else "") + ("" if var_rate is None else
+                                                  f", of ln R as heard {np.sqrt(var_rate):.4f}"))
     print("| policy | J / optimum | slot: " + " | ".join(str(t) for t in SLOTS) + " |")
     print("|---|---|---" + "|---" * (len(SLOTS) - 1) + "|")
     for name, pol in flown.items():
@@ -146,7 +184,8 @@ def main(argv=None) -> int:
             path = r.trajectories[n]
             for j, t in enumerate(SLOTS):
                 # the readings heard up to slot t, the heading of the move made from q_t
-                bound[n, j] = heading_bound(path[:t + 1], w, p, beta, h2, snr, var_ln)
+                bound[n, j] = heading_bound(path[:t + 1], w, p, beta, h2, snr, var_ln,
+                                            var_rate)
                 g = true_gradient(path[t], w, p, beta, h2, snr)
                 mv = path[t + 1] - path[t]
                 err[n, j] = abs(np.angle(np.exp(1j * (np.arctan2(mv[1], mv[0])

@@ -65,3 +65,39 @@ def test_bound_scales_with_the_reading_noise_and_falls_with_more_readings(study)
     assert b2 == pytest.approx(2 * b1, rel=1e-6)
     assert study.heading_bound(path[:15], w, p, beta, h2, snr, 0.01) > b1
     assert study.heading_bound(path[:2], w, p, beta, h2, snr, 0.01) == np.inf
+
+
+def test_the_heard_rate_adds_its_own_information(study):
+    # Both readings noisy, independently: the joint bound is what a fit of both achieves,
+    # lies below the RSS's alone, and tends to it as the rate's noise grows.
+    h2, beta, snr, var_ln, var_rate = 30.0 ** 2, 2.0, 1.0, 0.08 ** 2, 0.03 ** 2
+    w, p = np.array([[40.0, 20.0]]), np.array([1.0])
+    t = np.arange(25)
+    path = np.stack([2.0 * t, 3.0 * np.sin(t / 2.0)], -1)
+    rss_only = study.heading_bound(path, w, p, beta, h2, snr, var_ln)
+    both = study.heading_bound(path, w, p, beta, h2, snr, var_ln, var_rate)
+    assert both < 0.95 * rss_only
+    assert study.heading_bound(path, w, p, beta, h2, snr, var_ln, 1e12) == pytest.approx(
+        rss_only, rel=1e-4)
+
+    def readings(theta, q):
+        s = h2 + ((q - theta[1:]) ** 2).sum(-1)
+        ln_rss = theta[0] - beta / 2 * np.log(s)
+        return ln_rss, np.log(np.log1p(snr * np.exp(theta[0]) * s ** (-beta / 2)))
+
+    rng = np.random.default_rng(5)
+    truth = np.array([0.0, *w[0]])
+    clean_rss, clean_rate = readings(truth, path)
+    q, bearings = path[-1], []
+    for _ in range(300):
+        y = clean_rss + rng.normal(0.0, np.sqrt(var_ln), clean_rss.shape)
+        yr = clean_rate + rng.normal(0.0, np.sqrt(var_rate), clean_rate.shape)
+
+        def resid(th):
+            a, b = readings(th, path)
+            return np.concatenate([(a - y) / np.sqrt(var_ln), (b - yr) / np.sqrt(var_rate)])
+        d = least_squares(resid, x0=truth).x[1:] - q
+        bearings.append(np.arctan2(d[1], d[0]))
+    d = w[0] - q
+    err = np.angle(np.exp(1j * (np.array(bearings) - np.arctan2(d[1], d[0]))))
+    assert np.std(err) == pytest.approx(both, rel=0.15)
