@@ -318,9 +318,10 @@ class GymPolicy:
 
     ``path``: a checkpoint file or a shipped policy's name ('two-stage'); None is the shipped
     default. The env must show it the state it was trained on: make it with
-    ``**policy.env_kwargs`` (state, window; rss_unit for the paper's state). Batched ``(N, D)`` observations give
-    ``(N, 2)`` actions (float64). Inference runs in float64, as ``uav-rl eval`` does, so an
-    episode flown through the env has the J that eval reports for it.
+    ``**policy.env_kwargs`` (state, window; rss_unit for the paper's state). Batched
+    ``(N, D)`` observations give ``(N, 2)`` actions (float64). Inference runs in float64, as
+    ``uav-rl eval`` does, so an episode flown through the env has the J that eval reports
+    for it (but for a config with `random_warmup`, whose first L moves eval draws at random).
 
         policy = GymPolicy()
         env = gym.make("uav_rl_ros.env:uav_rl_ros/Tracking-v0", scenario="heterogeneous",
@@ -362,7 +363,7 @@ class GymPolicy:
             u = self._actor(self._feature(self._torch.as_tensor(x))).numpy()
         u = np.clip(u, self.lo, self.hi)
         if self.cfg.action != "disc":
-            # The env's action is 'disc': the same move (step, heading), spelled as the env reads it.
+            # The env's action is 'disc': the same move (step, heading), as the env reads it.
             z, th = to_move(u, self.cfg.action, 1.0)
             u = np.stack([z * np.cos(th), z * np.sin(th)], -1) * DISC_FULL
         # float64, as eval flies it (a float32 action moves the UAV by ~1e-7 m otherwise).

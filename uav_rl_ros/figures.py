@@ -34,8 +34,10 @@ FIGURES = (("fig3_homogeneous", "homogeneous", "Fig. 3: homogeneous users"),
 def scenario_figures(out: Path, scenario_name: str, stem: str, title: str, seed: int,
                      policies=("dpg", "es", "es_filtered"), policy_specs: dict | None = None,
                      fmt: str = "png") -> dict:
-    """One episode of `scenario_name`: trajectory and per-slot rate figures (`fmt`: png, pdf
-    or svg); returns J per policy."""
+    """One episode of `scenario_name`: trajectory and per-slot rate figures; J per policy.
+
+    `fmt`: the figures' file format, png, pdf or svg.
+    """
     from .plots import rate_figure, trajectory_figure
 
     scn = scenario_name if isinstance(scenario_name, Scenario) else load_scenario(scenario_name)
