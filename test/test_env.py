@@ -416,6 +416,14 @@ def test_a_policy_shown_the_wrong_state_says_how_to_make_the_env():
         policy(obs)
 
 
+def test_the_default_state_is_the_shipped_defaults():
+    from uav_rl_ros.features import state_dim
+
+    env = UavTrackingEnv("heterogeneous")
+    assert env.core.state == "robust" and UavTrackingVectorEnv(2).core.state == "robust"
+    assert env.observation_space.shape == (state_dim("robust", env.core.window, 15),)
+
+
 def test_reset_options_it_does_not_take_are_refused_by_name():
     with pytest.raises(ValueError, match="reset options .*scenario.*takes none"):
         UavTrackingEnv("heterogeneous").reset(seed=0, options={"scenario": "homogeneous"})
