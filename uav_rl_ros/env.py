@@ -329,19 +329,14 @@ class GymPolicy:
     """
 
     def __init__(self, path: str | None = None):
-        import copy
-
-        import torch
-
-        from .learner.agent import load_agent, resolve_checkpoint, shipped_policy_path
+        from .learner.agent import (Float64Actor, load_agent, resolve_checkpoint,
+                                    shipped_policy_path)
 
         self.path = resolve_checkpoint(path) if path else str(shipped_policy_path())
         agent, _ = load_agent(self.path)
         self.cfg, self.state_dim = agent.cfg, agent.state_dim
         self.lo, self.hi = agent.lo, agent.hi
-        self._torch = torch
-        self._feature = copy.deepcopy(agent.feature).double().eval()
-        self._actor = copy.deepcopy(agent.actor).double().eval()
+        self._net = Float64Actor(agent)
 
     @property
     def env_kwargs(self) -> dict:
@@ -359,9 +354,7 @@ class GymPolicy:
                 f"per episode; make the env with **policy.env_kwargs ({self.env_kwargs})")
         if self.cfg.state == "paper":
             x = x * self.cfg.input_scale         # the env shows the unscaled differences
-        with self._torch.no_grad():
-            u = self._actor(self._feature(self._torch.as_tensor(x))).numpy()
-        u = np.clip(u, self.lo, self.hi)
+        u = np.clip(self._net(x), self.lo, self.hi)
         if self.cfg.action != "disc":
             # The env's action is 'disc': the same move (step, heading), as the env reads it.
             z, th = to_move(u, self.cfg.action, 1.0)

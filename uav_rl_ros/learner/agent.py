@@ -40,6 +40,23 @@ def build_state(window: DifferenceWindow, cfg: TrainConfig, horizon: int, max_st
     return window.state(cfg.state, horizon, max_step, cfg.rss_unit, cfg.input_scale, start, area)
 
 
+class Float64Actor:
+    """A trained agent's feature network and actor, in float64 on copies: states -> u.
+
+    float32 rounding differs with the batch size and the closed loop amplifies it, so a
+    batched eval and a one-episode node (or a gym env) would drift apart.
+    """
+
+    def __init__(self, agent: DPGAgent):
+        self._feature = copy.deepcopy(agent.feature).double().eval()
+        self._actor = copy.deepcopy(agent.actor).double().eval()
+
+    def __call__(self, states: np.ndarray) -> np.ndarray:
+        """(N, state_dim) -> (N, action_dim) actions, unclipped."""
+        with torch.no_grad():
+            return self._actor(self._feature(torch.as_tensor(states, dtype=torch.float64))).numpy()
+
+
 class DpgPolicy(Policy):
     """Batched inference with a trained actor; the same code serves eval and policy_node."""
 
@@ -52,10 +69,7 @@ class DpgPolicy(Policy):
         self.start = np.asarray(start, float)
         self.area = area
         self.agent, self.cfg = agent, agent.cfg
-        # Inference in float64 on a copy: float32 rounding differs with the batch size and the
-        # closed loop amplifies it, so a batched eval and a one-episode node would drift apart.
-        self._feature = copy.deepcopy(agent.feature).double().eval()
-        self._actor = copy.deepcopy(agent.actor).double().eval()
+        self._net = Float64Actor(agent)
         self.horizon = horizon
         self.noise_std = noise_std
         self.window = DifferenceWindow(self.cfg.window)
@@ -73,8 +87,7 @@ class DpgPolicy(Policy):
         start = getattr(obs, "start", None)
         s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step,
                                self.start if start is None else start, self.area)
-        with torch.no_grad():
-            u = self._actor(self._feature(torch.as_tensor(s, dtype=torch.float64))).numpy()
+        u = self._net(s)
         if self.noise_std > 0:
             u = u + self.rng.normal(0.0, self.noise_std, u.shape)
         u = np.clip(u, self.agent.lo, self.agent.hi)
