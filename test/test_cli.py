@@ -401,3 +401,6 @@ def test_the_demo_table_keeps_its_columns_for_a_long_scenario_path():
     starts = {line.index(" dpg ") for line in lines if " dpg " in line}
     assert len(lines) == 5 and len(starts) == 1           # the policy column lines up
     assert len({len(line) for line in lines}) == 1
+    # A newcomer's: two-stage's row said dpg for the policy flown, dpg:two-stage.
+    rows = results_table([{"scenario": "two-stage", "policies": pols, "flown": "dpg:two-stage"}])
+    assert rows.splitlines()[1].split()[:2] == ["two-stage", "dpg:two-stage"]

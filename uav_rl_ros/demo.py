@@ -21,7 +21,7 @@ flies one lockstep episode, then reads the MCAP recording back like any analysis
 would: the trajectory and J come from the bag, the SCA optimum is recomputed from the
 recorded truth, and the extremum-seeking baseline is flown in-process on the same
 users. It writes the bags, PNGs (trajectory vs optimal with the users; per-slot sum
-rate of dpg, es and optimal) and summary.json under --out, and prints a table.
+rate of dpg, es, es_filtered and optimal) and summary.json under --out, and prints a table.
 """
 from __future__ import annotations
 
@@ -187,19 +187,23 @@ def analyse_bag(bag: Path, scenario: str, seed: int, out: Path, stem: str | None
     j_opt, q_opt, _, _ = episode_optimum(ep, scn, tracks, powers)
     opt = rollout(OptimalReplay(q_opt[None], scn.max_step), scn, users, seed)
     es = rollout(make_baseline("es", scn, seed), scn, users, seed)
+    esf = rollout(make_baseline("es_filtered", scn, seed), scn, users, seed)
     pose = np.vstack([start, ep.pose[1:]])
     # The per-slot rate J sums: the readings where they are exact, else the flown path's
     # large-scale rate (noisy readings are not what J counts).
     dpg_rate = (ep.reward if scn.channel.is_deterministic else
                 rollout(OptimalReplay(pose[None], scn.max_step), scn, users, seed).rewards[0])
-    rewards = {"dpg": dpg_rate, "es": es.rewards[0], "optimal": opt.rewards[0]}
-    j = {"dpg": float(episode_return(ep)), "es": float(es.returns[0]), "optimal": float(j_opt)}
+    rewards = {"dpg": dpg_rate, "es": es.rewards[0], "es_filtered": esf.rewards[0],
+               "optimal": opt.rewards[0]}
+    j = {"dpg": float(episode_return(ep)), "es": float(es.returns[0]),
+         "es_filtered": float(esf.returns[0]), "optimal": float(j_opt)}
     title = {"heterogeneous": "Fig. 4: heterogeneous users",
              "two-stage": "Fig. 5: two-stage mobile users",
              "homogeneous": "Fig. 3: homogeneous users"}.get(scenario, scenario)
     switch = scn.mobility.switch_slot if scn.mobility.model == "two_stage" else None
     traj_png = trajectory_figure(out / f"{stem}.png", f"{title}, flown over DDS (seed {seed})",
-                                 {"optimal": q_opt, "dpg": pose, "es": es.trajectories[0]}, tracks,
+                                 {"optimal": q_opt, "dpg": pose, "es": es.trajectories[0],
+                                  "es_filtered": esf.trajectories[0]}, tracks,
                                  start, scn.area, j, switch)
     rate_png = rate_figure(out / f"{stem}_rate.png", f"{title}: per-slot sum rate", rewards)
     return {"scenario": scenario, "seed": seed, "bag": str(bag), "slots": int(len(ep.slot) - 1),
@@ -229,13 +233,15 @@ def results_table(results: list) -> str:
 
     Columns are as wide as their longest entry (a scenario file's path, a dpg:FILE policy).
     """
+    def label(r, pol):    # dpg as flown: dpg:two-stage is the README's other column
+        return r.get("flown", pol) if pol == "dpg" else pol
     ws = max([14] + [len(str(r["scenario"])) for r in results])
-    wp = max([8] + [len(p) for r in results for p in r["policies"]])
+    wp = max([8] + [len(label(r, p)) for r in results for p in r["policies"]])
     lines = [f"{'scenario':{ws}s} {'policy':{wp}s} {'J':>8s} {'J/J_opt':>8s}"]
     for r in results:
         for pol, v in r["policies"].items():
-            lines.append(f"{str(r['scenario']):{ws}s} {pol:{wp}s} {v['return']:8.4f} "
-                         f"{v['ratio']:8.4f}")
+            lines.append(f"{str(r['scenario']):{ws}s} {label(r, pol):{wp}s} "
+                         f"{v['return']:8.4f} {v['ratio']:8.4f}")
     return "\n".join(lines)
 
 
@@ -276,10 +282,12 @@ def _run(args) -> int:
               file=sys.stderr, flush=True)
         bag = fly_recorded_episode(out, s, args.seed, ckpt, env, args.timeout, stem)
         results.append(analyse_bag(bag, s, args.seed, out, stem))
+        results[-1]["flown"] = (args.policy if path else f"dpg:{s}" if own else "dpg")
     summary = {"seed": args.seed, "policy": args.policy, "wall_s": round(time.monotonic() - t0, 1),
                "results": results}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     print(results_table(results))
+    print(f"(one episode per scenario, seed {args.seed}; the README's table is the mean of 200)")
     print(f"\nrecordings (MCAP, ros2 bag compatible): {', '.join(r['bag'] for r in results)}")
     print(f"figures: {', '.join(f for r in results for f in r['figures'])}")
     print(f"summary: {out / 'summary.json'}  ({summary['wall_s']:.0f} s)")

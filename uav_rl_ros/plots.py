@@ -28,7 +28,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 STYLE = {"optimal": dict(color="k", ls="--", lw=1.6), "dpg": dict(color="tab:blue", lw=1.8),
-         "es": dict(color="tab:orange", lw=1.4), "oracle": dict(color="tab:green", lw=1.2),
+         "es": dict(color="tab:orange", lw=1.4),
+         # dotted: on clean maps it flies almost on dpg's line (dpg starts from its move)
+         "es_filtered": dict(color="tab:purple", ls=":", lw=1.6),
+         "oracle": dict(color="tab:green", lw=1.2),
          "hover": dict(color="tab:gray", lw=1.0), "random": dict(color="tab:gray", lw=0.8)}
 
 

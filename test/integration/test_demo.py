@@ -47,9 +47,10 @@ def _check(out, stdout, scenarios):
     # The printed table is the JSON, value by value.
     table = {}
     for line in stdout.splitlines():
-        m = re.match(r"^(\S+)\s+(dpg|es|optimal)\s+([\d.]+)\s+([\d.]+)$", line)
+        # dpg's row names the policy flown (dpg:two-stage where one is shipped for it)
+        m = re.match(r"^(\S+)\s+(dpg\S*|es_filtered|es|optimal)\s+([\d.]+)\s+([\d.]+)$", line)
         if m:
-            table[(m[1], m[2])] = (float(m[3]), float(m[4]))
+            table[(m[1], m[2].split(":")[0])] = (float(m[3]), float(m[4]))
     for r in summary["results"]:
         assert r["users_match_eval_seed"], "sim_node drew other users than uav-rl eval --seed"
         assert r["slots"] == 75
