@@ -353,6 +353,11 @@ BAD = [
     ("users: {cluster: 20, region: [[70, 90], [30, 50]]}", "users.region"),
     ("users: {cluster: 20, uniform: true}", "users.uniform"),
     ("users: {positions: [[1, 2], [3, 4]], count: '2'}", "users.count"),
+    # accepted until refused: empty clusters, users teleporting, a K no message should carry
+    ("users: {count: 3, cluster: 10, clusters: 5}", "users.clusters"),
+    ("mobility: {model: random_waypoint, speed: 1.0e+6}", "mobility.speed"),
+    ("mobility: {model: gauss_markov, speed: 101}", "mobility.speed"),
+    ("users: {count: 10001}", "users.count"),
 ]
 
 
@@ -367,11 +372,16 @@ def test_bad_channel_option_is_one_line_naming_the_field(tmp_path, text, field):
 
 
 @pytest.mark.parametrize("text,match", [
-    ("users: {count: 100000000}", r"'users.count'.*needs [0-9.]+ [KMGTP]iB of memory"),
+    ("users: {count: 100000000}", r"'users.count': must be <= 10000"),
+    ("horizon: 10000\nusers: {count: 10000}",
+     r"'horizon'.*needs [0-9.]+ [KMGTP]iB of memory"),
     # a horizon is capped before its tracks are sized (the SCA's memory runs out first)
     ("horizon: 1.0e+12", r"'horizon': must be <= 10000"),
 ])
-def test_what_cannot_fit_is_refused_before_allocating_with_the_memory(tmp_path, text, match):
+def test_what_cannot_fit_is_refused_before_allocating_with_the_memory(tmp_path, monkeypatch,
+                                                                     text, match):
+    # a fixed 1 GiB limit: the 1.5 GiB of 10,000 slots x 10,000 users is refused anywhere
+    monkeypatch.setattr("uav_rl_ros.loaders.memory_limit_bytes", lambda: 1 << 30)
     path = tmp_path / "huge.yaml"
     path.write_text(text + "\n")
     with pytest.raises(ScenarioError, match=match):

@@ -28,7 +28,7 @@ from uav_rl_ros.evaluate import eval_users, rollout
 from uav_rl_ros.nodes.common import RSS_MOVE_OFFSET, rss_data
 from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyError, PolicyFactory
 from uav_rl_ros.nodes.sim_core import SimCore
-from uav_rl_ros.scenarios import UserDraw, load_scenario
+from uav_rl_ros.scenarios import MAX_USERS, UserDraw, load_scenario
 
 from helpers.nodes import fly, make_checkpoint
 
@@ -221,6 +221,18 @@ def test_malformed_samples_are_refused_with_a_warning(ckpts, data, offset):
     assert core.on_rss(data, offset) is None
     assert len(log.keys()) == 1 and log.keys()[0] in ("rss_stamp", "rss_length", "rss_layout")
     assert core.last_key is None
+
+
+@pytest.mark.parametrize("offset", [2, RSS_MOVE_OFFSET])
+def test_more_users_than_a_scenario_may_have_is_not_heard(ckpts, offset):
+    """A /uav/rss of 2,000,000 users was flown, on 744 MB of state."""
+    core, log = _core("es_filtered")
+    head = [0.0, 0.0, 0.0, 0.0][:offset]
+    assert core.on_rss(head + [-90.0] * (MAX_USERS + 1), offset) is None
+    assert log.keys() == ["rss_size"] and f"{MAX_USERS + 1} users" in log.warnings[0][1]
+    assert core.last_key is None and core.policy is None
+    assert core.on_rss(head + [-90.0] * MAX_USERS, offset) is None   # waits for R_0: taken
+    assert core.last_key == (0, 0)
 
 
 @pytest.mark.parametrize("z", [1e308, 2e7, -0.5])

@@ -30,7 +30,7 @@ from uav_rl_ros.learner.train import Trainer
 from uav_rl_ros.nodes.common import RSS_MOVE_OFFSET, RSS_OFFSET, rss_data
 from uav_rl_ros.nodes.sim_core import SimCore
 from uav_rl_ros.nodes.trainer_core import TrainerCore
-from uav_rl_ros.scenarios import load_scenario
+from uav_rl_ros.scenarios import MAX_USERS, load_scenario
 
 from helpers.nodes import write_tracking_bag
 
@@ -348,6 +348,8 @@ def test_nonfinite_or_resized_rss_and_missing_horizon(tmp_path):
     assert log.keys()[-1] == "transition_drop" and core.transitions == 0
     core.on_rss([0.0, 0.0], 2)
     assert log.keys()[-1] == "rss_length"
+    core.on_rss(rss_data(0, 0, [-80.0] * (MAX_USERS + 1)))  # 2,000,000 took 744 MB
+    assert log.keys()[-1] == "rss_size" and core.transitions == 0
 
 
 def test_learns_checkpoints_and_resumes(tmp_path):

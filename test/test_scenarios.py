@@ -15,6 +15,7 @@
 """Scenario loading, validation and the user draws (placement, powers, mobility)."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -278,7 +279,9 @@ def test_gauss_markov_inside_area_at_configured_speed(speed, alpha):
 
 def test_gauss_markov_huge_speed_still_inside():
     s = scenario_from_dict({"area": [[0, 10], [0, 10]], "start": [1, 1], "users": {"uniform": True, "count": 3},
-                            "horizon": 50, "mobility": {"model": "gauss_markov", "speed": 25}})
+                            "horizon": 50, "mobility": {"model": "gauss_markov", "speed": 10}})
+    # a file may not ask for more than the area's side per slot; the draw still clips one that does
+    s = dataclasses.replace(s, mobility=dataclasses.replace(s.mobility, speed=25.0))
     assert _inside(draw_users(s, 20, np.random.default_rng(0)).tracks, s.area)
 
 

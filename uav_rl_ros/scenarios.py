@@ -54,6 +54,10 @@ MAX_POWER_W = 1e30
 MIN_STEP_FRACTION = 1e-6
 """max_step below this fraction of the area's longer side is refused: the SCA's surrogate
 problem turns unbounded in cvxpy from ~3e-8 (a 3 um step on 100 m); 1e-7 still solves."""
+MAX_USERS = 10_000
+"""Largest K: 20x the K = 500 the nodes are benchmarked at over DDS (msg_docs/faults.md); a
+/uav/rss of 10,000 users is 80 kB and the policy's state ~4 MB. policy_node and trainer_node
+refuse a /uav/rss with more (2,000,000 users took 744 MB of state)."""
 MAX_SEED = 2**32 - 1
 """Largest seed taken (the CLI's --seed, a training config's seed): numpy takes any, but
 torch's generator overflows past 2^64, and seeds are offset per episode and per worker."""
@@ -348,13 +352,17 @@ def scenario_from_dict(data: dict) -> Scenario:
         kw["positions"] = tuple(_point(p, f"users.positions[{i}]") for i, p in enumerate(pos))
         kw["placement"] = "explicit"
         kw["num_users"] = len(kw["positions"])
+        if len(pos) > MAX_USERS:
+            raise ScenarioError(f"scenario field 'users.positions': {len(pos)} users, more than "
+                                f"{MAX_USERS}")
         if "count" in users and (_num(users["count"], "users.count", lo=1, integer=True)
                                  != len(pos)):
             raise ScenarioError(f"scenario field 'users.count': {users['count']!r} does not match "
                                 f"{len(pos)} positions")
     else:
         if "count" in users:
-            kw["num_users"] = _num(users["count"], "users.count", lo=1, integer=True)
+            kw["num_users"] = _num(users["count"], "users.count", lo=1, hi=MAX_USERS,
+                                   integer=True)
         if "cluster" in users:
             also = sorted({"region", "uniform"} & set(users))
             if also:
@@ -368,6 +376,11 @@ def scenario_from_dict(data: dict) -> Scenario:
             if "clusters" in users:
                 kw["clusters"] = _num(users["clusters"], "users.clusters", lo=1, hi=100,
                                       integer=True)
+                k = kw.get("num_users", d.num_users)
+                if kw["clusters"] > k:
+                    # users join clusters at random: more clusters than users leaves some empty
+                    raise ScenarioError(f"scenario field 'users.clusters': {kw['clusters']} "
+                                        f"clusters for {k} users (at most one per user)")
         elif "clusters" in users:
             raise ScenarioError("scenario field 'users.clusters': needs users.cluster "
                                 "(the size of each, metres)")
@@ -414,7 +427,14 @@ def scenario_from_dict(data: dict) -> Scenario:
     if "region" in mob:
         mkw["region"] = _box(mob["region"], "mobility.region")
     if "speed" in mob:
+        # A step beyond the area's shorter side crosses it in one slot: the edge reflection
+        # no longer holds (the clip bites) and the users just teleport.
         mkw["speed"] = _num(mob["speed"], "mobility.speed", lo=0)
+        narrow = min(hi - lo for lo, hi in area)
+        if mkw["speed"] > narrow:
+            raise ScenarioError(f"scenario field 'mobility.speed': {mob['speed']!r} m per slot "
+                                f"is more than the area's shorter side ({narrow:g} m): a user "
+                                f"would cross the area in one slot")
     if "pause" in mob:
         mkw["pause"] = _num(mob["pause"], "mobility.pause", lo=0, integer=True)
     if "alpha" in mob:

@@ -29,6 +29,7 @@ import math
 import numpy as np
 
 from ..loaders import MAX_AREA_M, RSS_LIMIT_DBW, json_area
+from ..scenarios import MAX_USERS
 
 __all__ = [
     'RSS_OFFSET', 'RSS_MOVE_OFFSET', 'THROTTLE_S', 'BadMessage', 'RssSample', 'parse_rss',
@@ -52,7 +53,7 @@ THROTTLE_S = 5.0
 class BadMessage(ValueError):
     """A message that breaks its topic contract; the text says how, in one line.
 
-    ``key`` names the kind of breach ('layout', 'length', 'stamp', 'json', 'event'), so
+    ``key`` names the kind of breach ('layout', 'length', 'size', 'stamp', 'json', 'event'), so
     that throttled warnings of different kinds do not hide each other.
     """
 
@@ -115,6 +116,10 @@ def parse_rss(data, data_offset: int = RSS_OFFSET) -> RssSample:
     if values.ndim != 1 or values.shape[0] < data_offset + 1:
         raise BadMessage(f'/uav/rss carries {values.size} values, needs the {data_offset} '
                          'leading values and at least one user', 'length')
+    if values.shape[0] - data_offset > MAX_USERS:
+        # As a scenario's K: 2,000,000 users were flown, on 744 MB of state
+        raise BadMessage(f'/uav/rss carries {values.shape[0] - data_offset} users, more than '
+                         f'the {MAX_USERS} a scenario may have', 'size')
     move = None
     if data_offset == RSS_MOVE_OFFSET:
         z, theta = float(values[2]), float(values[3])
