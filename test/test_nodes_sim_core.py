@@ -30,6 +30,7 @@ from uav_rl_ros.nodes.common import (BadMessage, parse_rss, RSS_MOVE_OFFSET, RSS
 from uav_rl_ros.nodes.policy_core import PolicyCore, PolicyFactory
 from uav_rl_ros.nodes.sim_core import BLOCK, SimCore, block_seed
 from uav_rl_ros.scenarios import load_scenario
+from uav_rl_ros.sim import polar_to_xy, sanitize_move
 
 from helpers.nodes import fly
 
@@ -55,8 +56,9 @@ def test_closed_loop_reproduces_eval_rollout(name, noisy):
     returns, moves = fly(core, PolicyCore(PolicyFactory("es", seed=seed)))
     assert core.finished and len(returns) == episodes
     np.testing.assert_allclose(returns, ref.returns, rtol=1e-12)
-    np.testing.assert_allclose(np.array(moves).reshape(episodes, scn.horizon, 2), ref.moves,
-                               rtol=1e-12, atol=1e-12)
+    flown = np.stack(sanitize_move(ref.moves[..., 0], ref.moves[..., 1], scn.max_step), -1)
+    np.testing.assert_allclose(np.array(moves).reshape(episodes, scn.horizon, 2), flown,
+                               rtol=1e-12, atol=1e-12)   # policy_node sends theta wrapped
 
 
 def test_a_different_seed_meets_different_users():
@@ -151,7 +153,10 @@ def test_endless_run_draws_blocks_of_the_eval_draw():
     (1.0, float("inf"), (0.0, 0.0), "non-finite"),
     (-1.0, 0.5, (0.0, 0.5), "clipped"),
     (1e9, 0.5, (2.0, 0.5), "clipped"),
-    (2.0, -7.0, (2.0, -7.0), None),
+    (2.0, -7.0, (2.0, -7.0 + 4 * math.pi), None),
+    # theta wrapped to [0, 2 pi): 1e308 rad was echoed (and flown) as sent
+    (1.0, 1e308, (1.0, float(np.mod(1e308, 2 * np.pi))), None),
+    (1.0, -1e-20, (1.0, 0.0), None),         # its mod rounds to 2 pi itself
 ])
 def test_bad_moves_are_clipped_or_hover_never_nonfinite(z, theta, flown, problem):
     core = SimCore(load_scenario("heterogeneous"), 0, 1)
@@ -165,6 +170,9 @@ def test_bad_moves_are_clipped_or_hover_never_nonfinite(z, theta, flown, problem
     assert np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.rss_dbw))
     assert np.linalg.norm(step) == pytest.approx(flown[0], abs=1e-12)
     assert s.move == flown          # what the slot's /uav/rss says was flown
+    assert 0.0 <= s.move[1] < 2 * math.pi
+    # ... and where it took the UAV, bit for bit
+    assert s.position == tuple(before + polar_to_xy(np.array(flown[0]), np.array(flown[1])))
 
 
 def test_the_rss_carries_the_move_flown_and_both_layouts_parse():

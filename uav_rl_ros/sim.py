@@ -60,12 +60,19 @@ def polar_to_xy(step: np.ndarray, heading: np.ndarray) -> np.ndarray:
 
 def sanitize_move(step: np.ndarray, heading: np.ndarray,
                   max_step: float) -> tuple[np.ndarray, np.ndarray]:
-    """Clip z to [0, V]; a non-finite z or theta becomes a hover, never a NaN position."""
+    """Clip z to [0, V] and wrap theta to [0, 2 pi); a non-finite z or theta is a hover.
+
+    The wrapped theta is both flown and reported (sim_node's /uav/rss), so a reader that
+    dead-reckons from the report lands where the UAV did: 1e308 rad was echoed unwrapped.
+    """
     step = np.asarray(step, float)
     heading = np.asarray(heading, float)
     bad = ~(np.isfinite(step) & np.isfinite(heading))
     step = np.where(bad, 0.0, np.clip(step, 0.0, max_step))
-    heading = np.where(bad, 0.0, heading)
+    with np.errstate(invalid="ignore"):
+        wrapped = np.mod(heading, 2 * np.pi)
+    # the mod of a tiny negative angle rounds up to 2 pi itself
+    heading = np.where(bad | (wrapped >= 2 * np.pi), 0.0, wrapped)
     return step, heading
 
 
