@@ -178,9 +178,9 @@ def run_case(c: dict, episodes: int, seed: int, spec: str, opt_cache: dict) -> d
     return row
 
 
-GROUPS = (("homogeneous/", "homogeneous, 8 symmetries"),
-          ("heterogeneous/", "heterogeneous, 8 symmetries"),
-          ("two-stage/", "two-stage, 8 symmetries"), ("start_", "random start, users anywhere"),
+GROUPS = (("homogeneous/", "homogeneous, {n} symmetries"),
+          ("heterogeneous/", "heterogeneous, {n} symmetries"),
+          ("two-stage/", "two-stage, {n} symmetries"), ("start_", "random start, users anywhere"),
           ("K", "K = 1 ... 100, and varying"), ("spread", "power spread 0 / 10 / 20 dB"),
           ("clusters", "2 and 3 clusters"), ("waypoint", "random waypoint 0.5 / 1 m per slot"),
           ("rss_noise", "RSS noise 0.5 / 1 / 3 dB"),
@@ -208,7 +208,11 @@ def compact_table(rows: list[dict]) -> str:
         verdicts = [verdict(r) for r in grp]
         counts = ", ".join(f"{verdicts.count(v)} {v}" for v in ("above", "tie", "BELOW")
                            if verdicts.count(v))
-        lines.append(f"| {label} | {len(grp)} | {rng('dpg')} | {rng('es')} | "
+        # the count flown: --only may pick fewer than the 8 symmetries
+        shown = label.format(n=len(grp))
+        if len(grp) == 1:
+            shown = shown.replace(" symmetries", " symmetry")
+        lines.append(f"| {shown} | {len(grp)} | {rng('dpg')} | {rng('es')} | "
                      f"{rng('es_filtered')} | {rng('oracle')} | {counts} |")
     return "\n".join(lines)
 

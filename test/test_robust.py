@@ -393,6 +393,19 @@ def test_a_learned_policy_replaces_the_untrained_one_only_by_scoring_higher(tmp_
     assert tr.val_score < tr.best_val and tr.best_at["updates"] == 0
 
 
+def test_the_compact_table_counts_the_symmetries_flown(bench_script):
+    """--only homogeneous/identity flew one symmetry and the table said "8 symmetries"."""
+    br = bench_script("bench_robust")
+    row = {"dpg_minus_es_filtered": 0.0, "dpg_minus_es_filtered_se": 0.0,
+           **{p: {"mean": 1.0, "p05": 1.0} for p in ("dpg", "es", "es_filtered", "oracle")}}
+    rows = [dict(row, case=c) for c in ("homogeneous/a", "heterogeneous/a", "heterogeneous/b")]
+    table = br.compact_table(rows)
+    assert "| homogeneous, 1 symmetry | 1 |" in table
+    assert "| heterogeneous, 2 symmetries | 2 |" in table and "8 symmetries" not in table
+    rows = [dict(row, case=f"two-stage/{i}") for i in range(8)]
+    assert "| two-stage, 8 symmetries | 8 |" in br.compact_table(rows)
+
+
 def test_the_suite_holds_every_case_the_issue_asks_for_and_each_loads(bench_script):
     br = bench_script("bench_robust")
     cases = br.suite()
