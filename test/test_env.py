@@ -463,10 +463,17 @@ def test_a_seeded_episode_on_a_noisy_channel_is_evals_episode():
     want = rollout(load_dpg_policy(None, scn, seed=0), scn, eval_users(scn, 1, 4), 4)
     env = UavTrackingEnv(scn, **policy.env_kwargs)
     obs, _ = env.reset(seed=4)
-    heard, done = [], False
+    heard, j, done = [], 0.0, False
     while not done:
-        obs, r, done, _, _ = env.step(policy(obs))
+        obs, r, done, _, info = env.step(policy(obs))
         heard.append(r)
+        j += info["large_scale_rate"]
     np.testing.assert_allclose(heard, want.observed[0], rtol=1e-6)
+    # The reward is the noisy reading; J, what eval reports, was nowhere in the env.
+    assert j == pytest.approx(want.returns[0], rel=1e-7)
+    assert sum(heard) != pytest.approx(j, rel=1e-4)
+    venv = UavTrackingVectorEnv(2, scn, **policy.env_kwargs)
+    _, _, _, _, info = venv.step(policy(venv.reset(seed=4)[0]))
+    assert info["large_scale_rate"].shape == (2,) and info["_large_scale_rate"].all()
     again, _ = env.reset(seed=4)
     assert np.array_equal(again, env.reset(seed=4)[0])

@@ -21,8 +21,11 @@ atan2(u_y, u_x) (no 0/2pi seam), measured in the state's egocentric frame (featu
 for the pooled and robust states. The reward is the slot's observed sum rate R_t. The
 horizon T ends an episode with `terminated=True`, because time is part of the
 observation: J is a finite-horizon return, so nothing should be bootstrapped past slot T.
-`info` is empty but on that last step, where `info["position"]` is the UAV's final position
-(metres, world frame): a TimeLimit shorter than T truncates an episode without it.
+`info["large_scale_rate"]` is the slot's sum rate on the large-scale channel (path loss,
+shadowing, LoS; no fading or reading noise): J, what `uav-rl eval` reports, is its sum over
+the episode, which the reward's is not on a noisy channel. On the last step
+`info["position"]` is also there, the UAV's final position (metres, world frame): a
+TimeLimit shorter than T truncates an episode without it.
 
     import gymnasium as gym
     env = gym.make("uav_rl_ros.env:uav_rl_ros/Tracking-v0", scenario="heterogeneous")
@@ -219,7 +222,9 @@ class UavTrackingEnv(gym.Env):
 
     def step(self, action):
         obs, reward, done = self.core.step(action)
-        info = {"position": self.core.sim.q[0].copy()} if done else {}
+        info = {"large_scale_rate": float(self.core.sim.true_rate[0])}   # what J sums
+        if done:
+            info["position"] = self.core.sim.q[0].copy()
         return obs[0], float(reward[0]), bool(done), False, info
 
     def render(self):
@@ -297,9 +302,13 @@ class UavTrackingVectorEnv(VectorEnv):
             return (self.core.reset(self._rng), np.zeros(n), np.zeros(n, bool), np.zeros(n, bool),
                     {})
         obs, reward, done = self.core.step(actions)
-        infos = self._batched({"position": self.core.sim.q.copy()}) if done else {}
+        info = {"large_scale_rate": self.core.sim.true_rate.copy()}     # what J sums
+        if done:
+            info["position"] = self.core.sim.q.copy()
+        infos = self._batched(info)
         if done and mode == AutoresetMode.SAME_STEP:
-            final_info = [{"position": q} for q in infos["position"]]
+            final_info = [{"large_scale_rate": r, "position": q}
+                          for r, q in zip(info["large_scale_rate"], info["position"])]
             infos = self._batched({"final_obs": obs, "final_info": final_info})
             obs = self.core.reset(self._rng)
         else:
