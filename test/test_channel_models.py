@@ -353,8 +353,7 @@ BAD = [
     ("users: {cluster: 20, region: [[70, 90], [30, 50]]}", "users.region"),
     ("users: {cluster: 20, uniform: true}", "users.uniform"),
     ("users: {positions: [[1, 2], [3, 4]], count: '2'}", "users.count"),
-    # accepted until refused: empty clusters, users teleporting, a K no message should carry
-    ("users: {count: 3, cluster: 10, clusters: 5}", "users.clusters"),
+    # accepted until refused: users teleporting, a K no message should carry
     ("mobility: {model: random_waypoint, speed: 1.0e+6}", "mobility.speed"),
     ("mobility: {model: gauss_markov, speed: 101}", "mobility.speed"),
     ("users: {count: 10001}", "users.count"),

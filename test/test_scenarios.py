@@ -217,6 +217,13 @@ def test_region_cluster_uniform_placements():
     assert _inside(w, spread.area) and np.ptp(w[..., 0]) > 95
 
 
+def test_more_clusters_than_users_is_taken():
+    # The training class draws 1-3 clusters for any K, K = 1 included: some centres stay empty.
+    scn = scenario_from_dict({"name": "c", "users": {"count": 1, "cluster": 10, "clusters": 3}})
+    w = draw_users(scn, 50, np.random.default_rng(0)).tracks[:, 0]
+    assert w.shape == (50, 1, 2) and _inside(w, scn.area)
+
+
 def test_db_range_powers():
     s = scenario_from_dict({"users": {"count": 5, "powers": {"low_db": -3, "high_db": 6}}})
     p = draw_users(s, 400, np.random.default_rng(0)).powers

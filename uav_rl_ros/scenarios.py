@@ -376,11 +376,6 @@ def scenario_from_dict(data: dict) -> Scenario:
             if "clusters" in users:
                 kw["clusters"] = _num(users["clusters"], "users.clusters", lo=1, hi=100,
                                       integer=True)
-                k = kw.get("num_users", d.num_users)
-                if kw["clusters"] > k:
-                    # users join clusters at random: more clusters than users leaves some empty
-                    raise ScenarioError(f"scenario field 'users.clusters': {kw['clusters']} "
-                                        f"clusters for {k} users (at most one per user)")
         elif "clusters" in users:
             raise ScenarioError("scenario field 'users.clusters': needs users.cluster "
                                 "(the size of each, metres)")
