@@ -191,6 +191,28 @@ def test_same_seed_same_users_for_every_policy_through_the_cli(run_cli):
     assert [e["optimal_return"] for e in other["per_episode"]] != opt["hover"]
 
 
+def test_eval_of_several_policies_flies_each_on_the_same_episodes(run_cli):
+    # A second --policy was dropped in silence (argparse kept the last): no paired figures.
+    args = ("--scenario", "two-stage", "--episodes", "3", "--seed", "9", "--json")
+    alone = {p: json.loads(run_cli("eval", "--policy", p, *args).stdout) for p in ("es", "hover")}
+    proc = run_cli("eval", "--policy", "es", "--policy", "hover", *args)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert [s["policy"] for s in out["policies"]] == ["es", "hover"]
+    for s in out["policies"]:
+        assert s == alone[s["policy"]]
+    d = (np.array([e["ratio"] for e in alone["hover"]["per_episode"]])
+         - [e["ratio"] for e in alone["es"]["per_episode"]])
+    (pair,) = out["paired"]
+    assert (pair["policy"], pair["vs"]) == ("hover", "es")
+    assert pair["mean_diff"] == pytest.approx(d.mean()) and pair["mean_diff"] < 0
+    assert pair["se"] == pytest.approx(d.std(ddof=1) / np.sqrt(3))
+    table = run_cli("eval", "--policy", "es", "--policy", "hover", *args[:-1]).stdout
+    assert table.startswith("policies es, hover on scenario two-stage: 3 episodes")
+    assert f"hover - es: {pair['mean_diff']:+.4f} (s.e. {pair['se']:.4f}" in table
+    _one_line_error(run_cli("eval", "--policy", "es", "--policy", "es", *args), "es given twice")
+
+
 def test_eval_optimal_policy_has_ratio_one(run_cli):
     out = json.loads(run_cli("eval", "--policy", "optimal", "--scenario", "anywhere", "--episodes", "3",
                              "--json").stdout)

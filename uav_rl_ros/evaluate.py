@@ -436,15 +436,24 @@ class OptimalReplay(Policy):
 def evaluate(policy: Policy | str, scenario: Scenario, episodes: int, seed: int,
              progress=None) -> EvalResult:
     """Mean/median/p05 ratio of J to the optimum over `episodes` seeded episodes."""
+    return evaluate_many([policy], scenario, episodes, seed, progress)[0]
+
+
+def evaluate_many(policies: list, scenario: Scenario, episodes: int, seed: int,
+                  progress=None) -> list[EvalResult]:
+    """`evaluate` for several policies on the same users, drawn and solved once."""
     users = eval_users(scenario, episodes, seed)
     opt_j, opt_q = optimal_returns(scenario, users, progress)
-    if policy == "optimal":
-        policy = OptimalReplay(opt_q, scenario.max_step)
-    ro = rollout(policy, scenario, users, seed)
-    res = EvalResult(scenario.name, policy.name, episodes, seed, ro.returns, opt_j)
     sca_only = sum(path_loss_only(scenario, users.tracks[i], None if users.channel is None
                                   else users.channel.select(slice(i, i + 1)))
                    for i in range(episodes))
-    if sca_only:
-        res.extra["path_loss_only_optima"] = int(sca_only)
-    return res
+    out = []
+    for policy in policies:
+        if policy == "optimal":
+            policy = OptimalReplay(opt_q, scenario.max_step)
+        ro = rollout(policy, scenario, users, seed)
+        res = EvalResult(scenario.name, policy.name, episodes, seed, ro.returns, opt_j)
+        if sca_only:
+            res.extra["path_loss_only_optima"] = int(sca_only)
+        out.append(res)
+    return out

@@ -142,9 +142,11 @@ OPTIMAL = Subcommand(
 # ---------------------------------------------------------------------------- eval
 
 def _eval_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--policy", type=policy_arg, required=True, metavar="P",
+    p.add_argument("--policy", type=policy_arg, required=True, metavar="P", action="append",
                    help=f"one of {', '.join(POLICIES)} (dpg alone: the default policy shipped "
-                        "with the package; dpg:NAME another shipped one, e.g. dpg:two-stage)")
+                        "with the package; dpg:NAME another shipped one, e.g. dpg:two-stage); "
+                        "given again, each policy flies the same episodes and the others are "
+                        "compared with the first, paired per episode")
     add_scenario_argument(p)
     p.add_argument("--episodes", type=positive_int, default=50, metavar="N",
                    help="number of seeded episodes (default 50)")
@@ -153,23 +155,41 @@ def _eval_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run_eval(args: argparse.Namespace) -> int:
-    from ..evaluate import evaluate
+    from ..evaluate import evaluate_many
     from ..optimal import OptimalSolveError
     from ..progress import progress
 
     scn: Scenario = args.scenario
-    policy = make_policy(args.policy, scn, args.seed)
+    specs = args.policy
+    twice = sorted({p for p in specs if specs.count(p) > 1})
+    if twice:
+        raise CliError(f"--policy {twice[0]} given twice: each policy is flown once")
+    policies = [make_policy(spec, scn, args.seed) for spec in specs]
     try:
         with progress(args.episodes, "optimal solves", unit="ep") as bar:
-            res = evaluate(policy, scn, args.episodes, args.seed, progress=bar)
+            results = evaluate_many(policies, scn, args.episodes, args.seed, progress=bar)
     except OptimalSolveError as e:
         raise _solve_error(e) from None
-    summary = res.summary()
+    if len(results) == 1:
+        _print_one(args, results[0].summary())
+    else:
+        _print_many(args, specs, results)
+    return 0
+
+
+def _paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Mean of a - b over the same episodes and its standard error (0 for one episode)."""
+    d = a - b
+    se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    return float(d.mean()), se
+
+
+def _print_one(args: argparse.Namespace, summary: dict) -> None:
     if args.json:
         print(json.dumps(summary))
-        return 0
+        return
     # The spec as given (dpg:FILE names the file flown; its policy name is just 'dpg').
-    print(f"policy {args.policy} on scenario {scn.name}: {args.episodes} episodes, "
+    print(f"policy {args.policy[0]} on scenario {args.scenario.name}: {args.episodes} episodes, "
           f"seed {args.seed}")
     print(f"{'episode':>8} {'J':>10} {'J optimal':>10} {'ratio':>7}")
     for i, ep in enumerate(summary["per_episode"]):
@@ -179,12 +199,44 @@ def _run_eval(args: argparse.Namespace) -> int:
           f"p05 {summary['p05_ratio']:.4f}  min {summary['min_ratio']:.4f}")
     print(f"mean J {summary['mean_return']:.6g}  "
           f"mean J optimal {summary['mean_optimal_return']:.6g}")
+    _path_loss_note(summary)
+
+
+def _print_many(args: argparse.Namespace, specs: list[str], results: list) -> None:
+    summaries = [r.summary() for r in results]
+    for spec, s in zip(specs, summaries):
+        s["policy"] = spec          # the spec as given: two dpg files are told apart
+    first = specs[0]
+    paired = [dict(zip(("policy", "vs", "mean_diff", "se"),
+                       (spec, first, *_paired(r.ratios, results[0].ratios))))
+              for spec, r in zip(specs[1:], results[1:])]
+    if args.json:
+        print(json.dumps({"scenario": args.scenario.name, "episodes": args.episodes,
+                          "seed": args.seed, "policies": summaries, "paired": paired}))
+        return
+    w = max(10, *(len(p) for p in specs))
+    print(f"policies {', '.join(specs)} on scenario {args.scenario.name}: {args.episodes} "
+          f"episodes (the same for each), seed {args.seed}")
+    print(f"{'episode':>8} {'J optimal':>10} " + " ".join(f"{p:>{w}}" for p in specs)
+          + "   (J / J optimal)")
+    for i in range(args.episodes):
+        print(f"{i:>8} {results[0].optimal_returns[i]:>10.6g} "
+              + " ".join(f"{r.ratios[i]:>{w}.4f}" for r in results))
+    for key in ("mean_ratio", "median_ratio", "p05_ratio", "min_ratio"):
+        print(f"{key.split('_')[0]:>8} {'':>10} "
+              + " ".join(f"{s[key]:>{w}.4f}" for s in summaries))
+    for row in paired:
+        print(f"{row['policy']} - {first}: {row['mean_diff']:+.4f} (s.e. {row['se']:.4f}, "
+              f"paired over the {args.episodes} episodes)")
+    _path_loss_note(summaries[0])
+
+
+def _path_loss_note(summary: dict) -> None:
     n = summary.get("path_loss_only_optima")
     if n:
         print(f"note: J optimal of {n} episode(s) is the SCA optimum on path loss only (users "
               "moving over a shadowed map: the candidates with full knowledge are beyond "
               "evaluate.GRID_BUDGET), so a ratio above 1 is possible; docs/channels.md")
-    return 0
 
 
 EVAL = Subcommand(
@@ -204,7 +256,8 @@ EVAL = Subcommand(
     example=(
         "uav-rl eval --policy es --scenario heterogeneous --episodes 50 --seed 1\n"
         "uav-rl eval --policy dpg:runs/policy.safetensors --scenario two-stage --episodes 10 "
-        "--json"),
+        "--json\n"
+        "uav-rl eval --policy es_filtered --policy dpg --scenario my_users.yaml --episodes 50"),
     add_arguments=_eval_arguments,
     run=_run_eval,
 )
