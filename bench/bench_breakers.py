@@ -83,6 +83,24 @@ cases = {
                 channel=replace(ch, los_model="mean_excess", los_environment="high_rise")),
     # A step large for the area: the long fit's 12 slots span 180 m of a 100 m map.
     "found since: 15 m per slot": replace(h, max_step=15.0),
+    # The step gain is a prior from the declared area (features.length_scale): a 20 m
+    # courtyard under a 30 m UAV gets 1/25 of the paper's and crawls; a 1 km area at 10 m
+    # altitude gets 100 times it and never slows (docs/research_notes.md).
+    "found since: a 20 x 20 m courtyard, 8 users 15-20 m from the start, 40 slots":
+        replace(h, area=((0.0, 20.0), (0.0, 20.0)), start=(0.0, 0.0), horizon=40, num_users=8,
+                region=((15.0, 20.0), (15.0, 20.0))),
+    "found since: a 1 km area at 10 m altitude, 4 m per slot":
+        replace(h, area=((0.0, 1000.0), (0.0, 1000.0)), max_step=4.0,
+                channel=replace(ch, altitude=10.0)),
+    # Ten users in one corner, two in the far one, starting between them.
+    "found since: 10 + 2 users in two far groups":
+        replace(h, start=(50.0, 10.0), placement="explicit", num_users=12,
+                positions=((15.0, 85.0), (16.0, 86.0), (14.0, 84.0), (15.0, 83.0), (17.0, 85.0),
+                           (16.0, 84.0), (14.0, 86.0), (15.0, 86.0), (17.0, 83.0), (16.0, 83.0),
+                           (88.0, 15.0), (86.0, 13.0))),
+    "found since: users drifting anywhere (Gauss-Markov, 1 m per slot)":
+        replace(h, placement="uniform", mobility=replace(h.mobility, model="gauss_markov",
+                                                          speed=1.0, alpha=0.9)),
 }
 chosen = {name: scn for name, scn in cases.items() if args.only in name}
 if not chosen:
