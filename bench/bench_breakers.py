@@ -99,8 +99,8 @@ cases = {
                            (16.0, 84.0), (14.0, 86.0), (15.0, 86.0), (17.0, 83.0), (16.0, 83.0),
                            (88.0, 15.0), (86.0, 13.0))),
     "found since: users drifting anywhere (Gauss-Markov, 1 m per slot)":
-        replace(h, placement="uniform", mobility=replace(h.mobility, model="gauss_markov",
-                                                          speed=1.0, alpha=0.9)),
+        replace(h, placement="uniform",
+                mobility=replace(h.mobility, model="gauss_markov", speed=1.0, alpha=0.9)),
 }
 chosen = {name: scn for name, scn in cases.items() if args.only in name}
 if not chosen:
