@@ -9,5 +9,6 @@
     clock: lockstep           # lockstep (a slot per move) or realtime (a slot per tick)
     slot_rate: 10.0           # Hz; a cap in lockstep (0 = as fast as moves come)
     retransmit_s: 0.5         # lockstep: re-publish the waiting /uav/rss after this long
+    start_delay_s: 0.2        # lockstep: from the policy matching to slot 0 (other readers)
     frame_id: map             # frame of /uav/pose, /uav/path and /users/markers
     exit_when_done: false     # exit once `episodes` episodes are flown

@@ -66,6 +66,8 @@ def test_every_parameter_is_described_and_documented(node):
     ("sim_node", ["-p", "scenario:=missing.yaml"], ["'scenario'", "missing.yaml"]),
     ("sim_node", ["-p", "episodes:=-3"], ["'episodes'", "-3"]),
     ("sim_node", ["-p", "retransmit_s:=nan"], ["'retransmit_s'"]),
+    ("sim_node", ["-p", "start_delay_s:=-0.5"], ["'start_delay_s' = -0.5", "[0, 3600]"]),
+    ("sim_node", ["-p", "start_delay_s:=2000000.0"], ["'start_delay_s' = 2000000.0"]),
     ("sim_node", ["-p", "seed:=zero"], ["'seed'", "'zero'"]),
     ("sim_node", ["-p", "frame_id:=/map"], ["'frame_id' = '/map'", "leading '/'"]),
     ("policy_node", ["-p", "checkpoint:=/nonexistent"], ["'checkpoint'", "/nonexistent"]),

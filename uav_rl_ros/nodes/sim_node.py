@@ -56,6 +56,7 @@ DEFAULTS = {
     'clock': 'lockstep',
     'slot_rate': 10.0,
     'retransmit_s': 0.5,
+    'start_delay_s': 0.2,
     'frame_id': 'map',
     'exit_when_done': False,
 }
@@ -64,10 +65,8 @@ NOMINAL_SLOT_S = 0.1
 """Stamp spacing of lockstep slots when slot_rate is 0 (no real duration exists)."""
 SERVICE_S = 0.05
 """Period of the lockstep housekeeping timer (start gate, retransmissions)."""
-SETTLE_S = 0.2
-"""Lockstep: from the policy's match (a /uav/rss reader and a /uav/cmd_move writer) to slot 0.
-A node's endpoints match one by one, and slot 0's /uav/reward (R_0, published once) is lost
-to a policy whose reward reader is not matched yet (not every policy has one to wait for)."""
+MAX_START_DELAY_S = 3600.0
+"""start_delay_s above an hour is a typo (a value in ms, say), not a discovery wait."""
 EXIT_DELAY_S = 0.5
 """exit_when_done waits this long so the last samples reach their readers."""
 DESCRIPTIONS = {
@@ -77,6 +76,7 @@ DESCRIPTIONS = {
     'clock': 'lockstep (a slot per move) or realtime (a timer at slot_rate)',
     'slot_rate': 'Hz; lockstep: a cap (0 = as fast as moves come); realtime: the tick rate',
     'retransmit_s': 'lockstep: re-publish the waiting /uav/rss after this long (0 = never)',
+    'start_delay_s': 'lockstep: from the policy matching to slot 0, for the other endpoints',
     'frame_id': 'frame of /uav/pose, /uav/path and /users/markers',
     'exit_when_done': 'exit once the episodes are flown, instead of idling',
 }
@@ -104,6 +104,10 @@ def check_parameters(v: dict):
     if not math.isfinite(v['retransmit_s']) or v['retransmit_s'] < 0:
         return (f"parameter 'retransmit_s' = {v['retransmit_s']!r}: must be a finite number "
                 '>= 0 s (0 = never re-publish)')
+    delay = v['start_delay_s']
+    if not math.isfinite(delay) or not 0 <= delay <= MAX_START_DELAY_S:
+        return (f"parameter 'start_delay_s' = {delay!r}: must be a number in "
+                f'[0, {MAX_START_DELAY_S:g}] s')
     if v['episodes'] < 0:
         return f"parameter 'episodes' = {v['episodes']}: must be >= 0 (0 = run forever)"
     if v['seed'] < 0:
@@ -285,7 +289,9 @@ class SimNode:
                 return
             if self._matched_at is None:
                 self._matched_at = time.monotonic()
-            if time.monotonic() - self._matched_at < SETTLE_S:
+            # A node's endpoints match one by one, and slot 0's /uav/reward (R_0, published
+            # once) is lost to a reader not matched yet; another DDS vendor's took 0.5-0.9 s.
+            if time.monotonic() - self._matched_at < self.params['start_delay_s']:
                 return
             self._started = True
             self._publish(self.core.begin_episode())
