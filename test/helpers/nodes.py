@@ -145,6 +145,26 @@ def node_env(domain: int | None = None) -> dict:
     return env
 
 
+def no_cyclone_rmw(package: str = 'rmw_cyclonedds_cpp') -> str | None:
+    """Why a test that needs ``package`` in the sourced ROS 2 must skip, or None.
+
+    The tests' own participant speaks Cyclone DDS, and a ROS 2 service's request format is
+    the RMW's (rmw_fastrtps_cpp's does not cross to Cyclone): the rclpy and ros2 CLI tests run
+    their nodes on rmw_cyclonedds_cpp, which a Jazzy on its default Fast DDS may not have.
+    Without an ament index there is no ROS 2 at all, and the rclpy checks skip those tests.
+    """
+    try:
+        from ament_index_python.packages import get_package_prefix, PackageNotFoundError
+    except ImportError:
+        return None
+    try:
+        get_package_prefix(package)
+    except PackageNotFoundError:
+        return (f'needs {package} in the sourced ROS 2 (the test speaks Cyclone DDS; '
+                'services do not cross between RMW vendors)')
+    return None
+
+
 class NodeProc:
     """``python -m uav_rl_ros.nodes.<node> ARGS`` with its stderr collected line by line."""
 

@@ -32,7 +32,7 @@ from uav_rl_ros.nodes import sim_node
 from uav_rl_ros.wire import cdr, msgs
 from uav_rl_ros.transport.testing import LOOPBACK_CYCLONEDDS_URI
 
-from helpers.nodes import NodeProc, Wire, node_env, take, wait_for
+from helpers.nodes import NodeProc, Wire, no_cyclone_rmw, node_env, take, wait_for
 
 FAST = ["-p", "slot_rate:=0.0", "-p", "exit_when_done:=true"]
 
@@ -41,8 +41,9 @@ def _rclpy_available() -> bool:
     return importlib.util.find_spec("rclpy") is not None
 
 
-@pytest.fixture(params=["dds", pytest.param("rclpy", marks=pytest.mark.skipif(
-    not _rclpy_available(), reason="rclpy is not importable (source a ROS 2 Jazzy)"))])
+@pytest.fixture(params=["dds", pytest.param("rclpy", marks=[pytest.mark.skipif(
+    not _rclpy_available(), reason="rclpy is not importable (source a ROS 2 Jazzy)"),
+    pytest.mark.skipif(no_cyclone_rmw() is not None, reason=str(no_cyclone_rmw()))])])
 def wire(monkeypatch, request):
     """The test's raw participant and the environment of node processes on the
     ``dds`` or (with a sourced Jazzy) the ``rclpy`` backend over rmw_cyclonedds_cpp."""

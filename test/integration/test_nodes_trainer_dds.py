@@ -25,7 +25,7 @@ import yaml
 
 from uav_rl_ros.learner.agent import load_agent
 
-from helpers.nodes import NodeProc, make_checkpoint, node_env
+from helpers.nodes import NodeProc, make_checkpoint, no_cyclone_rmw, node_env
 
 
 @pytest.mark.slow
@@ -182,9 +182,10 @@ def test_trainer_node_prefills_replay_from_recorded_runs(tmp_path):
         trainer.kill()
 
 
-@pytest.mark.parametrize("backend", ["dds", pytest.param("rclpy", marks=pytest.mark.skipif(
+@pytest.mark.parametrize("backend", ["dds", pytest.param("rclpy", marks=[pytest.mark.skipif(
     importlib.util.find_spec("rclpy") is None, reason="rclpy is not importable (source a "
-    "ROS 2 Jazzy)"))])
+    "ROS 2 Jazzy)"), pytest.mark.skipif(no_cyclone_rmw() is not None,
+                                        reason=str(no_cyclone_rmw()))])])
 def test_a_stop_takes_what_was_already_heard(tmp_path, monkeypatch, backend):
     """A lockstep sim flies on while trainer_node updates (or validates at a checkpoint),
     so a SIGINT can find slots in its queues: they go into the buffer and the last

@@ -25,7 +25,7 @@ import subprocess
 
 import pytest
 
-from helpers.nodes import NodeProc, node_env
+from helpers.nodes import NodeProc, no_cyclone_rmw, node_env
 
 from uav_rl_ros.bag.tracking import read_tracking_run
 
@@ -39,8 +39,9 @@ def _mcap_plugin() -> bool:
         return False
 
 
-pytestmark = pytest.mark.skipif(not _mcap_plugin(), reason="needs ros2 and rosbag2_storage_mcap "
-                                "(source a ROS 2 Jazzy with rosbag2)")
+pytestmark = [pytest.mark.skipif(not _mcap_plugin(), reason="needs ros2 and rosbag2_storage_mcap "
+                                 "(source a ROS 2 Jazzy with rosbag2)"),
+              pytest.mark.skipif(no_cyclone_rmw() is not None, reason=str(no_cyclone_rmw()))]
 
 
 @pytest.mark.parametrize("backend", ["dds", "rclpy"])
