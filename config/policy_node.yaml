@@ -10,4 +10,5 @@
     max_step: 2.0             # V, metres per slot (the episode start event overrides it)
     start: [10.0, 10.0]       # q_0, metres: where the UAV takes off
     area: [0.0, 100.0, 0.0, 100.0]   # [xmin, xmax, ymin, ymax] the UAV may fly in, metres
+    altitude: 0.0             # the UAV's, metres, for the step gain; 0 = not told
     horizon: 75               # T, slots per episode (the episode start event overrides it)

@@ -78,6 +78,8 @@ def test_every_parameter_is_described_and_documented(node):
     ("policy_node", ["-p", "exploration_noise:=-0.1"], ["'exploration_noise'"]),
     ("policy_node", ["-p", "area:=[0.0, 100.0, 50.0]"], ["'area'"]),
     ("policy_node", ["-p", "area:=[0.0, 0.0, 0.0, 0.0]"], ["'area'", "xmin < xmax"]),
+    ("policy_node", ["-p", "altitude:=-30.0"], ["'altitude' = -30.0", "0 = not told"]),
+    ("policy_node", ["-p", "altitude:=.nan"], ["'altitude' = nan"]),
     ("policy_node", ["-p", "policy:=es", "-p", "checkpoint:=x.safetensors"], ["only policy dpg"]),
     # Found on the real Jazzy: V = 1e308 m was flown where no start event bounded it.
     ("policy_node", ["-p", "max_step:=1.0e+308"], ["'max_step' = 1e+308", "(0, 10000]"]),

@@ -331,6 +331,17 @@ def test_rate_policies_wait_for_r0_and_fly_the_rollout_in_either_order(name):
         assert j == pytest.approx(want, rel=1e-9), reward_first
 
 
+def _told_by_the_start_event(name, scn):
+    """(eval's J, the core, its log) after a closed loop whose policy_node was told nothing
+    of the map (the default area, no altitude) but what the start event says: eval's J."""
+    want = rollout(make_policy(name, scn, 1), scn, eval_users(scn, 1, 1), 1).returns[0]
+    log = Log()
+    core = PolicyCore(PolicyFactory(name), warn=log.warn, info=log.info)
+    assert core.factory.area == ((0.0, 100.0), (0.0, 100.0)) and core.factory.altitude is None
+    assert _closed_loop_return(scn, core) == pytest.approx(want, rel=1e-9)
+    return want, core, log
+
+
 @pytest.mark.parametrize("name", ["dpg", "es_filtered"])
 def test_the_start_events_area_reaches_a_policy_node_given_none(name):
     """Found by a user: `uav-rl demo` on a 300 x 50 m area flew 0.967 where eval flew 0.982,
@@ -338,11 +349,7 @@ def test_the_start_events_area_reaches_a_policy_node_given_none(name):
     scn = dataclasses.replace(load_scenario("heterogeneous"), area=((0.0, 300.0), (0.0, 50.0)),
                               region=((250.0, 290.0), (10.0, 40.0)), start=(5.0, 5.0),
                               horizon=100, max_step=3.0)
-    want = rollout(make_policy(name, scn, 1), scn, eval_users(scn, 1, 1), 1).returns[0]
-    log = Log()
-    core = PolicyCore(PolicyFactory(name), warn=log.warn, info=log.info)
-    assert core.factory.area == ((0.0, 100.0), (0.0, 100.0))
-    assert _closed_loop_return(scn, core) == pytest.approx(want, rel=1e-9)
+    want, core, log = _told_by_the_start_event(name, scn)
     assert core.factory.area == scn.area
     assert any("area [[0.0, 300.0], [0.0, 50.0]] from the episode start event" in m
                for m in log.infos)
@@ -351,6 +358,25 @@ def test_the_start_events_area_reaches_a_policy_node_given_none(name):
                      "area": [[0, "x"], [0, 1]]})
     assert core.factory.area == scn.area
     assert any("bad area [[0, 'x'], [0, 1]]" in m for _, m in log.warnings)
+
+
+@pytest.mark.parametrize("name", ["dpg", "es_filtered"])
+def test_the_start_events_altitude_sets_the_step_gain_as_eval_does(name):
+    """A 20 m courtyard under a 30 m UAV: the gain goes with side x altitude, and policy_node
+    told neither flies what eval flies once the start event names them; a bad altitude is
+    a warning, and the parameter is the fallback."""
+    scn = dataclasses.replace(load_scenario("heterogeneous"), area=((0.0, 20.0), (0.0, 20.0)),
+                              region=((15.0, 20.0), (15.0, 20.0)), start=(0.0, 0.0),
+                              horizon=40, num_users=8)
+    want, core, log = _told_by_the_start_event(name, scn)
+    assert core.factory.altitude == 30.0
+    assert any("altitude 30 m from the episode start event" in m for m in log.infos)
+    core.on_episode({"event": "start", "episode": 9, "slot": 0, "horizon": 5, "altitude": -1})
+    assert core.factory.altitude == 30.0
+    assert any("bad altitude -1" in m for _, m in log.warnings)
+    # Told by its parameter (policy_node's `altitude`) from the start: the same flight.
+    told = PolicyCore(PolicyFactory(name, start=scn.start, area=scn.area, altitude=30.0))
+    assert _closed_loop_return(scn, told) == pytest.approx(want, rel=1e-9)
 
 
 @pytest.mark.parametrize("flown", [True, False], ids=["rss_with_move", "older_layout"])

@@ -76,7 +76,7 @@ def test_slot_order_and_episode_boundaries():
     start = first[0].payload
     assert start == {"event": "start", "episode": 0, "slot": 0, "horizon": 4, "num_users": 15,
                      "max_step": 2.0, "start": [10.0, 10.0],
-                     "area": [[0.0, 100.0], [0.0, 100.0]]}
+                     "area": [[0.0, 100.0], [0.0, 100.0]], "altitude": 30.0}
     slot0 = first[-1].payload
     assert (slot0.episode, slot0.slot, slot0.index) == (0, 0, 0) and slot0.reward > 0
     assert slot0.position == (10.0, 10.0) and len(slot0.rss_dbw) == 15

@@ -359,6 +359,31 @@ def test_a_map_in_other_units_flies_the_same_j(factor):
                                    atol=1e-2 * factor)
 
 
+def test_the_step_gain_goes_with_the_maps_shape_not_the_declared_area_alone():
+    """A 20 m courtyard under a 30 m UAV (a user's file): a gain from the area alone was 25
+    times too small and es_filtered crawled (0.880 of the optimum, plain es 0.897); from the
+    area's side times the altitude it flies 0.998, and the dpg base with it. The paper's
+    shape (30 m over 100 m) keeps the area's gain exactly, and a map x s in every length
+    gets s, as before."""
+    from uav_rl_ros.evaluate import optimal_returns
+    from uav_rl_ros.features import gain_scale, length_scale
+    paper = ((0.0, 100.0), (0.0, 100.0))
+    assert gain_scale(paper, 30.0) == length_scale(paper) == gain_scale(paper, None) == 1.0
+    for s in (0.25, 10.0):
+        box = ((0.0, 100.0 * s), (0.0, 100.0 * s))
+        assert gain_scale(box, 30.0 * s) == pytest.approx(s, rel=1e-15)
+        assert gain_scale(box, None) == gain_scale(box, float("nan")) == length_scale(box)
+    het = load_scenario("heterogeneous")
+    court = replace(het, area=((0.0, 20.0), (0.0, 20.0)), start=(0.0, 0.0), horizon=40,
+                    num_users=8, region=((15.0, 20.0), (15.0, 20.0)))
+    users = eval_users(court, 6, 1)
+    opt = optimal_returns(court, users)[0]
+    ratio = {p: (rollout(make_baseline(p, court), court, users, 1).returns / opt).mean()
+             for p in ("es_filtered", "es")}
+    ratio["dpg"] = (rollout(load_dpg_policy(None, court), court, users, 1).returns / opt).mean()
+    assert ratio["es_filtered"] > 0.99 and ratio["dpg"] > 0.99 and ratio["es"] < 0.9
+
+
 def test_scaling_refuses_what_it_cannot_keep():
     scn = load_scenario("heterogeneous")
     users = eval_users(scn, 2, 4)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .features import DifferenceWindow, length_scale, probe_angle
+from .features import DifferenceWindow, gain_scale, length_scale, probe_angle
 from .sim import Observation
 
 
@@ -159,10 +159,12 @@ class FilteredExtremumSeeking(Policy):
 
     name = "es_filtered"
 
-    def __init__(self, max_step=2.0, seed=None, start=(10.0, 10.0), area=((0, 100), (0, 100))):
+    def __init__(self, max_step=2.0, seed=None, start=(10.0, 10.0), area=((0, 100), (0, 100)),
+                 altitude=None):
         super().__init__(max_step, seed)
         self.start = np.asarray(start, float)
         self.area = area
+        self.scale = gain_scale(area, altitude)   # the UAV knows its altitude (None: not told)
         self.window = DifferenceWindow(1)
 
     def act(self, obs, truth=None):
@@ -174,7 +176,7 @@ class FilteredExtremumSeeking(Policy):
         probe = probe_angle(self.start if start is None else start, self.window.position,
                             self.area)
         z, frame, rel = self.window.es_proposal(probe, self.max_step,
-                                                scale=length_scale(self.area))
+                                                scale=self.scale)
         return z, np.mod(frame + rel, 2 * np.pi)
 
 
@@ -182,11 +184,18 @@ BASELINES = {"hover": Hover, "random": RandomMoves, "oracle": Oracle, "es": Extr
              "es_filtered": FilteredExtremumSeeking}
 
 
-def make_baseline(name: str, scenario, seed: int | None = None) -> Policy:
+SCENARIO = object()
+"""make_baseline's default altitude: the scenario's own."""
+
+
+def make_baseline(name: str, scenario, seed: int | None = None, altitude=SCENARIO) -> Policy:
     cls = BASELINES[name]
     kw = {"max_step": scenario.max_step, "seed": seed}
     if cls in (Oracle, ExtremumSeeking, FilteredExtremumSeeking):
         kw["start"] = scenario.start
     if cls in (ExtremumSeeking, FilteredExtremumSeeking):
         kw["area"] = scenario.area
+    if cls is FilteredExtremumSeeking:
+        # The UAV knows its own altitude; a node not told it passes None (the area's gain).
+        kw["altitude"] = scenario.channel.altitude if altitude is SCENARIO else altitude
     return cls(**kw)

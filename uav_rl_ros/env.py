@@ -129,7 +129,8 @@ class _Core:
 
     def observe(self) -> np.ndarray:
         s, self.frame = self.win.state(self.state, self.scenario.horizon, self.scenario.max_step,
-                                       self.rss_unit, start=self.start, area=self.scenario.area)
+                                       self.rss_unit, start=self.start, area=self.scenario.area,
+                                       altitude=self.scenario.channel.altitude)
         return s.astype(np.float32)
 
     def step(self, u: np.ndarray):

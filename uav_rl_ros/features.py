@@ -74,10 +74,13 @@ SHIFT_STEEP_N = 8
 # in 6-15 dB; 5 m altitude 0.875 -> 0.888, high-rise mean-excess clusters 0.61 -> 0.70.
 EDGE_DB = 10.0
 # Newton-like step V-capped: z = gain * |grad log R| (settles near the peak), m^2 on the
-# paper's 100 m area; |grad log R| scales as 1 / length, so the gain goes with the area's
-# side squared (length_scale): a map scaled by s in every length flies the same, scaled.
+# paper's 100 m area at 30 m; |grad log R| scales as 1 / length, so the gain goes with the
+# area's side times the altitude (gain_scale): a map scaled by s in every length flies the
+# same, scaled, and one whose altitude is small for its area (a 20 m courtyard under a 30 m
+# UAV, a 1 km area at 10 m) gets the gain of its own shape, not the area's alone.
 ES_GAIN = 400.0
 REFERENCE_SIDE_M = 100.0
+REFERENCE_ALTITUDE_M = 30.0
 # rad, alternating either side of the ascent direction (keeps the fit 2-D; plain es's 0.2
 # costs 2 % of every step's progress: 0.981 -> 0.991 on homogeneous)
 ES_DITHER = 0.1
@@ -661,19 +664,21 @@ class DifferenceWindow:
         return np.concatenate(parts, axis=1), phi
 
     def state(self, kind: str, horizon: int, max_step: float, rss_unit: str = "linear",
-              scale: float = 1.0, start=None, area=None) -> tuple[np.ndarray, np.ndarray]:
+              scale: float = 1.0, start=None, area=None,
+              altitude: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Any of STATES with its frame angle (zero for 'paper', which has no egocentric frame).
 
         `start` ((2,) or (N, 2)) and `area`: the UAV's start and flight area; 'robust' heads
         for the area's centre (`probe_angle`, as es_filtered does) before its fit has three
-        points; +x when not given.
+        points; +x when not given. `altitude`: the UAV's, metres, for 'robust''s step gain
+        (`gain_scale`; None: the area's alone).
         """
         if kind == "paper":
             return self.paper_state(rss_unit, scale), np.zeros(self.num_envs)
         if kind == "robust":
             probe = (np.zeros(self.num_envs) if start is None
                      else probe_angle(start, self.position, area))
-            return self.robust_state(horizon, max_step, probe, length_scale(area))
+            return self.robust_state(horizon, max_step, probe, gain_scale(area, altitude))
         return self.pooled_state(horizon, max_step, best=kind == "pooled_best")
 
 
@@ -698,6 +703,21 @@ def length_scale(area) -> float:
         return 1.0
     side = max(float(area[0][1]) - float(area[0][0]), float(area[1][1]) - float(area[1][0]))
     return side / REFERENCE_SIDE_M if side > 0 else 1.0
+
+
+def gain_scale(area, altitude: float | None = None) -> float:
+    """Return the length es_filtered's gain and the 'robust' slope go with, in paper units.
+
+    That is sqrt(area side / REFERENCE_SIDE_M x altitude / REFERENCE_ALTITUDE_M).
+
+    Without the altitude (None, or not a positive number) it is the area's `length_scale`,
+    as if the map had the paper's shape (30 m over 100 m): that is also exactly its value at
+    that shape, so those maps fly bit for bit as with the area alone.
+    """
+    side = length_scale(area)
+    if altitude is None or not np.isfinite(altitude) or altitude <= 0:
+        return side
+    return float(np.sqrt(side * float(altitude) / REFERENCE_ALTITUDE_M))
 
 
 def probe_angle(start: np.ndarray, position: np.ndarray, area) -> np.ndarray:

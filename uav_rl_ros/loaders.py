@@ -133,3 +133,18 @@ def json_area(value) -> tuple | None:
                     and a[0] < a[1] for a in value)):
         return None
     return tuple((float(a[0]), float(a[1])) for a in value)
+
+
+def json_altitude(value) -> float | None:
+    """Return the UAV's altitude from a JSON number: finite, > 0, within MAX_AREA_M; else None.
+
+    The one check for the nodes' start events and the recordings read back (None: not told,
+    and the step gain is the area's alone, features.gain_scale).
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        v = float(value)
+    except OverflowError:
+        return None
+    return v if 0.0 < v <= MAX_AREA_M else None

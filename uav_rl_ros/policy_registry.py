@@ -25,7 +25,7 @@ import os
 
 import numpy as np
 
-from .baselines import BASELINES, Policy, make_baseline
+from .baselines import BASELINES, SCENARIO, Policy, make_baseline
 from .scenarios import Scenario
 
 __all__ = ["POLICIES", "Policy", "PolicySpecError", "check_policy_spec", "make_policy",
@@ -90,11 +90,15 @@ def policy_seed(seed: int) -> int:
     return int(np.random.SeedSequence([seed, 2]).generate_state(1)[0])
 
 
-def make_policy(spec: str, scenario: Scenario, seed: int = 0):
-    """Make the policy named by `spec`; 'optimal' is returned as the string itself."""
+def make_policy(spec: str, scenario: Scenario, seed: int = 0, altitude=SCENARIO):
+    """Make the policy named by `spec`; 'optimal' is returned as the string itself.
+
+    `altitude`: the UAV's, for es_filtered's step gain (default: the scenario's; None: not
+    told, the area's gain alone); dpg flies at the scenario's (policy_node builds its own).
+    """
     name, _, path = spec.partition(":")
     if name in BASELINES and not path:
-        return make_baseline(name, scenario, seed=policy_seed(seed))
+        return make_baseline(name, scenario, seed=policy_seed(seed), altitude=altitude)
     if spec == "optimal":
         return "optimal"
     if name != "dpg":

@@ -31,13 +31,15 @@ from .networks import to_move
 
 
 def build_state(window: DifferenceWindow, cfg: TrainConfig, horizon: int, max_step: float,
-                start=None, area=None):
+                start=None, area=None, altitude=None):
     """(state (N, D), frame angle (N,)): actions are read relative to the frame angle.
 
     `start` and `area`: where the UAV began and flies ('robust' heads for the area's centre
-    until its fit has three points; `features.probe_angle`).
+    until its fit has three points; `features.probe_angle`); `altitude`: the UAV's, for the
+    'robust' step gain (`features.gain_scale`; None: the area's alone).
     """
-    return window.state(cfg.state, horizon, max_step, cfg.rss_unit, cfg.input_scale, start, area)
+    return window.state(cfg.state, horizon, max_step, cfg.rss_unit, cfg.input_scale, start, area,
+                        altitude)
 
 
 class Float64Actor:
@@ -64,10 +66,11 @@ class DpgPolicy(Policy):
 
     def __init__(self, agent: DPGAgent, horizon: int, max_step: float, seed: int | None = None,
                  noise_std: float = 0.0, label: str = "dpg", start=(10.0, 10.0),
-                 area=((0.0, 100.0), (0.0, 100.0))):
+                 area=((0.0, 100.0), (0.0, 100.0)), altitude=None):
         super().__init__(max_step, seed)
         self.start = np.asarray(start, float)
         self.area = area
+        self.altitude = altitude
         self.agent, self.cfg = agent, agent.cfg
         self._net = Float64Actor(agent)
         self.horizon = horizon
@@ -86,7 +89,8 @@ class DpgPolicy(Policy):
             return self.rng.uniform(0, self.max_step, n), self.rng.uniform(0, 2 * np.pi, n)
         start = getattr(obs, "start", None)
         s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step,
-                               self.start if start is None else start, self.area)
+                               self.start if start is None else start, self.area,
+                               self.altitude)
         u = self._net(s)
         if self.noise_std > 0:
             u = u + self.rng.normal(0.0, self.noise_std, u.shape)
@@ -134,7 +138,7 @@ def load_agent(path) -> tuple[DPGAgent, dict]:
 
 def load_dpg_policy(path: str | None, scenario, seed: int | None = None,
                     noise_std: float = 0.0) -> DpgPolicy:
-    """`path` None means the shipped default policy."""
+    """`path` None means the shipped default policy; it flies at the scenario's altitude."""
     p = Path(path) if path else shipped_policy_path()
     agent, _ = load_agent(p)
     cfg = agent.cfg
@@ -145,4 +149,4 @@ def load_dpg_policy(path: str | None, scenario, seed: int | None = None,
                               f"(K = {scenario.num_users})")
     torch.set_num_threads(usable_threads(cfg.torch_threads))
     return DpgPolicy(agent, scenario.horizon, scenario.max_step, seed, noise_std,
-                     start=scenario.start, area=scenario.area)
+                     start=scenario.start, area=scenario.area, altitude=scenario.channel.altitude)

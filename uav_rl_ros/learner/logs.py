@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..features import DifferenceWindow
-from ..loaders import RSS_LIMIT_DBW, json_area
+from ..loaders import RSS_LIMIT_DBW, json_altitude, json_area
 from .agent import build_state
 from .dpg import learning_reward
 from .config import ConfigError
@@ -91,12 +91,13 @@ def episode_arrays(ep, max_step_default: float = 2.0):
 def transitions(cfg, state_dim: int, rss: np.ndarray, moves: np.ndarray, reward: np.ndarray,
                 horizon: int, max_step: float, complete: np.ndarray,
                 reward0: np.ndarray | None = None,
-                start=(10.0, 10.0), area=((0.0, 100.0), (0.0, 100.0))):
+                start=(10.0, 10.0), area=((0.0, 100.0), (0.0, 100.0)), altitude=None):
     """Batched rebuild: rss (N, n, K), moves (N, n-1, 2), reward (N, n-1) -> buffer arrays.
 
     reward0 (N,): R_0 at q_0 where recorded (NaN where not), the previous reward of slot 1
     (and the first point of the 'robust' state's rate fit). start ((2,) or (N, 2)) and area:
-    where the UAV began and flies, for the 'robust' state's first probe towards the centre.
+    where the UAV began and flies, for the 'robust' state's first probe towards the centre;
+    altitude: the UAV's, for its step gain (None: the area's alone).
     """
     N, n, _ = rss.shape
     first_prev = (reward[:, 0] if reward0 is None
@@ -104,7 +105,7 @@ def transitions(cfg, state_dim: int, rss: np.ndarray, moves: np.ndarray, reward:
     win = DifferenceWindow(cfg.window)
     win.reset(rss[:, 0], first_prev)
     start = np.broadcast_to(np.asarray(start, float), (N, 2))
-    s, frame = build_state(win, cfg, horizon, max_step, start, area)
+    s, frame = build_state(win, cfg, horizon, max_step, start, area, altitude)
     out_s, out_a, out_r, out_s2, out_d = [], [], [], [], []
     # The live learner stores no transition of the random warm-up moves (footnote 2).
     warm = cfg.window if cfg.random_warmup else 0
@@ -113,7 +114,7 @@ def transitions(cfg, state_dim: int, rss: np.ndarray, moves: np.ndarray, reward:
         th = moves[:, t, 1]
         a = move_to_action(z, th, frame, cfg.action, max_step)
         win.push(rss[:, t + 1], np.stack([z * np.cos(th), z * np.sin(th)], -1), reward[:, t])
-        s2, frame = build_state(win, cfg, horizon, max_step, start, area)
+        s2, frame = build_state(win, cfg, horizon, max_step, start, area, altitude)
         if t >= warm:
             out_s.append(s)
             out_a.append(a)
@@ -175,10 +176,11 @@ def fill_buffer_from_logs(trainer, path) -> int:
             if not (isinstance(start, list) and len(start) == 2):
                 start = ep.pose[0] if np.isfinite(ep.pose[0]).all() else (10.0, 10.0)
             area = _event_area(ep.start_event)
-            groups[(rss.shape, horizon, v, area)].append(
+            altitude = json_altitude((ep.start_event or {}).get("altitude"))
+            groups[(rss.shape, horizon, v, area, altitude)].append(
                 (rss, moves, reward, bool(ep.complete), r0, np.asarray(start, float)))
     added = 0
-    for (shape, horizon, v, area), eps in groups.items():
+    for (shape, horizon, v, area, altitude), eps in groups.items():
         if cfg.state == "paper" and shape[1] * cfg.window > trainer.state_dim:
             continue   # more users than the paper network was built for
         for i in range(0, len(eps), 4096):
@@ -190,7 +192,7 @@ def fill_buffer_from_logs(trainer, path) -> int:
             reward0 = np.array([e[4] for e in chunk])
             starts = np.stack([e[5] for e in chunk])
             S, A, R, S2, D = transitions(cfg, trainer.state_dim, rss, moves, reward, horizon, v,
-                                         complete, reward0, starts, area)
+                                         complete, reward0, starts, area, altitude)
             trainer.buffer.add(S, A, R, S2, D)
             added += len(R)
     if skipped:

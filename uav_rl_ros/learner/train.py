@@ -247,7 +247,8 @@ class Trainer:
         win.reset(obs.rss_dbw, obs.reward)
         start = getattr(obs, "start", None)
         start = np.asarray(scn.start, float) if start is None else start
-        s, frame = build_state(win, cfg, scn.horizon, scn.max_step, start, scn.area)
+        s, frame = build_state(win, cfg, scn.horizon, scn.max_step, start, scn.area,
+                               scn.channel.altitude)
         s = self._pad(s)
         total = np.zeros(cfg.num_envs)
         lo, hi = agent.lo, agent.hi
@@ -261,7 +262,8 @@ class Trainer:
             prev_reward = obs.reward
             obs = sim.step(z, th + frame)
             win.push(obs.rss_dbw, obs.last_move, obs.reward)
-            s2, frame = build_state(win, cfg, scn.horizon, scn.max_step, start, scn.area)
+            s2, frame = build_state(win, cfg, scn.horizon, scn.max_step, start, scn.area,
+                                    scn.channel.altitude)
             s2 = self._pad(s2)
             total += obs.reward
             if not warm:
@@ -308,7 +310,7 @@ class Trainer:
                 return float("nan"), float("nan")
             # Seeded: a config with random_warmup draws its first L moves from the policy's rng.
             pol = DpgPolicy(self.agent, scn.horizon, scn.max_step, VAL_SEED, start=scn.start,
-                            area=scn.area)
+                            area=scn.area, altitude=scn.channel.altitude)
             all_ratios.append(rollout(pol, scn, users, VAL_SEED).returns / opt)
         self.val_score = self.selection_score(all_ratios)
         return (float(np.mean([r.mean() for r in all_ratios])),

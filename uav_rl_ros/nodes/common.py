@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from ..loaders import MAX_AREA_M, RSS_LIMIT_DBW, json_area
+from ..loaders import MAX_AREA_M, RSS_LIMIT_DBW, json_altitude, json_area
 from ..scenarios import MAX_USERS
 
 __all__ = [
@@ -202,11 +202,24 @@ class EpisodeStart:
     """The episode id the event starts (None: not a whole number >= 0)."""
     area: tuple | None = None
     """((xmin, xmax), (ymin, ymax)) the UAV flies in, metres, when the event names it."""
+    altitude: float | None = None
+    """The UAV's altitude, metres, when the event names it (for features.gain_scale)."""
 
 
 MAX_HORIZON = 10 ** 9
 """The largest T a start event may give: a JSON integer has no bound, and 10**400 slots made
 every later comparison with a float fail (OverflowError on each /uav/rss and /uav/reward)."""
+
+
+def _optional(event: dict, key: str, parse, bad: list):
+    """Return the event's `key` through `parse`, None when absent; a refused value is bad."""
+    value = event.get(key)
+    if value is None:
+        return None
+    parsed = parse(value)
+    if parsed is None:
+        bad.append((key, value))
+    return parsed
 
 
 def parse_episode_start(event: dict):
@@ -235,15 +248,11 @@ def parse_episode_start(event: dict):
     episode = event.get('episode')
     if not (isinstance(episode, int) and not isinstance(episode, bool) and 0 <= episode <= 2**53):
         episode = None
-    area = event.get('area')
-    if area is not None:
-        parsed_area = json_area(area)
-        if parsed_area is None:
-            bad.append(('area', area))
-        area = parsed_area
+    area, altitude = (_optional(event, key, parse, bad)
+                      for key, parse in (('area', json_area), ('altitude', json_altitude)))
     return EpisodeStart(None if start is None else (float(start[0]), float(start[1])),
                         horizon, None if max_step is None else float(max_step), tuple(bad),
-                        episode, area)
+                        episode, area, altitude)
 
 
 class LateCopies:

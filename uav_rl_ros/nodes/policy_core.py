@@ -71,7 +71,7 @@ class PolicyFactory:
 
     def __init__(self, name: str = 'dpg', checkpoint: str = '', seed: int = 0,
                  noise_std: float = 0.0, start=(10.0, 10.0),
-                 area=((0.0, 100.0), (0.0, 100.0))):
+                 area=((0.0, 100.0), (0.0, 100.0)), altitude: float | None = None):
         if name not in POLICIES:
             why = ' (it needs the hidden truth)' if name in ('oracle', 'optimal') else ''
             raise PolicyError(f'policy {name!r} cannot fly from /uav/rss{why}: use one of '
@@ -81,6 +81,8 @@ class PolicyFactory:
         self.noise_std = float(noise_std)
         self.start = (float(start[0]), float(start[1]))
         self.area = tuple(tuple(float(v) for v in axis) for axis in area)
+        self.altitude = altitude
+        """The UAV's altitude (m) for the step gain (features.gain_scale); None: not told."""
         self.agent = None
         self.checkpoint = None
         self.progress: dict = {}
@@ -134,7 +136,7 @@ class PolicyFactory:
 
         scn = self.scenario(num_users, horizon, max_step)
         if self.name != 'dpg':
-            return make_policy(self.name, scn, self.seed)
+            return make_policy(self.name, scn, self.seed, altitude=self.altitude)
         import torch
 
         from ..features import state_dim
@@ -149,7 +151,7 @@ class PolicyFactory:
         torch.set_num_threads(usable_threads(cfg.torch_threads))
         seed = policy_seed(self.seed) if self.noise_std > 0 else None
         return DpgPolicy(self.agent, int(horizon), float(max_step), seed, self.noise_std,
-                         start=self.start, area=self.area)
+                         start=self.start, area=self.area, altitude=self.altitude)
 
     def add_noise(self, z: float, theta: float, max_step: float):
         """Gaussian exploration noise in the normalised 'disc' action space (baselines)."""
@@ -263,6 +265,13 @@ class PolicyCore:
         elif 'area' in bad:
             self.warn('episode_area', f'/uav/episode start with a bad area {bad["area"]!r}; '
                       f'keeping {[list(a) for a in self.factory.area]}')
+        if parsed.altitude is not None:
+            if parsed.altitude != self.factory.altitude:
+                self.info(f'altitude {parsed.altitude:g} m from the episode start event')
+            self.factory.altitude = parsed.altitude     # the policy is rebuilt for it
+        elif 'altitude' in bad:
+            self.warn('episode_altitude', f'/uav/episode start with a bad altitude '
+                      f'{bad["altitude"]!r}; keeping {self.factory.altitude!r}')
 
     def on_reward(self, reward: float):
         """Take a /uav/reward R_t: it belongs to the next /uav/rss (or to one waiting)."""
@@ -468,7 +477,7 @@ class PolicyCore:
 
     def _ensure_policy(self, k: int):
         """(policy, rebuilt): the policy for K users and the current T and V."""
-        want = (k, self.horizon, self.max_step, self.factory.area)
+        want = (k, self.horizon, self.max_step, self.factory.area, self.factory.altitude)
         if self._built_for == want and self.policy is not None:
             return self.policy, False
         self._built_for = None

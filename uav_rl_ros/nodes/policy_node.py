@@ -42,6 +42,7 @@ DEFAULTS = {
     'max_step': 2.0,
     'start': [10.0, 10.0],
     'area': [0.0, 100.0, 0.0, 100.0],
+    'altitude': 0.0,
     'horizon': 75,
 }
 DESCRIPTIONS = {
@@ -52,6 +53,7 @@ DESCRIPTIONS = {
     'max_step': 'V in metres (the episode start event overrides it)',
     'start': 'q_0 [x, y], where the UAV takes off',
     'area': '[xmin, xmax, ymin, ymax] the UAV flies in (the episode start event overrides it)',
+    'altitude': "m, the UAV's, for the step gain; 0 = not told (the episode start event gives it)",
     'horizon': 'T (the episode start event overrides it)',
 }
 """What ``ros2 param describe`` says of each parameter (msg_docs/nodes.md says more)."""
@@ -90,6 +92,9 @@ def check_parameters(v: dict):
             or area[0] >= area[1] or area[2] >= area[3]):
         return (f"parameter 'area' = {area!r}: expected [xmin, xmax, ymin, ymax] in metres, "
                 f"xmin < xmax and ymin < ymax, each within {MAX_AREA_M:g}")
+    if not math.isfinite(v['altitude']) or not 0 <= v['altitude'] <= MAX_AREA_M:
+        return (f"parameter 'altitude' = {v['altitude']!r}: must be a number in "
+                f"[0, {MAX_AREA_M:g}] m (0 = not told)")
     if v['horizon'] < 1:
         return f"parameter 'horizon' = {v['horizon']}: must be >= 1 slot"
     return None
@@ -107,7 +112,8 @@ class PolicyNode:
         with bad_parameter('checkpoint', p['checkpoint'], PolicyError):
             factory = PolicyFactory(p['policy'], p['checkpoint'], p['seed'],
                                     p['exploration_noise'], p['start'],
-                                    ((area[0], area[1]), (area[2], area[3])))
+                                    ((area[0], area[1]), (area[2], area[3])),
+                                    p['altitude'] or None)
         self.core = PolicyCore(factory, p['horizon'], p['max_step'], warn=self._warn,
                                info=self.logger.info)
         n = self.node

@@ -185,7 +185,8 @@ class SimCore:
         q0 = [float(v) for v in self._sim.start[self._row]]
         start = {'event': 'start', 'episode': e, 'slot': 0, 'horizon': scn.horizon,
                  'num_users': k, 'max_step': scn.max_step, 'start': q0,
-                 'area': [[float(v) for v in axis] for axis in scn.area]}
+                 'area': [[float(v) for v in axis] for axis in scn.area],
+                 'altitude': float(scn.channel.altitude)}
         row = self._row
         draw = None if self._block_draw is None else {**self._block_draw, 'index': i}
         truth = self._truth_json(e, self._users.tracks[i], self._users.powers[i], q0, draw)

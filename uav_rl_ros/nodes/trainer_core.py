@@ -81,6 +81,7 @@ class TrainerCore:
         self.max_step = 2.0
         self.start = np.array([10.0, 10.0])         # until a start event says otherwise
         self.area = ((0.0, 100.0), (0.0, 100.0))
+        self.altitude = None                        # the step gain's, when an event says it
         self.window = DifferenceWindow(self.cfg.window)
         self._cur = None        # (episode, slot, padded state, frame angle) of the last rss
         self._action = None     # (u, (dx, dy)) answering self._cur
@@ -149,6 +150,8 @@ class TrainerCore:
             self.max_step = parsed.max_step
         if parsed.area is not None:
             self.area = parsed.area                # its centre is the first probe's aim
+        if parsed.altitude is not None:
+            self.altitude = parsed.altitude        # the policy's step gain goes with it
         if self._before_start is not None and self.horizon is not None:
             heard, move = self._before_start, self._before_start_move
             self._before_start = self._before_start_move = None
@@ -287,7 +290,7 @@ class TrainerCore:
 
     def _state(self):
         s, frame = build_state(self.window, self.cfg, self.horizon, self.max_step,
-                               self.start, self.area)
+                               self.start, self.area, self.altitude)
         s = np.asarray(s, np.float32)
         dim = self.trainer.state_dim
         if s.shape[1] > dim:
